@@ -1,0 +1,151 @@
+"""The chromosome: names, bounds and decoding of the genes (paper eq. 36).
+
+For ``m`` via points and ``n`` joints the genes are, in order:
+
+* ``theta{i}`` — joint angle of joint i at each via point [rad]  (m × n)
+* ``theta_dot{i}`` — joint velocity of joint i at each via point [rad/s]  (m × n)
+* ``t{k}`` — duration of segment k [s]  (m + 1)
+* ``theta_g`` — absolute orientation of the last link at the goal [rad]  (1)
+
+With more than one via point, angle and velocity names get a ``_v{k}``
+suffix (``theta2_v1``).  The paper's case (m = 1, n = 3) has nine genes:
+``theta1 theta2 theta3 theta_dot1 theta_dot2 theta_dot3 t1 t2 theta_g``.
+(The paper's eq. 36 prints only eight; its text names the ninth, theta_g.)
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import NamedTuple
+
+import numpy as np
+
+from .exceptions import GeneError
+from .scenario import GeneBounds
+
+__all__ = ["Chromosome", "DecodedGenes"]
+
+
+class DecodedGenes(NamedTuple):
+    """Genes of a batch, split by meaning.
+
+    Attributes:
+        q_via: ``(B, m, n)`` via angles [rad].
+        v_via: ``(B, m, n)`` via velocities [rad/s].
+        durations: ``(B, m + 1)`` segment durations [s].
+        theta_g: ``(B,)`` final orientation [rad].
+    """
+
+    q_via: np.ndarray
+    v_via: np.ndarray
+    durations: np.ndarray
+    theta_g: np.ndarray
+
+
+@dataclass(frozen=True)
+class Chromosome:
+    """Layout of the real-coded chromosome.
+
+    Attributes:
+        n_joints: Number n of joints.
+        n_via: Number m of via points.
+        bounds: Gene ranges from the scenario.
+    """
+
+    n_joints: int
+    n_via: int
+    bounds: GeneBounds
+
+    @property
+    def size(self) -> int:
+        """Number of genes, 2 m n + m + 2."""
+        return 2 * self.n_via * self.n_joints + self.n_via + 2
+
+    @property
+    def names(self) -> tuple[str, ...]:
+        """Gene names in chromosome order."""
+        m, n = self.n_via, self.n_joints
+
+        def suffix(k: int) -> str:
+            return "" if m == 1 else f"_v{k + 1}"
+
+        angles = [f"theta{i + 1}{suffix(k)}" for k in range(m) for i in range(n)]
+        vels = [f"theta_dot{i + 1}{suffix(k)}" for k in range(m) for i in range(n)]
+        times = [f"t{k + 1}" for k in range(m + 1)]
+        return (*angles, *vels, *times, "theta_g")
+
+    @property
+    def lower(self) -> np.ndarray:
+        """Lower gene bounds."""
+        return self._bound(0)
+
+    @property
+    def upper(self) -> np.ndarray:
+        """Upper gene bounds."""
+        return self._bound(1)
+
+    def _bound(self, side: int) -> np.ndarray:
+        mn = self.n_via * self.n_joints
+        b = self.bounds
+        return np.concatenate(
+            [
+                np.full(mn, b.via_angle[side]),
+                np.full(mn, b.via_velocity[side]),
+                np.full(self.n_via + 1, b.segment_time[side]),
+                [b.final_orientation[side]],
+            ]
+        )
+
+    def random(self, rng: np.random.Generator, count: int) -> np.ndarray:
+        """``(count, size)`` genes drawn uniformly within the bounds."""
+        return rng.uniform(self.lower, self.upper, size=(count, self.size))
+
+    def check(self, genes: np.ndarray) -> np.ndarray:
+        """Validate genes: shape, finiteness, positive durations.
+
+        Genes outside the bounds are allowed (the bounds are the search range),
+        but durations must be > 0.
+
+        Returns:
+            ``(B, size)`` float array.
+
+        Raises:
+            GeneError: On a wrong shape, a NaN or infinite gene, or a duration <= 0.
+        """
+        g = np.asarray(genes, dtype=float)
+        if g.ndim == 1:
+            g = g[None]
+        if g.ndim != 2 or g.shape[1] != self.size:
+            raise GeneError(
+                f"expected {self.size} genes ({' '.join(self.names)}), got shape "
+                f"{np.shape(genes)}"
+            )
+        bad = ~np.isfinite(g)
+        if bad.any():
+            j = int(np.argwhere(bad)[0][1])
+            raise GeneError("must be finite", self.names[j], float(g[bad][0]))
+        mn = self.n_via * self.n_joints
+        times = g[:, 2 * mn : 2 * mn + self.n_via + 1]
+        if (times <= 0).any():
+            r, c = np.argwhere(times <= 0)[0]
+            raise GeneError("segment duration must be > 0 s", self.names[2 * mn + c],
+                            float(times[r, c]))
+        return g
+
+    def decode(self, genes: np.ndarray) -> DecodedGenes:
+        """Split ``(B, size)`` genes (unchecked) into their parts."""
+        g = np.asarray(genes, dtype=float)
+        b = g.shape[0]
+        m, n = self.n_via, self.n_joints
+        mn = m * n
+        return DecodedGenes(
+            q_via=g[:, :mn].reshape(b, m, n),
+            v_via=g[:, mn : 2 * mn].reshape(b, m, n),
+            durations=g[:, 2 * mn : 2 * mn + m + 1],
+            theta_g=g[:, -1],
+        )
+
+    def as_dict(self, genes: np.ndarray) -> dict[str, float]:
+        """One individual's genes by name."""
+        g = np.asarray(genes, dtype=float).reshape(-1)
+        return {name: float(v) for name, v in zip(self.names, g, strict=True)}

@@ -1,0 +1,175 @@
+"""Forward and inverse kinematics.
+
+Forward kinematics runs on the Pinocchio model: :func:`forward_kinematics`
+composes the model's joint placements and joint rotations for a whole batch of
+configurations at once (numpy), and is cross-checked against
+``pinocchio.framesForwardKinematics`` in the tests.
+
+Inverse kinematics is the paper's geometric solution (eqs 3-9) for a planar
+3R arm, done robustly: ``atan2`` instead of eq. 8's ``arccos`` (which cannot
+give theta1 < 0, so it loses half the plane), both elbow branches, and a clear
+error where the wrist point is out of reach.
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import numpy as np
+import pinocchio as pin
+
+from .exceptions import ModelError, UnreachableError
+from .robot import Robot, to_plane_point
+
+__all__ = [
+    "forward_kinematics",
+    "end_effector_xy",
+    "point_positions_xy",
+    "IKSolution",
+    "inverse_kinematics",
+    "inverse_kinematics_batch",
+]
+
+
+def _rotations(axis: np.ndarray, angles: np.ndarray) -> np.ndarray:
+    """Rotation matrices about a unit ``axis`` by ``angles`` [rad]: ``(B, 3, 3)``."""
+    k = np.array(
+        [[0.0, -axis[2], axis[1]], [axis[2], 0.0, -axis[0]], [-axis[1], axis[0], 0.0]]
+    )
+    s = np.sin(angles)[:, None, None]
+    c = np.cos(angles)[:, None, None]
+    return np.eye(3) + s * k + (1.0 - c) * (k @ k)
+
+
+def forward_kinematics(robot: Robot, q: np.ndarray) -> np.ndarray:
+    """World positions of every joint origin and of the end effector.
+
+    Args:
+        robot: The robot.
+        q: ``(..., n)`` joint angles [rad].
+
+    Returns:
+        ``(..., n + 1, 3)`` positions [m] in the model frame: joint 1 .. joint n
+        origins, then the end effector.
+    """
+    q = np.asarray(q, dtype=float)
+    qb = q.reshape(-1, robot.nq)
+    b = qb.shape[0]
+    model = robot.model
+    R = np.broadcast_to(np.eye(3), (b, 3, 3))
+    p = np.zeros((b, 3))
+    out = np.empty((b, robot.nq + 1, 3))
+    for j in range(1, model.njoints):
+        M = model.jointPlacements[j]
+        p = p + R @ M.translation
+        R = R @ M.rotation
+        out[:, j - 1] = p
+        R = R @ _rotations(robot.axes[j - 1], qb[:, j - 1])
+    ee = model.frames[robot.ee_frame_id].placement.translation
+    out[:, -1] = p + R @ ee
+    return out.reshape(q.shape[:-1] + (robot.nq + 1, 3))
+
+
+def point_positions_xy(robot: Robot, q: np.ndarray) -> np.ndarray:
+    """Joint origins and end effector in the paper plane, ``(..., n + 1, 2)`` [m]."""
+    return to_plane_point(forward_kinematics(robot, q))
+
+
+def end_effector_xy(robot: Robot, q: np.ndarray) -> np.ndarray:
+    """End-effector position E in the paper plane, ``(..., 2)`` [m]."""
+    return point_positions_xy(robot, q)[..., -1, :]
+
+
+def pinocchio_end_effector_xy(robot: Robot, q: np.ndarray) -> np.ndarray:
+    """E for one configuration, by ``pinocchio.framesForwardKinematics`` [m]."""
+    data = robot.model.createData()
+    pin.framesForwardKinematics(robot.model, data, np.asarray(q, dtype=float))
+    return to_plane_point(data.oMf[robot.ee_frame_id].translation)
+
+
+class IKSolution(NamedTuple):
+    """Batched inverse-kinematics result.
+
+    Attributes:
+        q: ``(B, 3)`` joint angles [rad]; NaN where unreachable.
+        reachable: ``(B,)`` whether the wrist point is within reach.
+    """
+
+    q: np.ndarray
+    reachable: np.ndarray
+
+
+def _check_ik_model(robot: Robot) -> tuple[float, float, float]:
+    ok = robot.planar and robot.nq == 3
+    if ok:
+        for j in range(1, robot.model.njoints):
+            if not np.allclose(robot.model.jointPlacements[j].rotation, np.eye(3)):
+                ok = False
+        seg = robot.segments
+        ok = ok and np.allclose(seg[:, 1:], 0.0) and bool(np.all(seg[:, 0] > 0))
+    if not ok:
+        raise ModelError(
+            str(robot.urdf_path),
+            "the geometric inverse kinematics needs a planar 3R arm whose links "
+            "lie along each joint's +X axis",
+        )
+    l1, l2, l3 = (float(v) for v in robot.link_lengths)
+    return l1, l2, l3
+
+
+def inverse_kinematics_batch(
+    robot: Robot, position: np.ndarray, orientation: np.ndarray, elbow: str = "up"
+) -> IKSolution:
+    """Joint angles that put E at ``position`` with the last link at ``orientation``.
+
+    Paper eqs 3-9, with theta1 from ``atan2``:
+
+    * P = E - l3 (cos phi, sin phi)
+    * cos theta2 = (|P|^2 - l1^2 - l2^2) / (2 l1 l2), theta2 = +-arccos(...)
+    * theta1 = atan2(Py, Px) - atan2(l2 sin theta2, l1 + l2 cos theta2),
+      wrapped to (-pi, pi]
+    * theta3 = phi - theta1 - theta2 (not wrapped: phi is absolute)
+
+    Args:
+        robot: A planar 3R robot.
+        position: ``(2,)`` or ``(B, 2)`` E in the paper plane [m].
+        orientation: ``()`` or ``(B,)`` absolute angle phi of the last link [rad].
+        elbow: ``"up"`` for theta2 >= 0, ``"down"`` for theta2 <= 0.
+
+    Returns:
+        Angles and a reachability mask.
+    """
+    l1, l2, l3 = _check_ik_model(robot)
+    phi = np.atleast_1d(np.asarray(orientation, dtype=float))
+    e = np.asarray(position, dtype=float)
+    e = np.broadcast_to(e, phi.shape + (2,))
+    px = e[..., 0] - l3 * np.cos(phi)
+    py = e[..., 1] - l3 * np.sin(phi)
+    c2 = (px**2 + py**2 - l1**2 - l2**2) / (2.0 * l1 * l2)
+    reachable = np.abs(c2) <= 1.0 + 1e-12
+    sign = 1.0 if elbow == "up" else -1.0
+    t2 = sign * np.arccos(np.clip(c2, -1.0, 1.0))
+    t1 = np.arctan2(py, px) - np.arctan2(l2 * np.sin(t2), l1 + l2 * np.cos(t2))
+    t1 = np.pi - np.mod(np.pi - t1, 2.0 * np.pi)  # wrap to (-pi, pi]
+    t3 = phi - t1 - t2
+    q = np.stack([t1, t2, t3], axis=-1)
+    q[~reachable] = np.nan
+    return IKSolution(q=q, reachable=reachable)
+
+
+def inverse_kinematics(
+    robot: Robot, position: np.ndarray, orientation: float, elbow: str = "up",
+    what: str = "target",
+) -> np.ndarray:
+    """Single-pose inverse kinematics; see :func:`inverse_kinematics_batch`.
+
+    Raises:
+        UnreachableError: The wrist point is out of the first two links' reach.
+    """
+    sol = inverse_kinematics_batch(robot, position, np.asarray([orientation]), elbow)
+    if not sol.reachable[0]:
+        l1, l2, l3 = (float(v) for v in robot.link_lengths)
+        e = np.asarray(position, dtype=float)
+        p = e - l3 * np.array([np.cos(orientation), np.sin(orientation)])
+        raise UnreachableError(what, p, float(np.hypot(*p)), (abs(l1 - l2), l1 + l2))
+    return sol.q[0]

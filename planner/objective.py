@@ -1,0 +1,243 @@
+"""The paper's objective (section 4.3): indices, penalty and fitness.
+
+For a trajectory sampled at b time samples (j = 1..b) with a joints:
+
+* f_torque = sum_j sum_i max(0, |tau_i^j| - tau_i,max)   (eqs 38-39) [N·m]
+* f_theta  = sum_i sum_{j>=2} |theta_i^j - theta_i^{j-1}|  (eq. 40) [rad]
+* f_traj   = sum_{j>=2} |E^j - E^{j-1}|                   (eq. 41) [m]
+* t_total  = t_1 + ... + t_{m+1}                        (eq. 42) [s]
+* F_penalty = w1 f_torque + w2 f_theta + w3 f_traj + w4 t_total  (eq. 37)
+* f_ob = 1 if no link touches an obstacle at any sample, else 0  (eq. 44)
+* F_fit = f_ob / F_penalty                               (eq. 43)
+
+Two more conditions zero the fitness like a collision does: a goal
+orientation theta_g whose wrist point is out of reach (no configuration
+exists), and a joint leaving its URDF position limits at a sample.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from .kinematics import end_effector_xy
+from .problem import Problem, build_problem
+from .scenario import Scenario
+from .trajectory import Trajectory, TrajectorySamples
+
+__all__ = ["BatchEvaluation", "Evaluation", "evaluate", "evaluate_batch", "indices"]
+
+
+@dataclass(frozen=True, eq=False)
+class BatchEvaluation:
+    """Indices of a batch of B individuals (arrays of shape ``(B,)`` unless noted).
+
+    Attributes:
+        t_total: Travel time [s].
+        f_theta: Joint travel [rad].
+        f_traj: End-effector path length [m].
+        f_torque: Torque excess summed over samples and joints [N·m].
+        penalty: F_penalty (inf where the goal is unreachable).
+        fitness: F_fit = f_ob / F_penalty (0 where infeasible).
+        collision_free: f_ob == 1.
+        reachable: The goal orientation admits a configuration.
+        within_joint_limits: Every sample within the URDF position limits.
+        max_abs_torque: ``(B, n)`` peak |tau| per joint [N·m].
+    """
+
+    t_total: np.ndarray
+    f_theta: np.ndarray
+    f_traj: np.ndarray
+    f_torque: np.ndarray
+    penalty: np.ndarray
+    fitness: np.ndarray
+    collision_free: np.ndarray
+    reachable: np.ndarray
+    within_joint_limits: np.ndarray
+    max_abs_torque: np.ndarray
+
+    def __len__(self) -> int:
+        return int(self.fitness.shape[0])
+
+    def take(self, index: np.ndarray) -> BatchEvaluation:
+        """The individuals at ``index`` (an index array or mask)."""
+        return BatchEvaluation(**{k: v[index] for k, v in vars(self).items()})
+
+    @staticmethod
+    def concatenate(parts: list[BatchEvaluation]) -> BatchEvaluation:
+        """Stack batches."""
+        keys = vars(parts[0]).keys()
+        return BatchEvaluation(**{k: np.concatenate([vars(p)[k] for p in parts]) for k in keys})
+
+
+@dataclass(frozen=True)
+class Evaluation:
+    """The indices of one individual, at the search's sampling density.
+
+    Attributes:
+        genes: Genes by name.
+        t_total: Travel time [s].
+        f_theta: Joint travel [rad].
+        f_traj: End-effector path length [m].
+        f_torque: Torque excess summed over samples and joints [N·m].
+        penalty: F_penalty.
+        fitness: F_fit.
+        collision_free: No contact at any sample.
+        reachable: The goal orientation admits a configuration.
+        within_joint_limits: Every sample within the URDF position limits.
+        max_abs_torque: Peak |tau| per joint [N·m].
+        min_clearance: Smallest link distance to each obstacle over the
+            samples [m] (negative: penetration depth).
+    """
+
+    genes: dict[str, float]
+    t_total: float
+    f_theta: float
+    f_traj: float
+    f_torque: float
+    penalty: float
+    fitness: float
+    collision_free: bool
+    reachable: bool
+    within_joint_limits: bool
+    max_abs_torque: tuple[float, ...]
+    min_clearance: tuple[float, ...]
+
+    @property
+    def feasible(self) -> bool:
+        """Reachable, collision-free and within joint limits at the samples."""
+        return self.reachable and self.collision_free and self.within_joint_limits
+
+
+def indices(
+    problem: Problem,
+    samples: TrajectorySamples,
+    tau: np.ndarray,
+    durations: np.ndarray,
+    collides: np.ndarray,
+    reachable: np.ndarray,
+) -> BatchEvaluation:
+    """Combine sampled quantities into the paper's indices.
+
+    Args:
+        problem: The problem (weights, limits).
+        samples: Sampled trajectories, ``(B, N, ...)``.
+        tau: ``(B, N, n)`` torques [N·m].
+        durations: ``(B, S)`` segment durations [s].
+        collides: ``(B, N)`` contact at each sample.
+        reachable: ``(B,)`` goal reachable.
+    """
+    robot = problem.robot
+    w = problem.scenario.weights
+    q = samples.q
+    f_theta = np.abs(np.diff(q, axis=1)).sum(axis=(1, 2))
+    ee = end_effector_xy(robot, q)
+    f_traj = np.linalg.norm(np.diff(ee, axis=1), axis=-1).sum(axis=1)
+    abs_tau = np.abs(tau)
+    f_torque = np.maximum(abs_tau - robot.torque_limits, 0.0).sum(axis=(1, 2))
+    t_total = durations.sum(axis=1)
+    penalty = (
+        w.torque * f_torque + w.joint_distance * f_theta + w.path_length * f_traj
+        + w.time * t_total
+    )
+    collision_free = ~collides.any(axis=1)
+    within = ((q >= robot.lower_limits) & (q <= robot.upper_limits)).all(axis=(1, 2))
+    ok = reachable & collision_free & within
+    penalty = np.where(reachable, penalty, np.inf)
+    fitness = np.where(ok, 1.0 / np.where(ok, penalty, 1.0), 0.0)
+    return BatchEvaluation(
+        t_total=t_total,
+        f_theta=np.where(reachable, f_theta, np.nan),
+        f_traj=np.where(reachable, f_traj, np.nan),
+        f_torque=np.where(reachable, f_torque, np.nan),
+        penalty=penalty,
+        fitness=fitness,
+        collision_free=collision_free & reachable,
+        reachable=reachable,
+        within_joint_limits=within & reachable,
+        max_abs_torque=np.where(reachable[:, None], abs_tau.max(axis=1), np.nan),
+    )
+
+
+def sample_genes(
+    problem: Problem, genes: np.ndarray, samples_per_segment: int
+) -> tuple[TrajectorySamples, np.ndarray, np.ndarray]:
+    """Sample the trajectories of checked genes.
+
+    Returns:
+        Samples, segment durations ``(B, S)`` and goal reachability ``(B,)``.
+        Unreachable goals are replaced by the start configuration so that the
+        samples stay finite; such individuals must be masked by the caller.
+    """
+    d = problem.chromosome.decode(genes)
+    q_goal, reachable = problem.goal_configurations(d.theta_g)
+    q_goal = np.where(reachable[:, None], q_goal, problem.q_start)
+    traj = Trajectory.through_vias(problem.q_start, d.q_via, d.v_via, q_goal, d.durations)
+    return traj.sample(samples_per_segment), d.durations, reachable
+
+
+def evaluate_batch(
+    problem: Problem, genes: np.ndarray, samples_per_segment: int | None = None
+) -> BatchEvaluation:
+    """Evaluate a batch of individuals at once.
+
+    Torques of all B x N samples go through one ``rneaInParallel`` call and
+    collisions through one ``computeCollisionsInParallel`` call.
+
+    Args:
+        problem: The built problem.
+        genes: ``(B, size)`` genes.
+        samples_per_segment: Sampling density (default: the scenario's).
+
+    Raises:
+        GeneError: Genes of the wrong shape, non-finite, or with a duration <= 0.
+    """
+    g = problem.chromosome.check(genes)
+    k = samples_per_segment or problem.scenario.trajectory.samples_per_segment
+    s, durations, reachable = sample_genes(problem, g, k)
+    tau = problem.dynamics.torques(s.q, s.qd, s.qdd)
+    collides = problem.collision.collides(s.q)
+    return indices(problem, s, tau, durations, collides, reachable)
+
+
+def evaluate(
+    scenario: Scenario | Problem, genes: np.ndarray, samples_per_segment: int | None = None
+) -> Evaluation:
+    """Evaluate one individual, with its clearance to each obstacle.
+
+    Args:
+        scenario: A scenario (built and cached on first use) or a built problem.
+        genes: The genes, in chromosome order (see :mod:`planner.chromosome`).
+        samples_per_segment: Sampling density (default: the scenario's).
+
+    Returns:
+        The individual's indices at that sampling density.
+    """
+    problem = scenario if isinstance(scenario, Problem) else build_problem(scenario)
+    g = problem.chromosome.check(genes)
+    if g.shape[0] != 1:
+        raise ValueError("evaluate takes one individual; use evaluate_batch for more")
+    k = samples_per_segment or problem.scenario.trajectory.samples_per_segment
+    s, durations, reachable = sample_genes(problem, g, k)
+    tau = problem.dynamics.torques(s.q, s.qd, s.qdd)
+    collides = problem.collision.collides(s.q)
+    e = indices(problem, s, tau, durations, collides, reachable)
+    if reachable[0]:
+        clearance = problem.collision.distances(s.q[0]).min(axis=(0, 1))
+    else:
+        clearance = np.full(problem.collision.n_obstacles, np.nan)
+    return Evaluation(
+        genes=problem.chromosome.as_dict(g[0]),
+        t_total=float(e.t_total[0]),
+        f_theta=float(e.f_theta[0]),
+        f_traj=float(e.f_traj[0]),
+        f_torque=float(e.f_torque[0]),
+        penalty=float(e.penalty[0]),
+        fitness=float(e.fitness[0]),
+        collision_free=bool(e.collision_free[0]),
+        reachable=bool(e.reachable[0]),
+        within_joint_limits=bool(e.within_joint_limits[0]),
+        max_abs_torque=tuple(float(v) for v in e.max_abs_torque[0]),
+        min_clearance=tuple(float(v) for v in clearance),
+    )

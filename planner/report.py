@@ -1,0 +1,216 @@
+"""Reports of a plan: the paper's Tables 1 and 2, and result.json.
+
+result.json (``FORMAT``, version ``FORMAT_VERSION``) holds the scenario, the
+seed, the genes by name, every index, the dense verification, the trajectory
+(durations and polynomial coefficients, enough to replay it without the
+optimizer) and the per-generation history.  Timings are kept apart, under
+``"timing"``, so that the rest is reproducible.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import math
+from pathlib import Path
+from typing import Any, NamedTuple
+
+import numpy as np
+
+from .planning import Plan
+from .problem import Problem, build_problem
+
+__all__ = [
+    "FORMAT",
+    "FORMAT_VERSION",
+    "KeyStates",
+    "key_states",
+    "format_tables",
+    "result_dict",
+    "write_json",
+]
+
+FORMAT = "planner.result"
+FORMAT_VERSION = 1
+
+
+class KeyStates(NamedTuple):
+    """Angles and torques at the paper's key instants.
+
+    Attributes:
+        labels: ``"t=0"``, ``"via 1"``, ..., ``"final"``.
+        times: Their times [s].
+        q: ``(K, n)`` joint angles [rad].
+        tau: ``(K, n)`` joint torques [N·m].
+        max_abs_q: ``(n,)`` peak |theta| over the densely sampled motion [rad].
+        max_abs_tau: ``(n,)`` peak |tau| over the densely sampled motion [N·m].
+    """
+
+    labels: tuple[str, ...]
+    times: np.ndarray
+    q: np.ndarray
+    tau: np.ndarray
+    max_abs_q: np.ndarray
+    max_abs_tau: np.ndarray
+
+
+def key_states(problem: Problem, genes: np.ndarray) -> KeyStates:
+    """Table 1's states: start, each via point, goal, and dense maxima."""
+    traj = problem.trajectory(genes)
+    ends = np.concatenate([[0.0], np.cumsum(traj.durations[0])])
+    m = len(ends) - 2
+    labels = ("t=0", *(f"via {k + 1}" if m > 1 else "via" for k in range(m)), "final")
+    s = traj.at(ends)
+    tau = problem.dynamics.torques(s.q[0], s.qd[0], s.qdd[0])
+    k = problem.scenario.trajectory.samples_per_segment * problem.scenario.trajectory.verify_factor
+    dense = traj.sample(k)
+    dense_tau = problem.dynamics.torques(dense.q[0], dense.qd[0], dense.qdd[0])
+    return KeyStates(
+        labels=labels,
+        times=ends,
+        q=s.q[0],
+        tau=tau,
+        max_abs_q=np.abs(dense.q[0]).max(axis=0),
+        max_abs_tau=np.abs(dense_tau).max(axis=0),
+    )
+
+
+def _row(label: str, values: np.ndarray, width: int = 10) -> str:
+    return f"  {label:<22}" + "".join(f"{v:>{width}.3f}" for v in values)
+
+
+def format_tables(plan: Plan) -> str:
+    """The paper's Table 1 and Table 2 for a plan, as text."""
+    problem = build_problem(plan.scenario)
+    ks = key_states(problem, plan.genes)
+    n = problem.robot.nq
+    head = "  " + " " * 22 + "".join(f"{'joint' + str(i + 1):>10}" for i in range(n))
+    lines = ["Table 1: joint angles and torques", head, " joint angle [rad]"]
+    for label, t, q in zip(ks.labels, ks.times, ks.q, strict=True):
+        lines.append(_row(f"{label} (t={t:.3f} s)", q))
+    lines.append(_row("maximum |angle|", ks.max_abs_q))
+    lines.append(" joint torque [N·m]")
+    for label, t, tau in zip(ks.labels, ks.times, ks.tau, strict=True):
+        lines.append(_row(f"{label} (t={t:.3f} s)", tau))
+    lines.append(_row("maximum |torque|", ks.max_abs_tau))
+    lines.append(_row("torque limit", problem.robot.torque_limits))
+    e = plan.evaluation
+    via_times = ", ".join(f"{t:.3f}" for t in ks.times[1:-1])
+    lines += [
+        "",
+        "Table 2: values of the plan",
+        f"  {'path traveling time [s]':<36}{e.t_total:>10.3f}",
+        f"  {'total joints moving distance [rad]':<36}{e.f_theta:>10.3f}",
+        f"  {'path length [m]':<36}{e.f_traj:>10.3f}",
+        f"  {'intermediate time [s]':<36}{via_times:>10}",
+        f"  {'torque excess f_torque [N·m]':<36}{e.f_torque:>10.3f}",
+        f"  {'F_penalty':<36}{e.penalty:>10.3f}",
+    ]
+    v = plan.verification
+    verdict = "PASSED" if v.passed else "FAILED"
+    lines += [
+        "",
+        f"Dense verification ({v.n_samples} samples, {v.samples_per_segment} per segment): "
+        f"{verdict}",
+        f"  collision-free: {v.collision_free}; within torque limits: "
+        f"{v.within_torque_limits}; within joint limits: {v.within_joint_limits}",
+        "  min clearance per obstacle [m]: "
+        + ", ".join(f"{c:.4f}" for c in v.min_clearance),
+    ]
+    if v.first_contact is not None:
+        c = v.first_contact
+        lines.append(f"  first contact: link {c.link} with obstacle {c.obstacle} at t={c.time:.3f} s")
+    if v.worst_torque is not None:
+        w = v.worst_torque
+        lines.append(
+            f"  worst torque: joint {w.joint} {w.torque:.3f} N·m (limit {w.limit:g}) "
+            f"at t={w.time:.3f} s"
+        )
+    return "\n".join(lines)
+
+
+def _jsonable(value: Any) -> Any:
+    """Plain JSON data; non-finite floats become None."""
+    if dataclasses.is_dataclass(value) and not isinstance(value, type):
+        return {f.name: _jsonable(getattr(value, f.name)) for f in dataclasses.fields(value)}
+    if isinstance(value, dict):
+        return {str(k): _jsonable(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [_jsonable(v) for v in value]
+    if isinstance(value, np.ndarray):
+        return _jsonable(value.tolist())
+    if isinstance(value, (np.floating, float)):
+        f = float(value)
+        return f if math.isfinite(f) else None
+    if isinstance(value, (np.integer,)):
+        return int(value)
+    if isinstance(value, (np.bool_,)):
+        return bool(value)
+    return value
+
+
+def result_dict(plan: Plan) -> dict[str, Any]:
+    """Everything about a plan, as JSON-ready data."""
+    from . import __version__
+
+    problem = build_problem(plan.scenario)
+    traj = problem.trajectory(plan.genes)
+    ks = key_states(problem, plan.genes)
+    e = plan.evaluation
+    indices = {k: getattr(e, k) for k in (
+        "t_total", "f_theta", "f_traj", "f_torque", "penalty", "fitness",
+        "collision_free", "reachable", "within_joint_limits", "max_abs_torque",
+        "min_clearance")}
+    v = plan.verification
+    verification = _jsonable(v)
+    verification["passed"] = v.passed
+    return _jsonable({
+        "format": FORMAT,
+        "format_version": FORMAT_VERSION,
+        "planner_version": __version__,
+        "scenario": plan.scenario.to_dict(),
+        "scenario_base_dir": plan.scenario.base_dir,
+        "urdf_path": str(Path(problem.robot.urdf_path).resolve()),
+        "seed": plan.seed,
+        "feasible": plan.feasible,
+        "genes": e.genes,
+        "indices": indices,
+        "verification": verification,
+        "key_states": {
+            "labels": list(ks.labels),
+            "times": ks.times,
+            "q": ks.q,
+            "tau": ks.tau,
+            "max_abs_q": ks.max_abs_q,
+            "max_abs_tau": ks.max_abs_tau,
+        },
+        "trajectory": {
+            "joint_names": list(problem.robot.joint_names),
+            "q_start": problem.q_start,
+            "durations": traj.durations[0],
+            "coefficients": traj.coefficients[0],
+        },
+        "evaluations": plan.evaluations,
+        "candidate_rank": plan.candidate_rank,
+        "history": [dataclasses.asdict(h) for h in plan.history],
+        "timing": {"search_seconds": plan.search_seconds},
+    })
+
+
+def write_json(data: dict[str, Any], path: str | Path) -> Path:
+    """Write JSON atomically (temporary file in the same folder, then rename)."""
+    import os
+    import tempfile
+
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    try:
+        with os.fdopen(fd, "w", encoding="utf-8") as f:
+            json.dump(data, f, indent=2, allow_nan=False)
+            f.write("\n")
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+    return path

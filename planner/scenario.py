@@ -1,0 +1,431 @@
+"""Scenarios: everything that defines one planning problem, read from TOML.
+
+A scenario is a tree of frozen dataclasses, validated when constructed.  The
+paper's scenario (section 5) ships with the package and is the default; print
+it with ``planner scenario`` and edit a copy.
+
+Example:
+    >>> import planner
+    >>> sc = planner.load_scenario()          # the paper's scenario
+    >>> sc.ga.population
+    50
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import tomllib
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from importlib import resources
+from pathlib import Path
+from typing import Any
+
+from .exceptions import ScenarioError
+
+__all__ = [
+    "RobotSpec",
+    "StartSpec",
+    "GoalSpec",
+    "Obstacle",
+    "SamplingSpec",
+    "GeneBounds",
+    "Weights",
+    "GASpec",
+    "Scenario",
+    "load_scenario",
+    "scenario_from_dict",
+    "default_scenario_text",
+]
+
+BUILTIN_PREFIX = "builtin:"
+
+
+def _finite(key: str, value: float) -> None:
+    if not math.isfinite(value):
+        raise ScenarioError(key, "must be a finite number", value)
+
+
+def _positive(key: str, value: float) -> None:
+    _finite(key, value)
+    if value <= 0:
+        raise ScenarioError(key, "must be > 0", value)
+
+
+def _probability(key: str, value: float) -> None:
+    _finite(key, value)
+    if not 0.0 <= value <= 1.0:
+        raise ScenarioError(key, "must lie in [0, 1]", value)
+
+
+def _interval(key: str, value: tuple[float, float], positive: bool = False) -> None:
+    for v in value:
+        _finite(key, v)
+    lo, hi = value
+    if not lo < hi:
+        raise ScenarioError(key, "needs lower < upper", value)
+    if positive and lo <= 0:
+        raise ScenarioError(key, "lower bound must be > 0", value)
+
+
+@dataclass(frozen=True)
+class RobotSpec:
+    """The robot and how its links are modelled for collisions.
+
+    Attributes:
+        urdf: ``"builtin:NAME"`` for a packaged model, else a filesystem path.
+        end_effector: Name of the end-effector frame E.
+        link_radius: Capsule radius of every link [m].
+        elbow: Inverse-kinematics branch, ``"up"`` (theta2 >= 0) or ``"down"``.
+    """
+
+    urdf: str = "builtin:planar3r.urdf"
+    end_effector: str = "tool"
+    link_radius: float = 0.05
+    elbow: str = "up"
+
+    def __post_init__(self) -> None:
+        if not self.urdf:
+            raise ScenarioError("robot.urdf", "must not be empty", self.urdf)
+        if not self.end_effector:
+            raise ScenarioError("robot.end_effector", "must not be empty")
+        _finite("robot.link_radius", self.link_radius)
+        if self.link_radius < 0:
+            raise ScenarioError("robot.link_radius", "must be >= 0", self.link_radius)
+        if self.elbow not in ("up", "down"):
+            raise ScenarioError("robot.elbow", "must be 'up' or 'down'", self.elbow)
+
+
+@dataclass(frozen=True)
+class StartSpec:
+    """Start pose of the end effector.
+
+    Attributes:
+        position: E at t = 0, paper plane (x, y) [m].
+        orientation: theta_g, absolute angle of the last link at t = 0 [rad].
+    """
+
+    position: tuple[float, float] = (0.686, 2.268)
+    orientation: float = math.radians(40.0)
+
+    def __post_init__(self) -> None:
+        for v in self.position:
+            _finite("start.position", v)
+        _finite("start.orientation", self.orientation)
+
+
+@dataclass(frozen=True)
+class GoalSpec:
+    """Goal position of the end effector; its orientation is searched.
+
+    Attributes:
+        position: E at the final time, paper plane (x, y) [m].
+    """
+
+    position: tuple[float, float] = (-2.0, -0.5)
+
+    def __post_init__(self) -> None:
+        for v in self.position:
+            _finite("goal.position", v)
+
+
+@dataclass(frozen=True)
+class Obstacle:
+    """A circular obstacle of the paper's plane (a cylinder across the plane).
+
+    Attributes:
+        center: Centre (x, y) [m].
+        radius: Radius [m].
+    """
+
+    center: tuple[float, float]
+    radius: float
+
+    def __post_init__(self) -> None:
+        for v in self.center:
+            _finite("obstacles.center", v)
+        _positive("obstacles.radius", self.radius)
+
+
+@dataclass(frozen=True)
+class SamplingSpec:
+    """Trajectory structure and how densely it is checked.
+
+    Attributes:
+        via_points: Number m_p of via points (>= 1).
+        samples_per_segment: Time samples per segment in the search.
+        verify_factor: Density multiplier of the final check (>= 10).
+    """
+
+    via_points: int = 1
+    samples_per_segment: int = 50
+    verify_factor: int = 10
+
+    def __post_init__(self) -> None:
+        if self.via_points < 1:
+            raise ScenarioError("trajectory.via_points", "must be >= 1", self.via_points)
+        if self.samples_per_segment < 2:
+            raise ScenarioError(
+                "trajectory.samples_per_segment", "must be >= 2", self.samples_per_segment
+            )
+        if self.verify_factor < 10:
+            raise ScenarioError(
+                "trajectory.verify_factor", "must be >= 10", self.verify_factor
+            )
+
+
+@dataclass(frozen=True)
+class GeneBounds:
+    """Ranges of the genes: initial population and mutation draw from them.
+
+    Attributes:
+        via_angle: Joint angle at a via point [rad].
+        via_velocity: Joint velocity at a via point [rad/s].
+        segment_time: Duration of each segment [s].
+        final_orientation: theta_g at the goal [rad].
+    """
+
+    via_angle: tuple[float, float] = (-math.pi, math.pi)
+    via_velocity: tuple[float, float] = (-3.0, 3.0)
+    segment_time: tuple[float, float] = (0.5, 4.0)
+    final_orientation: tuple[float, float] = (-math.pi, math.pi)
+
+    def __post_init__(self) -> None:
+        _interval("bounds.via_angle", self.via_angle)
+        _interval("bounds.via_velocity", self.via_velocity)
+        _interval("bounds.segment_time", self.segment_time, positive=True)
+        _interval("bounds.final_orientation", self.final_orientation)
+
+
+@dataclass(frozen=True)
+class Weights:
+    """Weights of F_penalty (eq. 37).
+
+    Attributes:
+        torque: w1, per N·m of torque excess summed over samples and joints.
+        joint_distance: w2, per rad of joint travel.
+        path_length: w3, per m of end-effector path.
+        time: w4, per s of travel time.
+    """
+
+    torque: float = 2.0
+    joint_distance: float = 1.0
+    path_length: float = 3.0
+    time: float = 4.0
+
+    def __post_init__(self) -> None:
+        for f in dataclasses.fields(self):
+            v = getattr(self, f.name)
+            _finite(f"weights.{f.name}", v)
+            if v < 0:
+                raise ScenarioError(f"weights.{f.name}", "must be >= 0", v)
+        if self.joint_distance + self.path_length + self.time <= 0:
+            raise ScenarioError(
+                "weights", "at least one of joint_distance, path_length, time must be > 0"
+            )
+
+
+@dataclass(frozen=True)
+class GASpec:
+    """Genetic-algorithm settings.
+
+    Attributes:
+        population: Individuals per generation (>= 2).
+        generations: Populations evaluated, the random first one included (>= 1).
+        crossover_probability: Pc.
+        mutation_probability: Pm.
+        elitism: Best individuals copied unchanged into the next generation.
+        seed: Seed of the ``numpy.random.Generator``.
+    """
+
+    population: int = 50
+    generations: int = 200
+    crossover_probability: float = 0.85
+    mutation_probability: float = 0.07
+    elitism: int = 1
+    seed: int = 0
+
+    def __post_init__(self) -> None:
+        if self.population < 2:
+            raise ScenarioError("ga.population", "must be >= 2", self.population)
+        if self.generations < 1:
+            raise ScenarioError("ga.generations", "must be >= 1", self.generations)
+        _probability("ga.crossover_probability", self.crossover_probability)
+        _probability("ga.mutation_probability", self.mutation_probability)
+        if not 0 <= self.elitism < self.population:
+            raise ScenarioError(
+                "ga.elitism", f"must lie in [0, population - 1 = {self.population - 1}]",
+                self.elitism,
+            )
+        if self.seed < 0:
+            raise ScenarioError("ga.seed", "must be >= 0", self.seed)
+
+
+@dataclass(frozen=True)
+class Scenario:
+    """One planning problem: robot, task, obstacles, search settings.
+
+    Attributes:
+        robot: Robot model and collision geometry.
+        start: Start pose of the end effector.
+        goal: Goal position of the end effector.
+        obstacles: Circular obstacles.
+        trajectory: Trajectory structure and sampling.
+        bounds: Gene ranges.
+        weights: Penalty weights.
+        ga: GA settings.
+        base_dir: Folder that relative paths (the URDF) are resolved against.
+    """
+
+    robot: RobotSpec = field(default_factory=RobotSpec)
+    start: StartSpec = field(default_factory=StartSpec)
+    goal: GoalSpec = field(default_factory=GoalSpec)
+    obstacles: tuple[Obstacle, ...] = ()
+    trajectory: SamplingSpec = field(default_factory=SamplingSpec)
+    bounds: GeneBounds = field(default_factory=GeneBounds)
+    weights: Weights = field(default_factory=Weights)
+    ga: GASpec = field(default_factory=GASpec)
+    base_dir: str | None = None
+
+    def urdf_path(self) -> Path:
+        """Resolve :attr:`RobotSpec.urdf` to a file path (it may not exist)."""
+        ref = self.robot.urdf
+        if ref.startswith(BUILTIN_PREFIX):
+            name = ref[len(BUILTIN_PREFIX) :]
+            return Path(str(resources.files("planner.models").joinpath(name)))
+        path = Path(ref).expanduser()
+        if not path.is_absolute() and self.base_dir is not None:
+            path = Path(self.base_dir) / path
+        return path
+
+    def replace(self, **sections: Any) -> Scenario:
+        """Return a copy with whole sections replaced (validated again)."""
+        return dataclasses.replace(self, **sections)
+
+    def with_seed(self, seed: int) -> Scenario:
+        """Return a copy whose GA seed is ``seed``."""
+        return self.replace(ga=dataclasses.replace(self.ga, seed=seed))
+
+    def to_dict(self) -> dict[str, Any]:
+        """Plain-data form (the TOML layout), e.g. for result.json."""
+        out: dict[str, Any] = {}
+        for name in _SECTIONS:
+            out[name] = _plain(dataclasses.asdict(getattr(self, name)))
+        out["obstacles"] = [_plain(dataclasses.asdict(o)) for o in self.obstacles]
+        return out
+
+
+def _plain(d: dict[str, Any]) -> dict[str, Any]:
+    return {k: list(v) if isinstance(v, tuple) else v for k, v in d.items()}
+
+
+# TOML section name -> dataclass (obstacles are an array of tables).
+_SECTIONS: dict[str, type] = {
+    "robot": RobotSpec,
+    "start": StartSpec,
+    "goal": GoalSpec,
+    "trajectory": SamplingSpec,
+    "bounds": GeneBounds,
+    "weights": Weights,
+    "ga": GASpec,
+}
+_TOP_KEYS = [*_SECTIONS, "obstacles"]
+
+
+def _convert(key: str, value: Any, annotation: str) -> Any:
+    """Check ``value`` against a field annotation and convert it."""
+    if annotation == "str":
+        if not isinstance(value, str):
+            raise ScenarioError(key, f"must be a string, got {type(value).__name__}", value)
+        return value
+    if annotation == "int":
+        if isinstance(value, bool) or not isinstance(value, int):
+            raise ScenarioError(key, f"must be an integer, got {type(value).__name__}", value)
+        return value
+    if annotation == "float":
+        if isinstance(value, bool) or not isinstance(value, (int, float)):
+            raise ScenarioError(key, f"must be a number, got {type(value).__name__}", value)
+        return float(value)
+    if annotation == "tuple[float, float]":
+        if not isinstance(value, list) or len(value) != 2:
+            raise ScenarioError(key, "must be a list of two numbers", value)
+        return tuple(_convert(key, v, "float") for v in value)
+    raise AssertionError(f"unhandled annotation {annotation}")  # pragma: no cover
+
+
+def _build(cls: type, key: str, table: Any) -> Any:
+    if not isinstance(table, Mapping):
+        raise ScenarioError(key, f"must be a table, got {type(table).__name__}", table)
+    fields = {f.name: f for f in dataclasses.fields(cls)}
+    kwargs = {}
+    for name, value in table.items():
+        if name not in fields:
+            raise ScenarioError(f"{key}.{name}", "unknown key", value, valid=fields)
+        kwargs[name] = _convert(f"{key}.{name}", value, str(fields[name].type))
+    try:
+        return cls(**kwargs)
+    except TypeError as exc:  # a required field is missing
+        missing = [n for n, f in fields.items() if n not in kwargs
+                   and f.default is dataclasses.MISSING]
+        raise ScenarioError(f"{key}.{missing[0] if missing else '?'}", "is required") from exc
+
+
+def scenario_from_dict(data: Mapping[str, Any], base_dir: str | None = None) -> Scenario:
+    """Build a :class:`Scenario` from plain data (parsed TOML).
+
+    Sections left out take the paper's values.
+
+    Raises:
+        ScenarioError: On an unknown key, a wrong type or an invalid value.
+    """
+    if not isinstance(data, Mapping):
+        raise ScenarioError("<root>", "must be a table", data)
+    kwargs: dict[str, Any] = {}
+    for name, value in data.items():
+        if name == "obstacles":
+            if not isinstance(value, list):
+                raise ScenarioError("obstacles", "must be an array of tables", value)
+            kwargs["obstacles"] = tuple(
+                _build(Obstacle, f"obstacles[{i}]", v) for i, v in enumerate(value)
+            )
+        elif name in _SECTIONS:
+            kwargs[name] = _build(_SECTIONS[name], name, value)
+        else:
+            raise ScenarioError(name, "unknown key", value, valid=_TOP_KEYS)
+    return Scenario(**kwargs, base_dir=base_dir)
+
+
+def default_scenario_text() -> str:
+    """The packaged paper scenario, as TOML text with its comments."""
+    return resources.files("planner.scenarios").joinpath("paper.toml").read_text("utf-8")
+
+
+def load_scenario(path: str | Path | None = None) -> Scenario:
+    """Load a scenario from a TOML file, or the packaged paper scenario.
+
+    Args:
+        path: TOML file; ``None`` for the paper's scenario.
+
+    Returns:
+        The validated scenario.
+
+    Raises:
+        ScenarioError: The file is missing, is not TOML, or holds a bad key.
+    """
+    if path is None:
+        text, base = default_scenario_text(), None
+        where = "builtin:paper.toml"
+    else:
+        p = Path(path)
+        where = str(p)
+        try:
+            text = p.read_text("utf-8")
+        except OSError as exc:
+            raise ScenarioError("<file>", f"cannot read {p}: {exc.strerror}", str(p)) from exc
+        base = str(p.resolve().parent)
+    try:
+        data = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise ScenarioError("<file>", f"{where} is not valid TOML: {exc}", where) from exc
+    return scenario_from_dict(data, base_dir=base)

@@ -1,0 +1,216 @@
+"""Joint-space polynomial trajectories through via points (paper section 3.5).
+
+From the start through the m_p via points the segments are quartic (eqs 11-22),
+and the last segment, to the goal, is quintic (eqs 23-35).  Velocity and
+acceleration are zero at the start and at the goal; at each via point the
+angle and velocity are given (genes) and the acceleration is carried over from
+the end of the previous segment (eq. 22), so acceleration is continuous.
+
+The paper's printed coefficients are wrong where the segment's initial
+velocity or acceleration is not zero; the ones used here are derived from the
+boundary conditions (and proved against them in the tests).  For the quartic,
+with h = E_{i+1} - E_i, V0, A0 the initial velocity and acceleration, V1 the
+final velocity and T the duration::
+
+    a3 = (4 h - (V1 + 3 V0) T - A0 T^2) / T^3
+    a4 = (-3 h + (V1 + 2 V0) T + A0 T^2 / 2) / T^4
+
+The paper's eq. 20 has ``-3 A0 T^2`` and no ``V0`` term; eq. 21 has
+``2 A0 T`` where ``2 V0 T`` belongs.  Both agree with the above only when
+V0 = A0 = 0, i.e. for the first segment.  For the quintic, with A1 the final
+acceleration::
+
+    b3 = (20 h - (8 V1 + 12 V0) T - (3 A0 - A1) T^2) / (2 T^3)
+    b4 = (-30 h + (14 V1 + 16 V0) T + (3 A0 - 2 A1) T^2) / (2 T^4)
+    b5 = (12 h - 6 (V1 + V0) T - (A0 - A1) T^2) / (2 T^5)
+
+The paper's eqs 33-35 print the initial acceleration where the initial
+velocity V0 belongs (``12 A0 T``, ``16 A0 T``, ``6 A0 T``).
+
+Everything is batched: a :class:`Trajectory` holds B trajectories of the same
+structure, one per individual of a GA population.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import NamedTuple
+
+import numpy as np
+
+__all__ = [
+    "Trajectory",
+    "TrajectorySamples",
+    "quartic_coefficients",
+    "quintic_coefficients",
+]
+
+_DEG = 6  # coefficients stored per segment (quintic); quartics have a5 = 0
+
+
+def quartic_coefficients(
+    q0: np.ndarray, v0: np.ndarray, a0: np.ndarray, q1: np.ndarray, v1: np.ndarray,
+    T: np.ndarray,
+) -> np.ndarray:
+    """Coefficients ``(..., 5)`` of the quartic with q, q', q'' at 0 and q, q' at T."""
+    h = q1 - q0
+    a3 = (4.0 * h - (v1 + 3.0 * v0) * T - a0 * T**2) / T**3
+    a4 = (-3.0 * h + (v1 + 2.0 * v0) * T + 0.5 * a0 * T**2) / T**4
+    return np.stack([q0, v0, 0.5 * a0, a3, a4], axis=-1)
+
+
+def quintic_coefficients(
+    q0: np.ndarray, v0: np.ndarray, a0: np.ndarray, q1: np.ndarray, v1: np.ndarray,
+    a1: np.ndarray, T: np.ndarray,
+) -> np.ndarray:
+    """Coefficients ``(..., 6)`` of the quintic with q, q', q'' given at 0 and T."""
+    h = q1 - q0
+    b3 = (20.0 * h - (8.0 * v1 + 12.0 * v0) * T - (3.0 * a0 - a1) * T**2) / (2.0 * T**3)
+    b4 = (-30.0 * h + (14.0 * v1 + 16.0 * v0) * T + (3.0 * a0 - 2.0 * a1) * T**2) / (
+        2.0 * T**4
+    )
+    b5 = (12.0 * h - 6.0 * (v1 + v0) * T - (a0 - a1) * T**2) / (2.0 * T**5)
+    return np.stack([q0, v0, 0.5 * a0, b3, b4, b5], axis=-1)
+
+
+class TrajectorySamples(NamedTuple):
+    """A trajectory sampled in time.
+
+    Attributes:
+        t: ``(B, N)`` times from the start [s].
+        q: ``(B, N, n)`` joint angles [rad].
+        qd: ``(B, N, n)`` joint velocities [rad/s].
+        qdd: ``(B, N, n)`` joint accelerations [rad/s^2].
+    """
+
+    t: np.ndarray
+    q: np.ndarray
+    qd: np.ndarray
+    qdd: np.ndarray
+
+
+@dataclass(frozen=True, eq=False)
+class Trajectory:
+    """B piecewise-polynomial joint trajectories with the same segment count.
+
+    Attributes:
+        coefficients: ``(B, S, n, 6)`` power-basis coefficients of each
+            segment in its local time [rad, rad/s, ...].
+        durations: ``(B, S)`` segment durations [s].
+    """
+
+    coefficients: np.ndarray
+    durations: np.ndarray
+
+    @classmethod
+    def through_vias(
+        cls,
+        q_start: np.ndarray,
+        q_via: np.ndarray,
+        v_via: np.ndarray,
+        q_goal: np.ndarray,
+        durations: np.ndarray,
+    ) -> Trajectory:
+        """Quartics from rest at ``q_start`` through the vias, then a quintic to rest.
+
+        Args:
+            q_start: ``(n,)`` or ``(B, n)`` start angles [rad].
+            q_via: ``(B, m, n)`` angles at the via points [rad].
+            v_via: ``(B, m, n)`` velocities at the via points [rad/s].
+            q_goal: ``(B, n)`` goal angles [rad].
+            durations: ``(B, m + 1)`` segment durations [s], all > 0.
+        """
+        q_via = np.asarray(q_via, dtype=float)
+        v_via = np.asarray(v_via, dtype=float)
+        b, m, n = q_via.shape
+        T = np.asarray(durations, dtype=float)
+        if T.shape != (b, m + 1):
+            raise ValueError(f"durations must have shape {(b, m + 1)}, got {T.shape}")
+        coeffs = np.zeros((b, m + 1, n, _DEG))
+        q0 = np.broadcast_to(np.asarray(q_start, dtype=float), (b, n))
+        v0 = np.zeros((b, n))
+        a0 = np.zeros((b, n))
+        for k in range(m):
+            Tk = T[:, k, None]
+            c = quartic_coefficients(q0, v0, a0, q_via[:, k], v_via[:, k], Tk)
+            coeffs[:, k, :, :5] = c
+            q0, v0 = q_via[:, k], v_via[:, k]
+            a0 = 2.0 * c[..., 2] + 6.0 * c[..., 3] * Tk + 12.0 * c[..., 4] * Tk**2  # eq. 22
+        zero = np.zeros((b, n))
+        coeffs[:, m] = quintic_coefficients(
+            q0, v0, a0, np.asarray(q_goal, dtype=float), zero, zero, T[:, m, None]
+        )
+        return cls(coefficients=coeffs, durations=T)
+
+    @property
+    def batch(self) -> int:
+        """Number B of trajectories."""
+        return int(self.durations.shape[0])
+
+    @property
+    def total_time(self) -> np.ndarray:
+        """``(B,)`` total duration [s]."""
+        return self.durations.sum(axis=1)
+
+    @property
+    def segment_starts(self) -> np.ndarray:
+        """``(B, S)`` start time of each segment [s]."""
+        return np.cumsum(self.durations, axis=1) - self.durations
+
+    def _eval_local(self, seg: np.ndarray, tau: np.ndarray) -> tuple[np.ndarray, ...]:
+        """q, q', q'' at local times ``tau`` (B, K) of segments ``seg`` (B, K)."""
+        c = np.take_along_axis(
+            self.coefficients, seg[:, :, None, None], axis=1
+        )  # (B, K, n, 6)
+        p = tau[..., None] ** np.arange(_DEG)  # (B, K, 6)
+        k = np.arange(_DEG)
+        dp = np.zeros_like(p)
+        dp[..., 1:] = k[1:] * p[..., :-1]
+        ddp = np.zeros_like(p)
+        ddp[..., 2:] = (k[2:] * (k[2:] - 1)) * p[..., :-2]
+        q = np.einsum("bknp,bkp->bkn", c, p)
+        qd = np.einsum("bknp,bkp->bkn", c, dp)
+        qdd = np.einsum("bknp,bkp->bkn", c, ddp)
+        return q, qd, qdd
+
+    def sample(self, samples_per_segment: int) -> TrajectorySamples:
+        """Sample every segment uniformly in its own time.
+
+        Each segment gets ``samples_per_segment`` intervals; segment ends are
+        shared, so there are ``S * samples_per_segment + 1`` samples.
+        """
+        k = int(samples_per_segment)
+        b, s = self.durations.shape
+        u = np.arange(k) / k  # [0, 1) per segment
+        tau = self.durations[:, :, None] * u  # (B, S, k)
+        seg = np.broadcast_to(np.arange(s)[None, :, None], (b, s, k))
+        tau = np.concatenate([tau.reshape(b, -1), self.durations[:, -1:]], axis=1)
+        seg = np.concatenate([seg.reshape(b, -1), np.full((b, 1), s - 1)], axis=1)
+        t = np.take_along_axis(self.segment_starts, seg, axis=1) + tau
+        q, qd, qdd = self._eval_local(seg, tau)
+        return TrajectorySamples(t=t, q=q, qd=qd, qdd=qdd)
+
+    def at(self, t: np.ndarray) -> TrajectorySamples:
+        """Evaluate at global times ``t`` [s], shape ``(K,)`` or ``(B, K)``.
+
+        Times before 0 or after the end hold the start or goal (at rest).
+        """
+        t = np.asarray(t, dtype=float)
+        tb = np.broadcast_to(t, (self.batch, t.shape[-1])) if t.ndim == 1 else t
+        starts = self.segment_starts
+        ends = np.cumsum(self.durations, axis=1)
+        seg = np.sum(tb[:, :, None] >= ends[:, None, :-1], axis=2)
+        tc = np.clip(tb, 0.0, ends[:, -1:])
+        tau = tc - np.take_along_axis(starts, seg, axis=1)
+        q, qd, qdd = self._eval_local(seg, tau)
+        rest = (tb < 0.0) | (tb > ends[:, -1:])
+        qd[rest] = 0.0
+        qdd[rest] = 0.0
+        return TrajectorySamples(t=tb, q=q, qd=qd, qdd=qdd)
+
+    def select(self, index: int) -> Trajectory:
+        """The single trajectory ``index`` as a batch of one."""
+        return Trajectory(
+            coefficients=self.coefficients[index : index + 1],
+            durations=self.durations[index : index + 1],
+        )
