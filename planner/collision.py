@@ -35,6 +35,23 @@ def _align_z(direction: np.ndarray) -> np.ndarray:
     return np.array(pin.Quaternion.FromTwoVectors(_Z, d).matrix())
 
 
+#: GJK tolerance of every Coal query.  Coal's default (1e-6) lets the
+#: capsule-cylinder collision query miss real contacts, rarely but deeply: on
+#: 900,000 sampled configurations of the paper's scenario it missed 5, with
+#: penetrations up to 0.18 m, while the distance query found them; with 1e-9 it
+#: missed none, at the same speed (tests/test_coal_regression.py).
+GJK_TOLERANCE = 1e-9
+
+
+def _configure(gdata: pin.GeometryData) -> pin.GeometryData:
+    """Set the GJK tolerance of every collision and distance request."""
+    for req in gdata.collisionRequests:
+        req.gjk_tolerance = GJK_TOLERANCE
+    for req in gdata.distanceRequests:
+        req.gjk_tolerance = GJK_TOLERANCE
+    return gdata
+
+
 class CollisionModel:
     """Link capsules against obstacle cylinders.
 
@@ -86,33 +103,74 @@ class CollisionModel:
                 self.pair_index[i, k] = len(gm.collisionPairs)
                 gm.addCollisionPair(pin.CollisionPair(li, oi))
         self.geometry_model = gm
+        centers = np.array([o.center for o in self.obstacles], dtype=float).reshape(-1, 2)
+        radii = np.array([o.radius for o in self.obstacles], dtype=float).reshape(-1, 1)
+        self._obstacle_boxes = (centers, radii)
         self._data = robot.model.createData()
-        self._gdata = pin.GeometryData(gm)
-        self._pool = pin.GeometryPool(robot.model, gm, self.num_threads) if obst_ids else None
+        self._gdata = _configure(pin.GeometryData(gm))
+        self._pool = None
+        if obst_ids:
+            self._pool = pin.GeometryPool(robot.model, gm, self.num_threads)
+            for i in range(self._pool.size()):
+                _configure(self._pool.getGeometryData(i))
 
     @property
     def n_obstacles(self) -> int:
         """Number of obstacles."""
         return len(self.obstacles)
 
-    def collides(self, q: np.ndarray) -> np.ndarray:
+    def collides(self, q: np.ndarray, points_xy: np.ndarray | None = None) -> np.ndarray:
         """Whether any link touches any obstacle, per configuration.
+
+        With ``points_xy`` (the joint origins and end effector of a planar arm,
+        from :func:`planner.kinematics.point_positions_xy`), a broad phase
+        first discards the configurations in which no link's bounding box
+        overlaps an obstacle's; only the others go to Coal.  Bounding boxes
+        contain their shapes, so the answer is the same as Coal's on every
+        configuration.
 
         Args:
             q: ``(..., n)`` joint angles [rad].
+            points_xy: ``(..., n + 1, 2)`` joint origins and end effector in the
+                paper plane [m], optional.
 
         Returns:
             ``(...)`` booleans.
         """
         q = np.asarray(q, dtype=float)
         shape = q.shape[:-1]
-        if self._pool is None:
-            return np.zeros(shape, dtype=bool)
-        Q = np.ascontiguousarray(q.reshape(-1, self.robot.nq).T)
-        if Q.shape[1] == 0:
-            return np.zeros(shape, dtype=bool)
-        res = pin.computeCollisionsInParallel(self.num_threads, self._pool, Q, True)
-        return np.asarray(res, dtype=bool).reshape(shape)
+        flat = q.reshape(-1, self.robot.nq)
+        out = np.zeros(flat.shape[0], dtype=bool)
+        if self._pool is None or flat.shape[0] == 0:
+            return out.reshape(shape)
+        if points_xy is not None and self.robot.planar:
+            near = self.broad_phase(points_xy).reshape(-1)
+        else:
+            near = np.ones(flat.shape[0], dtype=bool)
+        if near.any():
+            Q = np.ascontiguousarray(flat[near].T)
+            res = pin.computeCollisionsInParallel(self.num_threads, self._pool, Q, True)
+            out[near] = np.asarray(res, dtype=bool)
+        return out.reshape(shape)
+
+    def broad_phase(self, points_xy: np.ndarray) -> np.ndarray:
+        """Configurations where some link's box overlaps some obstacle's box.
+
+        Args:
+            points_xy: ``(..., n + 1, 2)`` joint origins and end effector of a
+                planar arm in the paper plane [m].
+
+        Returns:
+            ``(...)`` booleans: False means no link can touch any obstacle.
+        """
+        a = points_xy[..., :-1, :]
+        b = points_xy[..., 1:, :]
+        r = self.link_radius
+        lo = np.minimum(a, b) - r  # (..., n, 2)
+        hi = np.maximum(a, b) + r
+        c, rad = self._obstacle_boxes
+        overlap = (lo[..., :, None, :] <= c + rad) & (hi[..., :, None, :] >= c - rad)
+        return overlap.all(axis=-1).any(axis=(-2, -1))
 
     def distances(self, q: np.ndarray) -> np.ndarray:
         """Signed link-obstacle distances [m] (negative: penetration depth).

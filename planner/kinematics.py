@@ -13,6 +13,7 @@ error where the wrist point is out of reach.
 
 from __future__ import annotations
 
+from functools import lru_cache
 from typing import NamedTuple
 
 import numpy as np
@@ -70,9 +71,46 @@ def forward_kinematics(robot: Robot, q: np.ndarray) -> np.ndarray:
     return out.reshape(q.shape[:-1] + (robot.nq + 1, 3))
 
 
+@lru_cache(maxsize=32)
+def _planar_chain(robot: Robot) -> tuple[np.ndarray, np.ndarray]:
+    """Complex offsets and angle offsets of a planar chain.
+
+    In the paper plane a joint frame is a point p and an angle theta; joint j's
+    placement is a translation ``t_j`` (complex x + iy) in its parent's frame
+    and a turn ``beta_j`` about the plane normal.  Returns ``(t, beta)`` with
+    the end effector's translation appended to ``t``.
+    """
+    model = robot.model
+    t = np.empty(robot.nq + 1, dtype=complex)
+    beta = np.empty(robot.nq)
+    for j in range(1, model.njoints):
+        M = model.jointPlacements[j]
+        t[j - 1] = complex(M.translation[0], M.translation[2])
+        beta[j - 1] = np.arctan2(M.rotation[2, 0], M.rotation[0, 0])
+    ee = model.frames[robot.ee_frame_id].placement.translation
+    t[-1] = complex(ee[0], ee[2])
+    return t, beta
+
+
 def point_positions_xy(robot: Robot, q: np.ndarray) -> np.ndarray:
-    """Joint origins and end effector in the paper plane, ``(..., n + 1, 2)`` [m]."""
-    return to_plane_point(forward_kinematics(robot, q))
+    """Joint origins and end effector in the paper plane, ``(..., n + 1, 2)`` [m].
+
+    Planar arms take a closed form (cumulative angles and complex
+    exponentials, the same composition as :func:`forward_kinematics`); other
+    arms go through :func:`forward_kinematics`.
+    """
+    if not robot.planar:
+        return to_plane_point(forward_kinematics(robot, q))
+    q = np.asarray(q, dtype=float)
+    t, beta = _planar_chain(robot)
+    theta = np.cumsum(q + beta, axis=-1)  # frame angle after each joint
+    rot = np.exp(1j * theta)
+    # p_1 = t_1, p_{j+1} = p_j + e^{i theta_j} t_{j+1}
+    steps = np.concatenate(
+        [np.broadcast_to(t[0], q.shape[:-1] + (1,)), rot * t[1:]], axis=-1
+    )
+    z = np.cumsum(steps, axis=-1)
+    return np.stack([z.real, z.imag], axis=-1)
 
 
 def end_effector_xy(robot: Robot, q: np.ndarray) -> np.ndarray:

@@ -21,7 +21,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .kinematics import end_effector_xy
+from .kinematics import end_effector_xy, point_positions_xy
 from .problem import Problem, build_problem
 from .scenario import Scenario
 from .trajectory import Trajectory, TrajectorySamples
@@ -117,6 +117,7 @@ def indices(
     durations: np.ndarray,
     collides: np.ndarray,
     reachable: np.ndarray,
+    points_xy: np.ndarray | None = None,
 ) -> BatchEvaluation:
     """Combine sampled quantities into the paper's indices.
 
@@ -127,12 +128,14 @@ def indices(
         durations: ``(B, S)`` segment durations [s].
         collides: ``(B, N)`` contact at each sample.
         reachable: ``(B,)`` goal reachable.
+        points_xy: ``(B, N, n + 1, 2)`` joint origins and end effector, if
+            already computed.
     """
     robot = problem.robot
     w = problem.scenario.weights
     q = samples.q
     f_theta = np.abs(np.diff(q, axis=1)).sum(axis=(1, 2))
-    ee = end_effector_xy(robot, q)
+    ee = end_effector_xy(robot, q) if points_xy is None else points_xy[..., -1, :]
     f_traj = np.linalg.norm(np.diff(ee, axis=1), axis=-1).sum(axis=1)
     abs_tau = np.abs(tau)
     f_torque = np.maximum(abs_tau - robot.torque_limits, 0.0).sum(axis=(1, 2))
@@ -178,17 +181,25 @@ def sample_genes(
 
 
 def evaluate_batch(
-    problem: Problem, genes: np.ndarray, samples_per_segment: int | None = None
+    problem: Problem,
+    genes: np.ndarray,
+    samples_per_segment: int | None = None,
+    prune: bool = True,
 ) -> BatchEvaluation:
     """Evaluate a batch of individuals at once.
 
-    Torques of all B x N samples go through one ``rneaInParallel`` call and
-    collisions through one ``computeCollisionsInParallel`` call.
+    Kinematics is one numpy pass over all B x N samples, collisions one
+    ``computeCollisionsInParallel`` call on the samples that survive the broad
+    phase, and torques one ``rneaInParallel`` call.
 
     Args:
         problem: The built problem.
         genes: ``(B, size)`` genes.
         samples_per_segment: Sampling density (default: the scenario's).
+        prune: Skip the torques of individuals whose fitness is zero anyway
+            (unreachable goal, collision, joint limits): their ``f_torque``,
+            ``penalty`` and ``max_abs_torque`` are NaN.  The fitness, and so
+            the search, is the same either way.
 
     Raises:
         GeneError: Genes of the wrong shape, non-finite, or with a duration <= 0.
@@ -196,9 +207,18 @@ def evaluate_batch(
     g = problem.chromosome.check(genes)
     k = samples_per_segment or problem.scenario.trajectory.samples_per_segment
     s, durations, reachable = sample_genes(problem, g, k)
-    tau = problem.dynamics.torques(s.q, s.qd, s.qdd)
-    collides = problem.collision.collides(s.q)
-    return indices(problem, s, tau, durations, collides, reachable)
+    points = point_positions_xy(problem.robot, s.q)
+    collides = problem.collision.collides(s.q, points)
+    if prune:
+        robot = problem.robot
+        within = ((s.q >= robot.lower_limits) & (s.q <= robot.upper_limits)).all(axis=(1, 2))
+        need = reachable & ~collides.any(axis=1) & within
+        tau = np.full(s.q.shape, np.nan)
+        if need.any():
+            tau[need] = problem.dynamics.torques(s.q[need], s.qd[need], s.qdd[need])
+    else:
+        tau = problem.dynamics.torques(s.q, s.qd, s.qdd)
+    return indices(problem, s, tau, durations, collides, reachable, points)
 
 
 def evaluate(
@@ -221,8 +241,9 @@ def evaluate(
     k = samples_per_segment or problem.scenario.trajectory.samples_per_segment
     s, durations, reachable = sample_genes(problem, g, k)
     tau = problem.dynamics.torques(s.q, s.qd, s.qdd)
-    collides = problem.collision.collides(s.q)
-    e = indices(problem, s, tau, durations, collides, reachable)
+    points = point_positions_xy(problem.robot, s.q)
+    collides = problem.collision.collides(s.q, points)
+    e = indices(problem, s, tau, durations, collides, reachable, points)
     if reachable[0]:
         clearance = problem.collision.distances(s.q[0]).min(axis=(0, 1))
     else:

@@ -157,21 +157,24 @@ class Trajectory:
         """``(B, S)`` start time of each segment [s]."""
         return np.cumsum(self.durations, axis=1) - self.durations
 
-    def _eval_local(self, seg: np.ndarray, tau: np.ndarray) -> tuple[np.ndarray, ...]:
-        """q, q', q'' at local times ``tau`` (B, K) of segments ``seg`` (B, K)."""
-        c = np.take_along_axis(
-            self.coefficients, seg[:, :, None, None], axis=1
-        )  # (B, K, n, 6)
-        p = tau[..., None] ** np.arange(_DEG)  # (B, K, 6)
+    @staticmethod
+    def _basis(tau: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Power basis and its first two derivatives at ``tau``: ``(..., 6)`` each."""
+        p = tau[..., None] ** np.arange(_DEG)
         k = np.arange(_DEG)
         dp = np.zeros_like(p)
         dp[..., 1:] = k[1:] * p[..., :-1]
         ddp = np.zeros_like(p)
         ddp[..., 2:] = (k[2:] * (k[2:] - 1)) * p[..., :-2]
-        q = np.einsum("bknp,bkp->bkn", c, p)
-        qd = np.einsum("bknp,bkp->bkn", c, dp)
-        qdd = np.einsum("bknp,bkp->bkn", c, ddp)
-        return q, qd, qdd
+        return p, dp, ddp
+
+    def _eval_local(self, seg: np.ndarray, tau: np.ndarray) -> tuple[np.ndarray, ...]:
+        """q, q', q'' at local times ``tau`` (B, K) of segments ``seg`` (B, K)."""
+        c = np.take_along_axis(
+            self.coefficients, seg[:, :, None, None], axis=1
+        )  # (B, K, n, 6)
+        basis = self._basis(tau)
+        return tuple(np.einsum("bknp,bkp->bkn", c, x) for x in basis)
 
     def sample(self, samples_per_segment: int) -> TrajectorySamples:
         """Sample every segment uniformly in its own time.
@@ -181,14 +184,19 @@ class Trajectory:
         """
         k = int(samples_per_segment)
         b, s = self.durations.shape
+        n = self.coefficients.shape[2]
         u = np.arange(k) / k  # [0, 1) per segment
         tau = self.durations[:, :, None] * u  # (B, S, k)
-        seg = np.broadcast_to(np.arange(s)[None, :, None], (b, s, k))
-        tau = np.concatenate([tau.reshape(b, -1), self.durations[:, -1:]], axis=1)
-        seg = np.concatenate([seg.reshape(b, -1), np.full((b, 1), s - 1)], axis=1)
-        t = np.take_along_axis(self.segment_starts, seg, axis=1) + tau
-        q, qd, qdd = self._eval_local(seg, tau)
-        return TrajectorySamples(t=t, q=q, qd=qd, qdd=qdd)
+        t = (self.segment_starts[:, :, None] + tau).reshape(b, s * k)
+        t = np.concatenate([t, self.total_time[:, None]], axis=1)
+        out = []
+        last = self.durations[:, -1]
+        last_basis = self._basis(last)  # (B, 6) each
+        for x, xl in zip(self._basis(tau), last_basis, strict=True):
+            inner = np.einsum("bsnp,bskp->bskn", self.coefficients, x).reshape(b, s * k, n)
+            end = np.einsum("bnp,bp->bn", self.coefficients[:, -1], xl)
+            out.append(np.concatenate([inner, end[:, None]], axis=1))
+        return TrajectorySamples(t=t, q=out[0], qd=out[1], qdd=out[2])
 
     def at(self, t: np.ndarray) -> TrajectorySamples:
         """Evaluate at global times ``t`` [s], shape ``(K,)`` or ``(B, K)``.
