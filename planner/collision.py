@@ -104,8 +104,9 @@ class CollisionModel:
                 gm.addCollisionPair(pin.CollisionPair(li, oi))
         self.geometry_model = gm
         centers = np.array([o.center for o in self.obstacles], dtype=float).reshape(-1, 2)
-        radii = np.array([o.radius for o in self.obstacles], dtype=float).reshape(-1, 1)
-        self._obstacle_boxes = (centers, radii)
+        radii = np.array([o.radius for o in self.obstacles], dtype=float)
+        # inflated by a hair so that rounding never discards a touching pair
+        self._obstacle_circles = (centers[:, 0], centers[:, 1], (radii * (1 + 1e-9)) ** 2)
         self._data = robot.model.createData()
         self._gdata = _configure(pin.GeometryData(gm))
         self._pool = None
@@ -154,7 +155,12 @@ class CollisionModel:
         return out.reshape(shape)
 
     def broad_phase(self, points_xy: np.ndarray) -> np.ndarray:
-        """Configurations where some link's box overlaps some obstacle's box.
+        """Configurations where some link's bounding box reaches some obstacle.
+
+        Each link's capsule lies in its axis-aligned bounding box (the
+        segment's box grown by the capsule radius); a configuration is
+        discarded when every obstacle circle is farther than its radius from
+        every link's box.
 
         Args:
             points_xy: ``(..., n + 1, 2)`` joint origins and end effector of a
@@ -163,14 +169,17 @@ class CollisionModel:
         Returns:
             ``(...)`` booleans: False means no link can touch any obstacle.
         """
-        a = points_xy[..., :-1, :]
-        b = points_xy[..., 1:, :]
+        x = points_xy[..., 0]
+        y = points_xy[..., 1]
         r = self.link_radius
-        lo = np.minimum(a, b) - r  # (..., n, 2)
-        hi = np.maximum(a, b) + r
-        c, rad = self._obstacle_boxes
-        overlap = (lo[..., :, None, :] <= c + rad) & (hi[..., :, None, :] >= c - rad)
-        return overlap.all(axis=-1).any(axis=(-2, -1))
+        lox = np.minimum(x[..., :-1], x[..., 1:])[..., None] - r  # (..., n, 1)
+        hix = np.maximum(x[..., :-1], x[..., 1:])[..., None] + r
+        loy = np.minimum(y[..., :-1], y[..., 1:])[..., None] - r
+        hiy = np.maximum(y[..., :-1], y[..., 1:])[..., None] + r
+        cx, cy, rad2 = self._obstacle_circles  # (K,)
+        dx = np.maximum(np.maximum(lox - cx, cx - hix), 0.0)  # (..., n, K)
+        dy = np.maximum(np.maximum(loy - cy, cy - hiy), 0.0)
+        return (dx * dx + dy * dy <= rad2).any(axis=(-2, -1))
 
     def distances(self, q: np.ndarray) -> np.ndarray:
         """Signed link-obstacle distances [m] (negative: penetration depth).

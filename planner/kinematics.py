@@ -137,6 +137,7 @@ class IKSolution(NamedTuple):
     reachable: np.ndarray
 
 
+@lru_cache(maxsize=32)
 def _check_ik_model(robot: Robot) -> tuple[float, float, float]:
     ok = robot.planar and robot.nq == 3
     if ok:

@@ -262,3 +262,55 @@ def evaluate(
         max_abs_torque=tuple(float(v) for v in e.max_abs_torque[0]),
         min_clearance=tuple(float(v) for v in clearance),
     )
+
+
+class CachedEvaluator:
+    """:func:`evaluate_batch` with memory: a chromosome seen before is not re-evaluated.
+
+    A GA's mating pool holds many exact copies (fitness-proportionate
+    selection copies good chromosomes; crossover of two copies, and pairs
+    that do not cross, give copies again): on the paper's scenario only about
+    one evaluation in ten is of a chromosome never seen before.  Evaluation
+    is deterministic, so answering copies from memory changes nothing.
+
+    Args:
+        problem: The built problem.
+        prune: Passed to :func:`evaluate_batch`.
+
+    Attributes:
+        requested: Chromosomes asked for.
+        computed: Chromosomes actually evaluated.
+    """
+
+    def __init__(self, problem: Problem, prune: bool = True) -> None:
+        self.problem = problem
+        self.prune = prune
+        self.requested = 0
+        self.computed = 0
+        self._index: dict[bytes, int] = {}
+        self._rows: list[BatchEvaluation] = []
+        self._archive: BatchEvaluation | None = None
+
+    def __call__(self, genes: np.ndarray) -> BatchEvaluation:
+        """Evaluate ``(B, size)`` genes, reusing earlier results."""
+        g = self.problem.chromosome.check(genes)
+        keys = [row.tobytes() for row in g]
+        self.requested += len(keys)
+        new: dict[bytes, int] = {}
+        for i, key in enumerate(keys):
+            if key not in self._index and key not in new:
+                new[key] = i
+        if new:
+            rows = np.fromiter(new.values(), dtype=int, count=len(new))
+            fresh = evaluate_batch(self.problem, g[rows], prune=self.prune)
+            self.computed += len(rows)
+            base = 0 if self._archive is None else len(self._archive)
+            for j, key in enumerate(new):
+                self._index[key] = base + j
+            self._archive = (
+                fresh if self._archive is None
+                else BatchEvaluation.concatenate([self._archive, fresh])
+            )
+        assert self._archive is not None
+        where = np.fromiter((self._index[k] for k in keys), dtype=int, count=len(keys))
+        return self._archive.take(where)

@@ -27,7 +27,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .objective import BatchEvaluation, evaluate_batch
+from .objective import BatchEvaluation, CachedEvaluator
 from .problem import Problem
 from .scenario import GASpec
 
@@ -37,6 +37,9 @@ __all__ = ["GenerationStats", "OptimizerResult", "PaperGA"]
 @dataclass(frozen=True)
 class GenerationStats:
     """Progress after one generation; indices are those of the best so far.
+
+    While no feasible individual has been found, ``best_penalty`` is inf and
+    the indices are NaN.
 
     Attributes:
         generation: 1-based generation number.
@@ -74,7 +77,9 @@ class OptimizerResult:
             first (the hall of fame; ``genes`` is the first).
         candidate_fitness: ``(K,)`` their F_fit.
         history: One entry per generation.
-        evaluations: Chromosomes evaluated.
+        evaluations: Chromosomes evaluated (the GA's budget count).
+        unique_evaluations: Distinct chromosomes, the ones actually computed;
+            copies are answered from memory (:class:`CachedEvaluator`).
     """
 
     genes: np.ndarray
@@ -83,6 +88,7 @@ class OptimizerResult:
     candidate_fitness: np.ndarray
     history: tuple[GenerationStats, ...]
     evaluations: int
+    unique_evaluations: int
 
 
 class PaperGA:
@@ -142,8 +148,9 @@ class PaperGA:
             progress: Called after each generation.
         """
         spec = self.spec
+        evaluate = CachedEvaluator(self.problem)
         pop = self.chromosome.random(rng, spec.population)
-        ev = evaluate_batch(self.problem, pop)
+        ev = evaluate(pop)
         evaluations = len(pop)
         hof_genes, hof_fit = self._merge(pop[:0], np.zeros(0), pop, ev.fitness)
         best_genes, best_eval = pop[0], ev.take(np.array([0]))
@@ -163,13 +170,13 @@ class PaperGA:
             e = spec.elitism
             if e:
                 elite = np.argsort(-ev.fitness, kind="stable")[:e]
-                child_ev = evaluate_batch(self.problem, children[e:])
+                child_ev = evaluate(children[e:])
                 pop = np.concatenate([pop[elite], children[e:]])
                 ev = BatchEvaluation.concatenate([ev.take(elite), child_ev])
                 evaluations += len(children) - e
             else:
                 pop = children
-                ev = evaluate_batch(self.problem, pop)
+                ev = evaluate(pop)
                 evaluations += len(pop)
             hof_genes, hof_fit = self._merge(hof_genes, hof_fit, pop, ev.fitness)
         if hof_fit.size == 0:  # nothing feasible: the best (first) individual stands alone
@@ -181,6 +188,7 @@ class PaperGA:
             candidate_fitness=hof_fit,
             history=tuple(history),
             evaluations=evaluations,
+            unique_evaluations=evaluate.computed,
         )
 
     def _merge(
@@ -201,15 +209,16 @@ class PaperGA:
 def _stats(
     generation: int, evaluations: int, best: BatchEvaluation, ev: BatchEvaluation
 ) -> GenerationStats:
+    feasible = best.fitness[0] > 0
     return GenerationStats(
         generation=generation,
         evaluations=evaluations,
         best_fitness=float(best.fitness[0]),
-        best_penalty=float(best.penalty[0]) if best.fitness[0] > 0 else float("inf"),
-        t_total=float(best.t_total[0]),
-        f_theta=float(best.f_theta[0]),
-        f_traj=float(best.f_traj[0]),
-        f_torque=float(best.f_torque[0]),
+        best_penalty=float(best.penalty[0]) if feasible else float("inf"),
+        t_total=float(best.t_total[0]) if feasible else float("nan"),
+        f_theta=float(best.f_theta[0]) if feasible else float("nan"),
+        f_traj=float(best.f_traj[0]) if feasible else float("nan"),
+        f_torque=float(best.f_torque[0]) if feasible else float("nan"),
         mean_fitness=float(ev.fitness.mean()),
         feasible_fraction=float((ev.fitness > 0).mean()),
     )

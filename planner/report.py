@@ -112,7 +112,8 @@ def format_tables(plan: Plan) -> str:
         "",
         f"Dense verification ({v.n_samples} samples, {v.samples_per_segment} per segment): "
         f"{verdict}",
-        f"  collision-free: {v.collision_free}; within torque limits: "
+        f"  certified collision-free (continuous time): {v.collision_free} "
+        f"(clearance >= {v.clearance_lower_bound:.4f} m); within torque limits: "
         f"{v.within_torque_limits}; within joint limits: {v.within_joint_limits}",
         "  min clearance per obstacle [m]: "
         + ", ".join(f"{c:.4f}" for c in v.min_clearance),
@@ -205,6 +206,9 @@ def write_json(data: dict[str, Any], path: str | Path) -> Path:
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    umask = os.umask(0)
+    os.umask(umask)
+    os.chmod(tmp, 0o666 & ~umask)  # mkstemp makes it owner-only
     try:
         with os.fdopen(fd, "w", encoding="utf-8") as f:
             json.dump(data, f, indent=2, allow_nan=False)

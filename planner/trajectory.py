@@ -180,22 +180,32 @@ class Trajectory:
         """Sample every segment uniformly in its own time.
 
         Each segment gets ``samples_per_segment`` intervals; segment ends are
-        shared, so there are ``S * samples_per_segment + 1`` samples.
+        shared, so there are ``S * samples_per_segment + 1`` samples.  With
+        u = tau / T the polynomial is sum_p (c_p T^p) u^p, so all segments
+        share one basis matrix in u and sampling is a matrix product.
         """
         k = int(samples_per_segment)
         b, s = self.durations.shape
         n = self.coefficients.shape[2]
-        u = np.arange(k) / k  # [0, 1) per segment
-        tau = self.durations[:, :, None] * u  # (B, S, k)
-        t = (self.segment_starts[:, :, None] + tau).reshape(b, s * k)
-        t = np.concatenate([t, self.total_time[:, None]], axis=1)
+        u = np.arange(k + 1) / k  # [0, 1], the last one only for the last segment
+        p = np.arange(_DEG)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            u0 = u[:, None] ** p
+            u1 = np.where(p >= 1, p * u[:, None] ** (p - 1), 0.0)
+            u2 = np.where(p >= 2, p * (p - 1) * u[:, None] ** (p - 2), 0.0)
+        T = self.durations[:, :, None, None]  # (B, S, 1, 1)
+        scaled = self.coefficients * T**p  # (B, S, n, 6): c_p T^p
         out = []
-        last = self.durations[:, -1]
-        last_basis = self._basis(last)  # (B, 6) each
-        for x, xl in zip(self._basis(tau), last_basis, strict=True):
-            inner = np.einsum("bsnp,bskp->bskn", self.coefficients, x).reshape(b, s * k, n)
-            end = np.einsum("bnp,bp->bn", self.coefficients[:, -1], xl)
-            out.append(np.concatenate([inner, end[:, None]], axis=1))
+        for basis, power in ((u0, 0), (u1, 1), (u2, 2)):
+            x = scaled @ basis.T  # (B, S, n, k + 1)
+            if power:
+                x = x / T**power
+            x = np.swapaxes(x, 2, 3)  # (B, S, k + 1, n)
+            inner = x[:, :, :k].reshape(b, s * k, n)
+            out.append(np.concatenate([inner, x[:, -1, k:]], axis=1))
+        starts = self.segment_starts[:, :, None]
+        t = (starts + self.durations[:, :, None] * u[:k]).reshape(b, s * k)
+        t = np.concatenate([t, self.total_time[:, None]], axis=1)
         return TrajectorySamples(t=t, q=out[0], qd=out[1], qdd=out[2])
 
     def at(self, t: np.ndarray) -> TrajectorySamples:

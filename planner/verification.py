@@ -3,8 +3,10 @@
 The search samples each trajectory at ``samples_per_segment`` points per
 segment; a plan that is fine at those samples may still touch an obstacle or
 exceed a torque limit between them.  :func:`verify` samples it again, at
-least ten times denser, and reports collisions, torque-limit and joint-limit
-violations, and the minimum clearance to each obstacle.
+least ten times denser, and reports torque-limit and joint-limit violations
+there, and the minimum clearance to each obstacle.  Collisions are not only
+sampled but certified in continuous time (:mod:`planner.certification`):
+``collision_free`` is a proof that no link touches an obstacle at any time.
 """
 
 from __future__ import annotations
@@ -13,6 +15,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .certification import certify
 from .objective import sample_genes
 from .problem import Problem
 
@@ -66,7 +69,13 @@ class Verification:
         samples_per_segment: Density used.
         n_samples: Number of samples checked.
         reachable: The goal orientation admits a configuration.
-        collision_free: No contact at any dense sample.
+        collision_free: Certified: no contact at any time, between samples
+            included (conservative advancement from Coal distances).
+        samples_collision_free: No contact at any dense sample.
+        clearance_lower_bound: Certified lower bound of the clearance over
+            the continuous motion [m] (-inf unless ``collision_free``).
+        certificate_queries: Distance queries the certificate added between
+            the dense samples.
         within_torque_limits: |tau_i| <= tau_i,max at every dense sample.
         within_joint_limits: Angles within the URDF limits at every sample.
         min_clearance: Smallest distance of any link to each obstacle [m].
@@ -80,6 +89,9 @@ class Verification:
     n_samples: int
     reachable: bool
     collision_free: bool
+    samples_collision_free: bool
+    clearance_lower_bound: float
+    certificate_queries: int
     within_torque_limits: bool
     within_joint_limits: bool
     min_clearance: tuple[float, ...]
@@ -119,19 +131,27 @@ def verify(problem: Problem, genes: np.ndarray, factor: int | None = None) -> Ve
     limits = problem.robot.torque_limits
     if not reachable[0]:
         nan = tuple([float("nan")] * n_obs)
-        return Verification(k, s.t.shape[1], False, False, False, False, nan,
-                            tuple([float("nan")] * problem.robot.nq),
-                            tuple(float(v) for v in limits), None, None)
+        return Verification(
+            samples_per_segment=k, n_samples=s.t.shape[1], reachable=False,
+            collision_free=False, samples_collision_free=False,
+            clearance_lower_bound=float("-inf"), certificate_queries=0,
+            within_torque_limits=False, within_joint_limits=False, min_clearance=nan,
+            max_abs_torque=tuple([float("nan")] * problem.robot.nq),
+            torque_limits=tuple(float(v) for v in limits),
+            first_contact=None, worst_torque=None,
+        )
     t, q = s.t[0], s.q[0]
     tau = problem.dynamics.torques(s.q, s.qd, s.qdd)[0]
-    collides = problem.collision.collides(q)
     dist = problem.collision.distances(q)  # (N, links, obstacles)
+    collides = (dist <= 0).any(axis=(1, 2))
+    trajectory = problem.trajectory(g)
+    cert = certify(trajectory, problem.collision, k, dist)
     first_contact = None
-    if collides.any():
-        j = int(np.argmax(collides))
-        link, obst = np.unravel_index(int(np.argmin(dist[j])), dist[j].shape)
-        first_contact = Contact(float(t[j]), int(link) + 1, int(obst) + 1,
-                                float(dist[j, link, obst]))
+    if cert.contact_time is not None:
+        tc = cert.contact_time
+        dc = problem.collision.distances(trajectory.at(np.array([tc])).q[0, 0])
+        link, obst = np.unravel_index(int(np.argmin(dc)), dc.shape)
+        first_contact = Contact(tc, int(link) + 1, int(obst) + 1, float(dc[link, obst]))
     excess = np.abs(tau) - limits
     worst = None
     if (excess > 0).any():
@@ -143,7 +163,10 @@ def verify(problem: Problem, genes: np.ndarray, factor: int | None = None) -> Ve
         samples_per_segment=k,
         n_samples=int(t.shape[0]),
         reachable=True,
-        collision_free=not bool(collides.any()),
+        collision_free=cert.collision_free,
+        samples_collision_free=not bool(collides.any()),
+        clearance_lower_bound=cert.clearance_lower_bound,
+        certificate_queries=cert.distance_queries,
         within_torque_limits=worst is None,
         within_joint_limits=within_q,
         min_clearance=tuple(float(v) for v in dist.min(axis=(0, 1))) if n_obs else (),
