@@ -91,9 +91,7 @@ def _travel_bound(coeffs: np.ndarray, tau0: np.ndarray, h: np.ndarray) -> np.nda
     # e_r = q^(r+1)(tau0) / r!  for r = 0 .. deg - 2
     for r in range(deg - 1):
         order = r + 1
-        falling = np.array(
-            [factorial(m) / factorial(m - order) if m >= order else 0.0 for m in p]
-        )
+        falling = np.array([factorial(m) / factorial(m - order) if m >= order else 0.0 for m in p])
         shifted = np.zeros_like(powers)
         shifted[:, order:] = powers[:, : deg - order]
         deriv = np.einsum("mnp,mp->mn", coeffs * falling, shifted)

@@ -117,8 +117,7 @@ class Chromosome:
             g = g[None]
         if g.ndim != 2 or g.shape[1] != self.size:
             raise GeneError(
-                f"expected {self.size} genes ({' '.join(self.names)}), got shape "
-                f"{np.shape(genes)}"
+                f"expected {self.size} genes ({' '.join(self.names)}), got shape {np.shape(genes)}"
             )
         bad = ~np.isfinite(g)
         if bad.any():
@@ -128,8 +127,9 @@ class Chromosome:
         times = g[:, 2 * mn : 2 * mn + self.n_via + 1]
         if (times <= 0).any():
             r, c = np.argwhere(times <= 0)[0]
-            raise GeneError("segment duration must be > 0 s", self.names[2 * mn + c],
-                            float(times[r, c]))
+            raise GeneError(
+                "segment duration must be > 0 s", self.names[2 * mn + c], float(times[r, c])
+            )
         return g
 
     def decode(self, genes: np.ndarray) -> DecodedGenes:

@@ -20,7 +20,7 @@ from .parallel import default_num_threads
 from .robot import Robot, to_model_point
 from .scenario import Obstacle
 
-__all__ = ["CollisionModel", "OBSTACLE_HALF_DEPTH"]
+__all__ = ["OBSTACLE_HALF_DEPTH", "CollisionModel"]
 
 #: Half of each obstacle cylinder's extent across the plane [m].
 OBSTACLE_HALF_DEPTH = 0.5

@@ -11,13 +11,13 @@ from collections.abc import Iterable, Sequence
 from difflib import get_close_matches
 
 __all__ = [
-    "PlannerError",
-    "ScenarioError",
-    "ModelError",
     "FrameNotFound",
-    "UnreachableError",
     "GeneError",
+    "ModelError",
+    "PlannerError",
     "ResultError",
+    "ScenarioError",
+    "UnreachableError",
 ]
 
 
@@ -81,9 +81,7 @@ class FrameNotFound(ModelError):
     def __init__(self, path: str, name: str, frames: Sequence[str]) -> None:
         self.name = name
         self.frames = list(frames)
-        super().__init__(
-            path, f"no frame '{name}'; frames are: {', '.join(self.frames)}"
-        )
+        super().__init__(path, f"no frame '{name}'; frames are: {', '.join(self.frames)}")
 
 
 class UnreachableError(PlannerError, ValueError):

@@ -23,20 +23,18 @@ from .exceptions import ModelError, UnreachableError
 from .robot import Robot, to_plane_point
 
 __all__ = [
-    "forward_kinematics",
-    "end_effector_xy",
-    "point_positions_xy",
     "IKSolution",
+    "end_effector_xy",
+    "forward_kinematics",
     "inverse_kinematics",
     "inverse_kinematics_batch",
+    "point_positions_xy",
 ]
 
 
 def _rotations(axis: np.ndarray, angles: np.ndarray) -> np.ndarray:
     """Rotation matrices about a unit ``axis`` by ``angles`` [rad]: ``(B, 3, 3)``."""
-    k = np.array(
-        [[0.0, -axis[2], axis[1]], [axis[2], 0.0, -axis[0]], [-axis[1], axis[0], 0.0]]
-    )
+    k = np.array([[0.0, -axis[2], axis[1]], [axis[2], 0.0, -axis[0]], [-axis[1], axis[0], 0.0]])
     s = np.sin(angles)[:, None, None]
     c = np.cos(angles)[:, None, None]
     return np.eye(3) + s * k + (1.0 - c) * (k @ k)
@@ -106,9 +104,7 @@ def point_positions_xy(robot: Robot, q: np.ndarray) -> np.ndarray:
     theta = np.cumsum(q + beta, axis=-1)  # frame angle after each joint
     rot = np.exp(1j * theta)
     # p_1 = t_1, p_{j+1} = p_j + e^{i theta_j} t_{j+1}
-    steps = np.concatenate(
-        [np.broadcast_to(t[0], q.shape[:-1] + (1,)), rot * t[1:]], axis=-1
-    )
+    steps = np.concatenate([np.broadcast_to(t[0], q.shape[:-1] + (1,)), rot * t[1:]], axis=-1)
     z = np.cumsum(steps, axis=-1)
     return np.stack([z.real, z.imag], axis=-1)
 
@@ -197,7 +193,10 @@ def inverse_kinematics_batch(
 
 
 def inverse_kinematics(
-    robot: Robot, position: np.ndarray, orientation: float, elbow: str = "up",
+    robot: Robot,
+    position: np.ndarray,
+    orientation: float,
+    elbow: str = "up",
     what: str = "target",
 ) -> np.ndarray:
     """Single-pose inverse kinematics; see :func:`inverse_kinematics_batch`.

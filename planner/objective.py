@@ -141,7 +141,9 @@ def indices(
     f_torque = np.maximum(abs_tau - robot.torque_limits, 0.0).sum(axis=(1, 2))
     t_total = durations.sum(axis=1)
     penalty = (
-        w.torque * f_torque + w.joint_distance * f_theta + w.path_length * f_traj
+        w.torque * f_torque
+        + w.joint_distance * f_theta
+        + w.path_length * f_traj
         + w.time * t_total
     )
     collision_free = ~collides.any(axis=1)
@@ -279,7 +281,7 @@ class CachedEvaluator:
 
     Attributes:
         requested: Chromosomes asked for.
-        computed: Chromosomes actually evaluated.
+        computed: Chromosomes actually evaluated (distinct ones).
     """
 
     def __init__(self, problem: Problem, prune: bool = True) -> None:
@@ -288,8 +290,32 @@ class CachedEvaluator:
         self.requested = 0
         self.computed = 0
         self._index: dict[bytes, int] = {}
-        self._rows: list[BatchEvaluation] = []
-        self._archive: BatchEvaluation | None = None
+        self._genes = np.empty((0, problem.chromosome.size))
+        self._fields: dict[str, np.ndarray] = {}
+
+    def _append(self, genes: np.ndarray, ev: BatchEvaluation) -> None:
+        """Store new rows, growing the archive by doubling."""
+        n, m = self.computed, len(genes)
+        if n + m > len(self._genes):
+            cap = max(2 * len(self._genes), n + m, 64)
+            grown = np.empty((cap, genes.shape[1]))
+            grown[:n] = self._genes[:n]
+            self._genes = grown
+            for key, value in vars(ev).items():
+                old = self._fields.get(key)
+                new = np.empty((cap,) + value.shape[1:], dtype=value.dtype)
+                if old is not None:
+                    new[:n] = old[:n]
+                self._fields[key] = new
+        self._genes[n : n + m] = genes
+        for key, value in vars(ev).items():
+            self._fields[key][n : n + m] = value
+        self.computed += m
+
+    def archive(self) -> tuple[np.ndarray, BatchEvaluation]:
+        """Every distinct chromosome evaluated so far, with its evaluation."""
+        n = self.computed
+        return self._genes[:n], BatchEvaluation(**{k: v[:n] for k, v in self._fields.items()})
 
     def __call__(self, genes: np.ndarray) -> BatchEvaluation:
         """Evaluate ``(B, size)`` genes, reusing earlier results."""
@@ -302,15 +328,9 @@ class CachedEvaluator:
                 new[key] = i
         if new:
             rows = np.fromiter(new.values(), dtype=int, count=len(new))
-            fresh = evaluate_batch(self.problem, g[rows], prune=self.prune)
-            self.computed += len(rows)
-            base = 0 if self._archive is None else len(self._archive)
+            base = self.computed
+            self._append(g[rows], evaluate_batch(self.problem, g[rows], prune=self.prune))
             for j, key in enumerate(new):
                 self._index[key] = base + j
-            self._archive = (
-                fresh if self._archive is None
-                else BatchEvaluation.concatenate([self._archive, fresh])
-            )
-        assert self._archive is not None
         where = np.fromiter((self._index[k] for k in keys), dtype=int, count=len(keys))
-        return self._archive.take(where)
+        return BatchEvaluation(**{k: v[where] for k, v in self._fields.items()})

@@ -152,7 +152,6 @@ class PaperGA:
         pop = self.chromosome.random(rng, spec.population)
         ev = evaluate(pop)
         evaluations = len(pop)
-        hof_genes, hof_fit = self._merge(pop[:0], np.zeros(0), pop, ev.fitness)
         best_genes, best_eval = pop[0], ev.take(np.array([0]))
         history: list[GenerationStats] = []
         for generation in range(1, spec.generations + 1):
@@ -178,7 +177,11 @@ class PaperGA:
                 pop = children
                 ev = evaluate(pop)
                 evaluations += len(pop)
-            hof_genes, hof_fit = self._merge(hof_genes, hof_fit, pop, ev.fitness)
+        # hall of fame: the best distinct feasible chromosomes ever evaluated
+        seen, seen_ev = evaluate.archive()
+        order = np.argsort(-seen_ev.fitness, kind="stable")[: self.hall_of_fame]
+        order = order[seen_ev.fitness[order] > 0]
+        hof_genes, hof_fit = seen[order], seen_ev.fitness[order]
         if hof_fit.size == 0:  # nothing feasible: the best (first) individual stands alone
             hof_genes, hof_fit = best_genes[None], best_eval.fitness
         return OptimizerResult(
@@ -190,20 +193,6 @@ class PaperGA:
             evaluations=evaluations,
             unique_evaluations=evaluate.computed,
         )
-
-    def _merge(
-        self, genes: np.ndarray, fit: np.ndarray, new: np.ndarray, new_fit: np.ndarray
-    ) -> tuple[np.ndarray, np.ndarray]:
-        """Keep the best distinct feasible individuals, best first."""
-        keep = new_fit > 0
-        g = np.concatenate([genes, new[keep]])
-        f = np.concatenate([fit, new_fit[keep]])
-        if f.size == 0:
-            return g, f
-        _, first = np.unique(g, axis=0, return_index=True)
-        g, f = g[first], f[first]
-        order = np.argsort(-f, kind="stable")[: self.hall_of_fame]
-        return g[order], f[order]
 
 
 def _stats(

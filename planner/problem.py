@@ -70,9 +70,7 @@ class Problem:
 @lru_cache(maxsize=16)
 def _build(scenario: Scenario, num_threads: int | None) -> Problem:
     robot = Robot.from_urdf(scenario.urdf_path(), scenario.robot.end_effector)
-    collision = CollisionModel(
-        robot, scenario.obstacles, scenario.robot.link_radius, num_threads
-    )
+    collision = CollisionModel(robot, scenario.obstacles, scenario.robot.link_radius, num_threads)
     q_start = inverse_kinematics(
         robot,
         np.asarray(scenario.start.position),

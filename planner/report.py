@@ -24,8 +24,8 @@ __all__ = [
     "FORMAT",
     "FORMAT_VERSION",
     "KeyStates",
-    "key_states",
     "format_tables",
+    "key_states",
     "result_dict",
     "write_json",
 ]
@@ -115,12 +115,13 @@ def format_tables(plan: Plan) -> str:
         f"  certified collision-free (continuous time): {v.collision_free} "
         f"(clearance >= {v.clearance_lower_bound:.4f} m); within torque limits: "
         f"{v.within_torque_limits}; within joint limits: {v.within_joint_limits}",
-        "  min clearance per obstacle [m]: "
-        + ", ".join(f"{c:.4f}" for c in v.min_clearance),
+        "  min clearance per obstacle [m]: " + ", ".join(f"{c:.4f}" for c in v.min_clearance),
     ]
     if v.first_contact is not None:
         c = v.first_contact
-        lines.append(f"  first contact: link {c.link} with obstacle {c.obstacle} at t={c.time:.3f} s")
+        lines.append(
+            f"  first contact: link {c.link} with obstacle {c.obstacle} at t={c.time:.3f} s"
+        )
     if v.worst_torque is not None:
         w = v.worst_torque
         lines.append(
@@ -158,44 +159,58 @@ def result_dict(plan: Plan) -> dict[str, Any]:
     traj = problem.trajectory(plan.genes)
     ks = key_states(problem, plan.genes)
     e = plan.evaluation
-    indices = {k: getattr(e, k) for k in (
-        "t_total", "f_theta", "f_traj", "f_torque", "penalty", "fitness",
-        "collision_free", "reachable", "within_joint_limits", "max_abs_torque",
-        "min_clearance")}
+    indices = {
+        k: getattr(e, k)
+        for k in (
+            "t_total",
+            "f_theta",
+            "f_traj",
+            "f_torque",
+            "penalty",
+            "fitness",
+            "collision_free",
+            "reachable",
+            "within_joint_limits",
+            "max_abs_torque",
+            "min_clearance",
+        )
+    }
     v = plan.verification
     verification = _jsonable(v)
     verification["passed"] = v.passed
-    return _jsonable({
-        "format": FORMAT,
-        "format_version": FORMAT_VERSION,
-        "planner_version": __version__,
-        "scenario": plan.scenario.to_dict(),
-        "scenario_base_dir": plan.scenario.base_dir,
-        "urdf_path": str(Path(problem.robot.urdf_path).resolve()),
-        "seed": plan.seed,
-        "feasible": plan.feasible,
-        "genes": e.genes,
-        "indices": indices,
-        "verification": verification,
-        "key_states": {
-            "labels": list(ks.labels),
-            "times": ks.times,
-            "q": ks.q,
-            "tau": ks.tau,
-            "max_abs_q": ks.max_abs_q,
-            "max_abs_tau": ks.max_abs_tau,
-        },
-        "trajectory": {
-            "joint_names": list(problem.robot.joint_names),
-            "q_start": problem.q_start,
-            "durations": traj.durations[0],
-            "coefficients": traj.coefficients[0],
-        },
-        "evaluations": plan.evaluations,
-        "candidate_rank": plan.candidate_rank,
-        "history": [dataclasses.asdict(h) for h in plan.history],
-        "timing": {"search_seconds": plan.search_seconds},
-    })
+    return _jsonable(
+        {
+            "format": FORMAT,
+            "format_version": FORMAT_VERSION,
+            "planner_version": __version__,
+            "scenario": plan.scenario.to_dict(),
+            "scenario_base_dir": plan.scenario.base_dir,
+            "urdf_path": str(Path(problem.robot.urdf_path).resolve()),
+            "seed": plan.seed,
+            "feasible": plan.feasible,
+            "genes": e.genes,
+            "indices": indices,
+            "verification": verification,
+            "key_states": {
+                "labels": list(ks.labels),
+                "times": ks.times,
+                "q": ks.q,
+                "tau": ks.tau,
+                "max_abs_q": ks.max_abs_q,
+                "max_abs_tau": ks.max_abs_tau,
+            },
+            "trajectory": {
+                "joint_names": list(problem.robot.joint_names),
+                "q_start": problem.q_start,
+                "durations": traj.durations[0],
+                "coefficients": traj.coefficients[0],
+            },
+            "evaluations": plan.evaluations,
+            "candidate_rank": plan.candidate_rank,
+            "history": [dataclasses.asdict(h) for h in plan.history],
+            "timing": {"search_seconds": plan.search_seconds},
+        }
+    )
 
 
 def write_json(data: dict[str, Any], path: str | Path) -> Path:

@@ -25,18 +25,18 @@ from typing import Any
 from .exceptions import ScenarioError
 
 __all__ = [
-    "RobotSpec",
-    "StartSpec",
+    "GASpec",
+    "GeneBounds",
     "GoalSpec",
     "Obstacle",
+    "RobotSpec",
     "SamplingSpec",
-    "GeneBounds",
-    "Weights",
-    "GASpec",
     "Scenario",
+    "StartSpec",
+    "Weights",
+    "default_scenario_text",
     "load_scenario",
     "scenario_from_dict",
-    "default_scenario_text",
 ]
 
 BUILTIN_PREFIX = "builtin:"
@@ -170,9 +170,7 @@ class SamplingSpec:
                 "trajectory.samples_per_segment", "must be >= 2", self.samples_per_segment
             )
         if self.verify_factor < 10:
-            raise ScenarioError(
-                "trajectory.verify_factor", "must be >= 10", self.verify_factor
-            )
+            raise ScenarioError("trajectory.verify_factor", "must be >= 10", self.verify_factor)
 
 
 @dataclass(frozen=True)
@@ -255,7 +253,8 @@ class GASpec:
         _probability("ga.mutation_probability", self.mutation_probability)
         if not 0 <= self.elitism < self.population:
             raise ScenarioError(
-                "ga.elitism", f"must lie in [0, population - 1 = {self.population - 1}]",
+                "ga.elitism",
+                f"must lie in [0, population - 1 = {self.population - 1}]",
                 self.elitism,
             )
         if self.seed < 0:
@@ -366,8 +365,9 @@ def _build(cls: type, key: str, table: Any) -> Any:
     try:
         return cls(**kwargs)
     except TypeError as exc:  # a required field is missing
-        missing = [n for n, f in fields.items() if n not in kwargs
-                   and f.default is dataclasses.MISSING]
+        missing = [
+            n for n, f in fields.items() if n not in kwargs and f.default is dataclasses.MISSING
+        ]
         raise ScenarioError(f"{key}.{missing[0] if missing else '?'}", "is required") from exc
 
 

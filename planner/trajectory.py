@@ -49,7 +49,11 @@ _DEG = 6  # coefficients stored per segment (quintic); quartics have a5 = 0
 
 
 def quartic_coefficients(
-    q0: np.ndarray, v0: np.ndarray, a0: np.ndarray, q1: np.ndarray, v1: np.ndarray,
+    q0: np.ndarray,
+    v0: np.ndarray,
+    a0: np.ndarray,
+    q1: np.ndarray,
+    v1: np.ndarray,
     T: np.ndarray,
 ) -> np.ndarray:
     """Coefficients ``(..., 5)`` of the quartic with q, q', q'' at 0 and q, q' at T."""
@@ -60,15 +64,18 @@ def quartic_coefficients(
 
 
 def quintic_coefficients(
-    q0: np.ndarray, v0: np.ndarray, a0: np.ndarray, q1: np.ndarray, v1: np.ndarray,
-    a1: np.ndarray, T: np.ndarray,
+    q0: np.ndarray,
+    v0: np.ndarray,
+    a0: np.ndarray,
+    q1: np.ndarray,
+    v1: np.ndarray,
+    a1: np.ndarray,
+    T: np.ndarray,
 ) -> np.ndarray:
     """Coefficients ``(..., 6)`` of the quintic with q, q', q'' given at 0 and T."""
     h = q1 - q0
     b3 = (20.0 * h - (8.0 * v1 + 12.0 * v0) * T - (3.0 * a0 - a1) * T**2) / (2.0 * T**3)
-    b4 = (-30.0 * h + (14.0 * v1 + 16.0 * v0) * T + (3.0 * a0 - 2.0 * a1) * T**2) / (
-        2.0 * T**4
-    )
+    b4 = (-30.0 * h + (14.0 * v1 + 16.0 * v0) * T + (3.0 * a0 - 2.0 * a1) * T**2) / (2.0 * T**4)
     b5 = (12.0 * h - 6.0 * (v1 + v0) * T - (a0 - a1) * T**2) / (2.0 * T**5)
     return np.stack([q0, v0, 0.5 * a0, b3, b4, b5], axis=-1)
 
@@ -170,9 +177,7 @@ class Trajectory:
 
     def _eval_local(self, seg: np.ndarray, tau: np.ndarray) -> tuple[np.ndarray, ...]:
         """q, q', q'' at local times ``tau`` (B, K) of segments ``seg`` (B, K)."""
-        c = np.take_along_axis(
-            self.coefficients, seg[:, :, None, None], axis=1
-        )  # (B, K, n, 6)
+        c = np.take_along_axis(self.coefficients, seg[:, :, None, None], axis=1)  # (B, K, n, 6)
         basis = self._basis(tau)
         return tuple(np.einsum("bknp,bkp->bkn", c, x) for x in basis)
 

@@ -132,13 +132,20 @@ def verify(problem: Problem, genes: np.ndarray, factor: int | None = None) -> Ve
     if not reachable[0]:
         nan = tuple([float("nan")] * n_obs)
         return Verification(
-            samples_per_segment=k, n_samples=s.t.shape[1], reachable=False,
-            collision_free=False, samples_collision_free=False,
-            clearance_lower_bound=float("-inf"), certificate_queries=0,
-            within_torque_limits=False, within_joint_limits=False, min_clearance=nan,
+            samples_per_segment=k,
+            n_samples=s.t.shape[1],
+            reachable=False,
+            collision_free=False,
+            samples_collision_free=False,
+            clearance_lower_bound=float("-inf"),
+            certificate_queries=0,
+            within_torque_limits=False,
+            within_joint_limits=False,
+            min_clearance=nan,
             max_abs_torque=tuple([float("nan")] * problem.robot.nq),
             torque_limits=tuple(float(v) for v in limits),
-            first_contact=None, worst_torque=None,
+            first_contact=None,
+            worst_torque=None,
         )
     t, q = s.t[0], s.q[0]
     tau = problem.dynamics.torques(s.q, s.qd, s.qdd)[0]

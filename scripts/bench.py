@@ -1,0 +1,283 @@
+#!/usr/bin/env python3
+"""Benchmark the default planning run against two baselines, side by side.
+
+(a) ``planner.plan`` on the default scenario at the paper's budget (50 x 200),
+    as shipped: broad phase, pruning, evaluation memory, batched Pinocchio.
+(b) The same chromosome evaluations, in the same order, by a straightforward
+    per-sample Python loop: ``pinocchio.rnea`` and ``pinocchio.computeCollisions``
+    one configuration at a time.
+(c) The same evaluations by brute-force batching: every sample of every
+    requested chromosome through one ``rneaInParallel`` and one
+    ``computeCollisionsInParallel`` call per generation, no broad phase, no
+    pruning, no memory.
+
+All three give the same collision answer at every search sample (checked);
+the planner's final plan is moreover certified between samples.  Reports the
+median of ``--runs`` runs each, the ratios, evaluations per second and the
+peak memory (RSS) of the default run in a fresh process, plus the wall time
+of the whole ``planner plan`` command (figures included), and writes JSON.
+
+Usage:
+    python scripts/bench.py [--runs 5] [--json docs/bench.json] [--quick]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import platform
+import resource
+import statistics
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+import pinocchio as pin
+
+import planner
+from planner.kinematics import end_effector_xy
+from planner.objective import BatchEvaluation, CachedEvaluator, indices, sample_genes
+from planner.problem import Problem
+
+TARGETS = {
+    "plan_seconds": 1.0,
+    "command_seconds": 5.0,
+    "ratio_loop": 20.0,
+    "ratio_brute": 2.0,
+    "peak_rss_mb": 300.0,
+}
+
+
+def record_batches(problem: Problem, seed: int) -> tuple[float, list[np.ndarray]]:
+    """Run (a) once, recording every batch of chromosomes the GA asks for."""
+    batches: list[np.ndarray] = []
+    original = CachedEvaluator.__call__
+
+    def spy(self: CachedEvaluator, genes: np.ndarray) -> BatchEvaluation:
+        batches.append(np.array(genes, copy=True))
+        return original(self, genes)
+
+    CachedEvaluator.__call__ = spy  # type: ignore[method-assign]
+    try:
+        t0 = time.perf_counter()
+        planner.plan(problem, seed=seed)
+        elapsed = time.perf_counter() - t0
+    finally:
+        CachedEvaluator.__call__ = original  # type: ignore[method-assign]
+    return elapsed, batches
+
+
+def brute_force(problem: Problem, genes: np.ndarray) -> BatchEvaluation:
+    """(c): every sample and every pair, batched, nothing skipped."""
+    g = problem.chromosome.check(genes)
+    k = problem.scenario.trajectory.samples_per_segment
+    s, durations, reachable = sample_genes(problem, g, k)
+    n = problem.robot.nq
+    Q = np.ascontiguousarray(s.q.reshape(-1, n).T)
+    V = np.ascontiguousarray(s.qd.reshape(-1, n).T)
+    A = np.ascontiguousarray(s.qdd.reshape(-1, n).T)
+    dyn, col = problem.dynamics, problem.collision
+    tau = np.asarray(pin.rneaInParallel(dyn.num_threads, dyn._pool, Q, V, A)).T
+    hit = np.asarray(pin.computeCollisionsInParallel(col.num_threads, col._pool, Q, True))
+    return indices(
+        problem, s, tau.reshape(s.q.shape), durations, hit.reshape(s.q.shape[:2]), reachable
+    )
+
+
+def per_sample_loop(problem: Problem, genes: np.ndarray) -> BatchEvaluation:
+    """(b): one Pinocchio call per sample, in Python."""
+    g = problem.chromosome.check(genes)
+    k = problem.scenario.trajectory.samples_per_segment
+    s, durations, reachable = sample_genes(problem, g, k)
+    robot = problem.robot
+    model, data = robot.model, robot.model.createData()
+    gm = problem.collision.geometry_model
+    gd = pin.GeometryData(gm)
+    for req in gd.collisionRequests:
+        req.gjk_tolerance = planner.collision.GJK_TOLERANCE
+    tau = np.empty(s.q.shape)
+    hit = np.zeros(s.q.shape[:2], dtype=bool)
+    ee = np.empty(s.q.shape[:2] + (3,))
+    for b in range(s.q.shape[0]):
+        for j in range(s.q.shape[1]):
+            q = s.q[b, j]
+            tau[b, j] = pin.rnea(model, data, q, s.qd[b, j], s.qdd[b, j])
+            hit[b, j] = pin.computeCollisions(model, data, gm, gd, q, True)
+            ee[b, j] = pin.updateFramePlacement(model, data, robot.ee_frame_id).translation
+    ev = indices(problem, s, tau, durations, hit, reachable)
+    # the path length from Pinocchio's frames must match the package's FK
+    assert np.allclose(
+        np.stack([ee[..., 0], ee[..., 2]], -1)[reachable], end_effector_xy(robot, s.q)[reachable]
+    )
+    return ev
+
+
+def time_replay(fn, problem: Problem, batches: list[np.ndarray]) -> tuple[float, list]:
+    t0 = time.perf_counter()
+    out = [fn(problem, b) for b in batches]
+    return time.perf_counter() - t0, out
+
+
+def peak_rss_of_default_run(seed: int) -> float:
+    """Peak RSS [MB] of a fresh process that imports planner and runs plan()."""
+    code = (
+        f"import resource, planner; planner.plan(planner.load_scenario(), seed={seed}); "
+        "print(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss)"
+    )
+    out = subprocess.run([sys.executable, "-c", code], check=True, capture_output=True, text=True)
+    return int(out.stdout.strip().splitlines()[-1]) / 1024.0
+
+
+def command_seconds(runs: int) -> list[float]:
+    """Wall time of the whole ``planner plan`` command, figures included."""
+    times = []
+    with tempfile.TemporaryDirectory() as tmp:
+        for r in range(runs):
+            t0 = time.perf_counter()
+            subprocess.run(
+                [
+                    sys.executable,
+                    "-m",
+                    "planner",
+                    "plan",
+                    "--quiet",
+                    "--out",
+                    str(Path(tmp) / str(r)),
+                ],
+                check=True,
+                capture_output=True,
+            )
+            times.append(time.perf_counter() - t0)
+    return times
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--runs", type=int, default=5, help="runs per measurement (>= 1)")
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--json", type=Path, default=None, help="write the figures here")
+    parser.add_argument(
+        "--quick",
+        action="store_true",
+        help="reduced budget (population 10, 10 generations), for tests",
+    )
+    args = parser.parse_args(argv)
+    if args.runs < 1:
+        parser.error("--runs must be >= 1")
+    scenario = planner.load_scenario()
+    if args.quick:
+        import dataclasses
+
+        scenario = scenario.replace(
+            ga=dataclasses.replace(scenario.ga, population=10, generations=10)
+        )
+    problem = planner.build_problem(scenario)
+    planner.plan(problem, seed=args.seed)  # warm-up (imports, caches, thread pools)
+
+    plan_times, loop_times, brute_times = [], [], []
+    batches: list[np.ndarray] = []
+    for _ in range(args.runs):
+        t_plan, batches = record_batches(problem, args.seed)
+        plan_times.append(t_plan)
+        t_b, ev_b = time_replay(brute_force, problem, batches)
+        brute_times.append(t_b)
+        t_l, ev_l = time_replay(per_sample_loop, problem, batches)
+        loop_times.append(t_l)
+    # same collision answers at every sample, three ways
+    fast = CachedEvaluator(problem)
+    for b, eb, el in zip(batches, ev_b, ev_l, strict=True):
+        ef = fast(b)
+        assert np.array_equal(ef.collision_free, eb.collision_free)
+        assert np.array_equal(ef.collision_free, el.collision_free)
+        # equal up to rounding: batch shapes change numpy's summation order
+        assert np.allclose(ef.fitness, eb.fitness, rtol=1e-12, atol=0.0)
+    evaluations = int(sum(len(b) for b in batches))
+    med = {
+        k: statistics.median(v)
+        for k, v in (("plan", plan_times), ("loop", loop_times), ("brute", brute_times))
+    }
+    cmd = [] if args.quick else command_seconds(max(3, min(args.runs, 5)))
+    rss = peak_rss_of_default_run(args.seed)
+    result = {
+        "machine": {
+            "cpus": os.cpu_count(),
+            "affinity": len(os.sched_getaffinity(0)),
+            "platform": platform.platform(),
+            "python": platform.python_version(),
+            "pinocchio": pin.__version__,
+            "numpy": np.__version__,
+            "planner_threads": problem.dynamics.num_threads,
+        },
+        "budget": {
+            "population": scenario.ga.population,
+            "generations": scenario.ga.generations,
+            "chromosome_evaluations": evaluations,
+            "samples_per_chromosome": 2 * scenario.trajectory.samples_per_segment + 1,
+        },
+        "runs": args.runs,
+        "seconds": {
+            "plan": plan_times,
+            "per_sample_loop": loop_times,
+            "brute_force_batched": brute_times,
+            "planner_plan_command": cmd,
+        },
+        "median_seconds": {
+            "plan": med["plan"],
+            "per_sample_loop": med["loop"],
+            "brute_force_batched": med["brute"],
+            "planner_plan_command": statistics.median(cmd) if cmd else None,
+        },
+        "ratio": {
+            "per_sample_loop_over_plan": med["loop"] / med["plan"],
+            "brute_force_over_plan": med["brute"] / med["plan"],
+        },
+        "evaluations_per_second": {
+            "plan": evaluations / med["plan"],
+            "per_sample_loop": evaluations / med["loop"],
+            "brute_force_batched": evaluations / med["brute"],
+        },
+        "peak_rss_mb_default_run": rss,
+        "peak_rss_mb_this_process": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024,
+        "targets": TARGETS,
+    }
+    checks = {
+        "plan_seconds": med["plan"] <= TARGETS["plan_seconds"],
+        "ratio_loop": result["ratio"]["per_sample_loop_over_plan"] >= TARGETS["ratio_loop"],
+        "ratio_brute": result["ratio"]["brute_force_over_plan"] >= TARGETS["ratio_brute"],
+        "peak_rss_mb": rss <= TARGETS["peak_rss_mb"],
+    }
+    if cmd:
+        checks["command_seconds"] = statistics.median(cmd) <= TARGETS["command_seconds"]
+    result["targets_met"] = checks
+    print(
+        f"budget: {evaluations} chromosome evaluations x "
+        f"{result['budget']['samples_per_chromosome']} samples, {args.runs} runs, "
+        f"{result['machine']['affinity']} CPUs, {problem.dynamics.num_threads} threads"
+    )
+    print(f"{'':32}{'median [s]':>12}{'evals/s':>12}{'x plan':>9}")
+    for label, key in (
+        ("(a) planner.plan", "plan"),
+        ("(b) per-sample Python loop", "loop"),
+        ("(c) brute-force batched", "brute"),
+    ):
+        print(
+            f"{label:32}{med[key]:12.3f}{evaluations / med[key]:12.0f}"
+            f"{med[key] / med['plan']:9.1f}"
+        )
+    if cmd:
+        print(f"{'planner plan command (figures)':32}{statistics.median(cmd):12.3f}")
+    print(f"peak RSS of the default run: {rss:.0f} MB")
+    print("targets: " + ", ".join(f"{k} {'met' if v else 'MISSED'}" for k, v in checks.items()))
+    if args.json:
+        args.json.parent.mkdir(parents=True, exist_ok=True)
+        args.json.write_text(json.dumps(result, indent=2) + "\n")
+        print(f"wrote {args.json}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
