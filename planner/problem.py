@@ -15,8 +15,8 @@ import numpy as np
 from .chromosome import Chromosome
 from .collision import CollisionModel
 from .dynamics import Dynamics
-from .exceptions import ScenarioError
-from .kinematics import inverse_kinematics, inverse_kinematics_batch
+from .exceptions import ScenarioError, UnreachableError
+from .kinematics import inverse_kinematics, inverse_kinematics_batch, point_positions_xy
 from .robot import Robot
 from .scenario import Scenario
 from .trajectory import Trajectory
@@ -82,6 +82,7 @@ def _build(scenario: Scenario, num_threads: int | None) -> Problem:
         raise ScenarioError(
             "start", f"start configuration {np.round(q_start, 4)} rad is outside the joint limits"
         )
+    _check_task(scenario, robot, collision, q_start)
     return Problem(
         scenario=scenario,
         robot=robot,
@@ -93,6 +94,52 @@ def _build(scenario: Scenario, num_threads: int | None) -> Problem:
     )
 
 
+def _check_task(
+    scenario: Scenario, robot: Robot, collision: CollisionModel, q_start: np.ndarray
+) -> None:
+    """Reject tasks that no plan can solve, naming the reason."""
+    r = scenario.robot.link_radius
+    base = point_positions_xy(robot, q_start)[0]
+    goal = np.asarray(scenario.goal.position, dtype=float)
+    for k, ob in enumerate(scenario.obstacles):
+        c = np.asarray(ob.center)
+        if np.hypot(*(c - base)) <= ob.radius + r:
+            raise ScenarioError(
+                f"obstacles[{k}]",
+                f"obstacle {k + 1} covers the arm's base at ({base[0]:g}, {base[1]:g})",
+                ob,
+            )
+        if np.hypot(*(c - goal)) <= ob.radius + r:
+            raise ScenarioError(
+                "goal.position",
+                f"the goal lies inside obstacle {k + 1} (grown by the link radius {r} m)",
+                tuple(goal),
+            )
+    if collision.n_obstacles:
+        d = collision.distances(q_start)
+        if d.min() <= 0:
+            link, obst = np.unravel_index(int(np.argmin(d)), d.shape)
+            raise ScenarioError(
+                "start",
+                f"the start configuration collides: link {link + 1} touches obstacle "
+                f"{obst + 1} (distance {d[link, obst]:.4g} m)",
+                tuple(scenario.start.position),
+            )
+    if robot.planar and robot.nq == 3:
+        lo, hi = scenario.bounds.final_orientation
+        phi = np.linspace(lo, hi, 3601)
+        reach = inverse_kinematics_batch(robot, goal, phi, scenario.robot.elbow).reachable
+        if not reach.any():
+            l1, l2, l3 = robot.link_lengths
+            wrist = goal - l3 * np.array([np.cos(phi[0]), np.sin(phi[0])])
+            raise UnreachableError(
+                f"goal (for every theta_g in bounds.final_orientation [{lo:g}, {hi:g}] rad)",
+                wrist,
+                float(np.hypot(*wrist)),
+                (float(abs(l1 - l2)), float(l1 + l2)),
+            )
+
+
 def build_problem(scenario: Scenario, num_threads: int | None = None) -> Problem:
     """Build (or fetch from a small cache) the problem of a scenario.
 
@@ -102,7 +149,10 @@ def build_problem(scenario: Scenario, num_threads: int | None = None) -> Problem
 
     Raises:
         ModelError: The URDF is missing or unsuitable.
-        UnreachableError: The start pose is out of reach.
-        ScenarioError: The start configuration breaks the joint limits.
+        UnreachableError: The start pose is out of reach, or the goal is out of
+            reach for every final orientation within the gene bounds.
+        ScenarioError: The start configuration breaks the joint limits or
+            collides, an obstacle covers the base, or the goal lies inside an
+            obstacle.
     """
     return _build(scenario, num_threads)
