@@ -9,6 +9,7 @@ plane normal (model Y): the paper's circle, extruded across the plane by
 
 from __future__ import annotations
 
+import warnings
 from collections.abc import Sequence
 
 import coal
@@ -44,11 +45,24 @@ GJK_TOLERANCE = 1e-9
 
 
 def _configure(gdata: pin.GeometryData) -> pin.GeometryData:
-    """Set the GJK tolerance of every collision and distance request."""
+    """Make every Coal query exact and history-free.
+
+    * GJK tolerance ``GJK_TOLERANCE`` (see above).
+    * ``enable_contact`` on collision requests: without it, a link whose axis
+      just touches an obstacle circle (penetrating by its whole radius) was
+      reported free (tests/test_collision.py).
+    * No GJK warm start from the previous query: answers must not depend on
+      what was asked before (repeatable clearances in result.json).
+    """
+    requests = [*gdata.collisionRequests, *gdata.distanceRequests]
+    for req in requests:
+        req.gjk_tolerance = GJK_TOLERANCE
+        req.gjk_initial_guess = coal.GJKInitialGuess.DefaultGuess
+        with warnings.catch_warnings():  # deprecated, but still read by Coal 3.0
+            warnings.simplefilter("ignore", DeprecationWarning)
+            req.enable_cached_gjk_guess = False
     for req in gdata.collisionRequests:
-        req.gjk_tolerance = GJK_TOLERANCE
-    for req in gdata.distanceRequests:
-        req.gjk_tolerance = GJK_TOLERANCE
+        req.enable_contact = True
     return gdata
 
 
