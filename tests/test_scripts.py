@@ -1,0 +1,55 @@
+"""The scripts in scripts/ run as tests, so they cannot rot."""
+
+from __future__ import annotations
+
+import importlib.util
+import json
+import sys
+from pathlib import Path
+
+import numpy as np
+
+import planner
+
+SCRIPTS = Path(__file__).resolve().parents[1] / "scripts"
+
+
+def _load(name: str):
+    spec = importlib.util.spec_from_file_location(f"scripts_{name}", SCRIPTS / f"{name}.py")
+    assert spec is not None and spec.loader is not None
+    module = importlib.util.module_from_spec(spec)
+    sys.modules[spec.name] = module
+    spec.loader.exec_module(module)
+    return module
+
+
+def test_reproduce_paper(tmp_path):
+    assert _load("reproduce_paper").main(["--out", str(tmp_path), "--quiet"]) == 0
+    rep = json.loads((tmp_path / "reproduction.json").read_text())
+    sc = planner.load_scenario()
+    problem = planner.build_problem(sc)
+    genes = np.array(list(rep["genes"].values()))
+    # the recovered via velocities reproduce the paper's via torques (by RNEA)
+    traj = problem.trajectory(genes)
+    t1 = rep["genes"]["t1"]
+    s = traj.at(np.array([t1]))
+    tau = problem.dynamics.torque(s.q[0, 0], s.qd[0, 0], s.qdd[0, 0])
+    np.testing.assert_allclose(tau, rep["paper"]["tau_via"], atol=1e-6)
+    # the paper's own penalty from its Table 2
+    p = rep["paper"]
+    assert abs(p["f_theta"] + 3 * p["f_traj"] + 4 * p["t_total"] - p["penalty"]) < 1e-9
+    # the reconstruction collides, as REPRODUCTION.md states
+    v = planner.verify(problem, genes)
+    assert not v.collision_free
+    assert rep["reconstruction"]["collisions"]["r_default"]["verify"]["collision_free"] is False
+    assert (tmp_path / "paper_result.json").is_file()
+
+
+def test_bench_quick(tmp_path):
+    out = tmp_path / "bench.json"
+    assert _load("bench").main(["--quick", "--runs", "1", "--json", str(out)]) == 0
+    data = json.loads(out.read_text())
+    assert data["budget"]["chromosome_evaluations"] > 0
+    for key in ("plan", "per_sample_loop", "brute_force_batched"):
+        assert data["median_seconds"][key] > 0
+    assert data["peak_rss_mb_default_run"] > 0
