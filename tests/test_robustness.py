@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import math
 import tomllib
@@ -50,13 +51,13 @@ def test_malformed_urdf(tmp_path):
 
 def test_urdf_without_a_mass(tmp_path):
     path = _urdf_variant(tmp_path, '<mass value="0.8"/>', '<mass value="0.0"/>')
-    with pytest.raises(planner.ModelError, match="joint2.*no mass"):
+    with pytest.raises(planner.ModelError, match=r"joint2.*no mass"):
         planner.build_problem(_with_urdf(path))
 
 
 def test_urdf_without_a_torque_limit(tmp_path):
     path = _urdf_variant(tmp_path, 'effort="10"', 'effort="0"')
-    with pytest.raises(planner.ModelError, match="joint3.*effort"):
+    with pytest.raises(planner.ModelError, match=r"joint3.*effort"):
         planner.build_problem(_with_urdf(path))
 
 
@@ -251,7 +252,5 @@ def test_garbage_toml_files_are_rejected(tmp_path_factory, text):
         with pytest.raises(planner.ScenarioError, match="not valid TOML"):
             planner.load_scenario(path)
         return
-    try:
+    with contextlib.suppress(planner.ScenarioError):  # accepted, or rejected by name
         planner.load_scenario(path)
-    except planner.ScenarioError:
-        pass
