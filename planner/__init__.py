@@ -20,6 +20,7 @@ from .exceptions import (
     ResultError,
     ScenarioError,
     UnreachableError,
+    ViewerError,
 )
 from .objective import BatchEvaluation, Evaluation, evaluate, evaluate_batch
 from .optimizer import GenerationStats, PaperGA
@@ -52,6 +53,7 @@ __all__ = [
     "Trajectory",
     "UnreachableError",
     "Verification",
+    "ViewerError",
     "build_problem",
     "evaluate",
     "evaluate_batch",

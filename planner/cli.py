@@ -1,25 +1,39 @@
-"""Command line: ``planner plan``, ``planner scenario``.
+"""Command line: ``planner plan``, ``planner replay``, ``planner scenario``.
 
 Exit status: 0 a plan was found and passed the dense verification; 1 the run
 finished but its plan failed verification (no feasible plan found); 2 bad
 input (the message names the problem; ``--debug`` shows the traceback).
+``planner replay`` exits 0 when its file is written or its viewer is stopped
+with Ctrl-C, 2 on a bad result file.
 """
 
 from __future__ import annotations
 
 import argparse
 import dataclasses
+import math
 import sys
 from collections.abc import Sequence
 from pathlib import Path
 
-from .exceptions import PlannerError
+from .exceptions import PlannerError, ResultError
 
-__all__ = ["main", "build_parser"]
+__all__ = ["build_parser", "main"]
 
 EXIT_OK = 0
 EXIT_INFEASIBLE = 1
 EXIT_BAD_INPUT = 2
+
+
+def _speed(text: str) -> float:
+    """argparse type: a finite playback speed factor > 0."""
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"not a number: {text!r}") from None
+    if not (math.isfinite(value) and value > 0):
+        raise argparse.ArgumentTypeError(f"must be a number > 0, got {text}")
+    return value
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -32,15 +46,64 @@ def build_parser() -> argparse.ArgumentParser:
     sub = parser.add_subparsers(dest="command", required=True)
 
     p = sub.add_parser("plan", help="plan a motion and write result.json and figures")
-    p.add_argument("--scenario", type=Path, default=None,
-                   help="scenario TOML (default: the paper's, see 'planner scenario')")
+    p.add_argument(
+        "--scenario",
+        type=Path,
+        default=None,
+        help="scenario TOML (default: the paper's, see 'planner scenario')",
+    )
     p.add_argument("--seed", type=int, default=None, help="GA seed (default: ga.seed)")
-    p.add_argument("--out", type=Path, default=Path("planner-out"),
-                   help="output folder (default: ./planner-out)")
+    p.add_argument(
+        "--out",
+        type=Path,
+        default=Path("planner-out"),
+        help="output folder (default: ./planner-out)",
+    )
     p.add_argument("--population", type=int, default=None, help="override ga.population")
     p.add_argument("--generations", type=int, default=None, help="override ga.generations")
     p.add_argument("--no-figures", action="store_true", help="skip the PNG figures")
     p.add_argument("--quiet", action="store_true", help="no progress bar and no tables")
+    p.add_argument(
+        "--view",
+        action="store_true",
+        help="replay the plan in a live meshcat viewer afterwards (Ctrl-C quits)",
+    )
+    p.add_argument(
+        "--html",
+        type=Path,
+        default=None,
+        metavar="FILE",
+        help="also write the replay as one self-contained HTML file",
+    )
+
+    r = sub.add_parser(
+        "replay",
+        help="replay a result.json in a meshcat viewer, live or as one HTML file",
+        description="Replay a plan: a live meshcat viewer on localhost (Ctrl-C quits), or "
+        "with --html one self-contained HTML file that plays offline; open it with "
+        "?t=SECONDS to show that moment, paused.",
+    )
+    r.add_argument("result", type=Path, help="result.json written by 'planner plan'")
+    r.add_argument(
+        "--speed",
+        type=_speed,
+        default=1.0,
+        metavar="FACTOR",
+        help="playback speed, 1 = real time (default 1)",
+    )
+    r.add_argument("--loop", action="store_true", help="repeat the motion forever")
+    r.add_argument(
+        "--html",
+        type=Path,
+        default=None,
+        metavar="FILE",
+        help="write one self-contained HTML file instead of serving",
+    )
+    r.add_argument(
+        "--no-wait",
+        action="store_true",
+        help="start playing at once, without waiting for a browser to connect",
+    )
 
     sub.add_parser("scenario", help="print the paper's scenario as TOML")
     return parser
@@ -49,6 +112,7 @@ def build_parser() -> argparse.ArgumentParser:
 def _cmd_plan(args: argparse.Namespace) -> int:
     from tqdm import tqdm
 
+    from .optimizer import GenerationStats
     from .planning import plan
     from .report import format_tables, result_dict, write_json
     from .scenario import load_scenario
@@ -63,12 +127,18 @@ def _cmd_plan(args: argparse.Namespace) -> int:
         ga = dataclasses.replace(scenario.ga, **overrides)
         elitism = min(ga.elitism, ga.population - 1)
         scenario = scenario.replace(ga=dataclasses.replace(ga, elitism=elitism))
-    bar = tqdm(total=scenario.ga.generations, desc="GA", unit="gen", file=sys.stderr,
-               disable=args.quiet or None, leave=False)
+    bar = tqdm(
+        total=scenario.ga.generations,
+        desc="GA",
+        unit="gen",
+        file=sys.stderr,
+        disable=args.quiet or None,
+        leave=False,
+    )
 
-    def progress(stats: object) -> None:
+    def progress(stats: GenerationStats) -> None:
         bar.update(1)
-        pen = getattr(stats, "best_penalty")
+        pen = stats.best_penalty
         bar.set_postfix_str(f"best F_penalty {pen:.3f}" if pen != float("inf") else "no feasible")
 
     try:
@@ -82,16 +152,70 @@ def _cmd_plan(args: argparse.Namespace) -> int:
         from .figures import write_figures
 
         written += write_figures(result, out)
+    replay = None
+    if args.html is not None or args.view:
+        from .replay import result_from_dict
+
+        try:
+            replay = result_from_dict(result_dict(result), str(out / "result.json"))
+        except ResultError as exc:
+            print(f"planner: cannot replay this plan: {exc}", file=sys.stderr)
+    if args.html is not None and replay is not None:
+        from .viewer import write_html
+
+        written.append(write_html(replay, args.html))
     if not args.quiet:
         print(format_tables(result))
         print()
-    print(f"seed {result.seed}: F_penalty {result.evaluation.penalty:.3f}, "
-          f"{result.evaluations} evaluations, {result.search_seconds:.2f} s search")
+    print(
+        f"seed {result.seed}: F_penalty {result.evaluation.penalty:.3f}, "
+        f"{result.evaluations} evaluations, {result.search_seconds:.2f} s search"
+    )
     print("wrote " + ", ".join(str(p) for p in written))
+    status = EXIT_OK
     if not result.feasible:
-        print("no plan passed the dense verification (see result.json 'verification')",
-              file=sys.stderr)
-        return EXIT_INFEASIBLE
+        print(
+            "no plan passed the dense verification (see result.json 'verification')",
+            file=sys.stderr,
+        )
+        status = EXIT_INFEASIBLE
+    if args.view and replay is not None:
+        _view(replay, speed=1.0, loop=False, wait=True)
+    return status
+
+
+def _view(replay: object, speed: float, loop: bool, wait: bool) -> None:
+    """Serve a live replay until Ctrl-C (or SIGTERM); the server is stopped after."""
+    import signal
+
+    from .viewer import serve
+
+    def terminate(signum: int, frame: object) -> None:
+        raise KeyboardInterrupt
+
+    previous = signal.signal(signal.SIGTERM, terminate)
+    try:
+        serve(replay, speed=speed, loop=loop, wait=wait, hold=True)  # type: ignore[arg-type]
+    except KeyboardInterrupt:
+        print("\nviewer stopped", file=sys.stderr)
+    finally:
+        signal.signal(signal.SIGTERM, previous)
+
+
+def _cmd_replay(args: argparse.Namespace) -> int:
+    from .replay import load_result
+
+    replay = load_result(args.result)
+    if args.html is not None:
+        from .viewer import write_html
+
+        path = write_html(replay, args.html, speed=args.speed, loop=args.loop)
+        print(
+            f"wrote {path} ({replay.duration:.3f} s of motion; open it in a browser, "
+            f"add ?t=SECONDS to the URL to show a moment)"
+        )
+        return EXIT_OK
+    _view(replay, speed=args.speed, loop=args.loop, wait=not args.no_wait)
     return EXIT_OK
 
 
@@ -106,7 +230,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     """Run the ``planner`` command; returns the exit status."""
     parser = build_parser()
     args = parser.parse_args(argv)
-    commands = {"plan": _cmd_plan, "scenario": _cmd_scenario}
+    commands = {"plan": _cmd_plan, "replay": _cmd_replay, "scenario": _cmd_scenario}
     try:
         return commands[args.command](args)
     except PlannerError as exc:

@@ -18,6 +18,7 @@ __all__ = [
     "ResultError",
     "ScenarioError",
     "UnreachableError",
+    "ViewerError",
 ]
 
 
@@ -141,3 +142,15 @@ class ResultError(PlannerError, ValueError):
         self.path = path
         self.reason = reason
         super().__init__(f"result '{path}': {reason}")
+
+
+class ViewerError(PlannerError, RuntimeError):
+    """The viewer cannot be started or the replay cannot be written.
+
+    Attributes:
+        reason: What went wrong.
+    """
+
+    def __init__(self, reason: str) -> None:
+        self.reason = reason
+        super().__init__(f"viewer: {reason}")

@@ -50,7 +50,7 @@ from pinocchio.visualize import MeshcatVisualizer
 from pinocchio.visualize.meshcat_visualizer import applyScalingOnHomegeneousTransform
 
 from .collision import CollisionModel
-from .exceptions import PlannerError, ResultError
+from .exceptions import ResultError, ViewerError
 from .replay import LoadedResult
 from .robot import Robot, to_model_point
 
@@ -100,18 +100,6 @@ BACKGROUND = ((0.98, 0.98, 0.99), (0.82, 0.85, 0.89))
 #: Root of the replay scene in meshcat's tree (under ``/meshcat``).
 ROOT = "replay"
 ROBOT_NODE = "robot"
-
-
-class ViewerError(PlannerError, RuntimeError):
-    """The viewer cannot be started or the replay cannot be written.
-
-    Attributes:
-        reason: What went wrong.
-    """
-
-    def __init__(self, reason: str) -> None:
-        self.reason = reason
-        super().__init__(f"viewer: {reason}")
 
 
 def frame_times(duration: float, fps: float = DEFAULT_FPS) -> np.ndarray:
@@ -195,12 +183,12 @@ class ReplayFrames:
     @property
     def link_contact(self) -> np.ndarray:
         """``(F, n_links)``: the link touches some obstacle."""
-        return self.contact.any(axis=2)
+        return np.asarray(self.contact.any(axis=2))
 
     @property
     def obstacle_contact(self) -> np.ndarray:
         """``(F, n_obstacles)``: some link touches the obstacle."""
-        return self.contact.any(axis=1)
+        return np.asarray(self.contact.any(axis=1))
 
     def labels(self) -> list[str]:
         """Per frame, the contacts as text (``""`` when there is none)."""
@@ -385,9 +373,10 @@ class ReplayScene:
             out[k] = data.oMf[fid].translation
         return out
 
-    def _joint_positions(self, q: np.ndarray) -> np.ndarray:
+    def joint_positions(self, q: np.ndarray) -> np.ndarray:
+        """Every joint origin and the end effector, ``(K * (n + 1), 3)`` [m], for ``(K, n)`` q."""
         model, data = self.robot.model, self._data
-        pts = []
+        pts: list[np.ndarray] = []
         for qk in q:
             pin.framesForwardKinematics(model, data, qk)
             pts.extend(data.oMi[j].translation for j in range(1, model.njoints))
@@ -397,7 +386,7 @@ class ReplayScene:
     def _fit_camera(self, q: np.ndarray, aspect: float = 4.0 / 3.0) -> Camera:
         """A camera in front of the plane (on -Y, slightly above and to the side)."""
         pts = [
-            self._joint_positions(q),
+            self.joint_positions(q),
             np.zeros((1, 3)),
             self.path,
             self.start_marker[None],
@@ -408,6 +397,7 @@ class ReplayScene:
             pts.append(c + ob.radius * np.array([[1, 0, 0], [-1, 0, 0], [0, 0, 1], [0, 0, -1]]))
         p = np.concatenate(pts)
         lo, hi = p.min(axis=0) - 0.3, p.max(axis=0) + 0.3
+        lo[2] -= 0.12 * (hi[2] - lo[2])  # room for the HTML page's control bar
         target = 0.5 * (lo + hi)
         target[1] = 0.0
         half = max(0.5 * (hi[2] - lo[2]), 0.5 * (hi[0] - lo[0]) / aspect)
@@ -755,7 +745,9 @@ def _write_atomic(text: str, path: Path) -> Path:
     try:
         with os.fdopen(fd, "w", encoding="utf-8") as f:
             f.write(text)
-        os.chmod(tmp, 0o644)
+        umask = os.umask(0)
+        os.umask(umask)
+        os.chmod(tmp, 0o666 & ~umask)  # mkstemp makes it owner-only
         os.replace(tmp, path)
     except BaseException:
         Path(tmp).unlink(missing_ok=True)
@@ -787,6 +779,10 @@ def write_html(
 
     Returns:
         The path written.
+
+    Raises:
+        ViewerError: The file cannot be written.
+        ValueError: ``speed`` is not > 0.
     """
     if not (math.isfinite(speed) and speed > 0):
         raise ValueError(f"speed must be > 0, got {speed}")
@@ -797,7 +793,10 @@ def write_html(
     vis.set_animation(scene.animation(vis), play=True, repetitions=math.inf if loop else 1)
     name = Path(result.source).name if result.source != "<dict>" else "plan"
     title = f"planner replay: {name} ({result.duration:.2f} s)"
-    return _write_atomic(html_document(scene, window.commands, speed, title), Path(path))
+    try:
+        return _write_atomic(html_document(scene, window.commands, speed, title), Path(path))
+    except OSError as exc:
+        raise ViewerError(f"cannot write {path}: {exc.strerror or exc}") from exc
 
 
 # ------------------------------------------------------------------- live
