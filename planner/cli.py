@@ -2,7 +2,9 @@
 
 Exit status: 0 a plan was found and passed the dense verification; 1 the run
 finished but its plan failed verification (no feasible plan found); 2 bad
-input (the message names the problem; ``--debug`` shows the traceback).
+input (the message names the problem; ``--debug`` shows the traceback); 130
+interrupted (Ctrl-C or SIGTERM; every file is written atomically, and the
+message lists the ones this run completed).
 ``planner replay`` exits 0 when its file is written or its viewer is stopped
 with Ctrl-C, 2 on a bad result file.
 """
@@ -15,14 +17,31 @@ import math
 import sys
 from collections.abc import Sequence
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from .exceptions import PlannerError, ResultError
+
+if TYPE_CHECKING:
+    from .planning import Plan
+    from .replay import LoadedResult
 
 __all__ = ["build_parser", "main"]
 
 EXIT_OK = 0
 EXIT_INFEASIBLE = 1
 EXIT_BAD_INPUT = 2
+EXIT_INTERRUPTED = 130
+
+
+def _seed(text: str) -> int:
+    """argparse type: a seed, an integer >= 0."""
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"not an integer: {text!r}") from None
+    if value < 0:
+        raise argparse.ArgumentTypeError(f"must be >= 0, got {value}")
+    return value
 
 
 def _speed(text: str) -> float:
@@ -52,7 +71,7 @@ def build_parser() -> argparse.ArgumentParser:
         default=None,
         help="scenario TOML (default: the paper's, see 'planner scenario')",
     )
-    p.add_argument("--seed", type=int, default=None, help="GA seed (default: ga.seed)")
+    p.add_argument("--seed", type=_seed, default=None, help="GA seed (default: ga.seed)")
     p.add_argument(
         "--out",
         type=Path,
@@ -62,7 +81,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--population", type=int, default=None, help="override ga.population")
     p.add_argument("--generations", type=int, default=None, help="override ga.generations")
     p.add_argument("--no-figures", action="store_true", help="skip the PNG figures")
-    p.add_argument("--quiet", action="store_true", help="no progress bar and no tables")
+    p.add_argument(
+        "-q", "--quiet", action="store_true", help="no progress bar and no tables"
+    )
     p.add_argument(
         "--view",
         action="store_true",
@@ -114,7 +135,7 @@ def _cmd_plan(args: argparse.Namespace) -> int:
 
     from .optimizer import GenerationStats
     from .planning import plan
-    from .report import format_tables, result_dict, write_json
+    from .report import format_tables
     from .scenario import load_scenario
 
     scenario = load_scenario(args.scenario)
@@ -124,9 +145,7 @@ def _cmd_plan(args: argparse.Namespace) -> int:
     if args.generations is not None:
         overrides["generations"] = args.generations
     if overrides:
-        ga = dataclasses.replace(scenario.ga, **overrides)
-        elitism = min(ga.elitism, ga.population - 1)
-        scenario = scenario.replace(ga=dataclasses.replace(ga, elitism=elitism))
+        scenario = scenario.replace(ga=dataclasses.replace(scenario.ga, **overrides))
     bar = tqdm(
         total=scenario.ga.generations,
         desc="GA",
@@ -146,24 +165,13 @@ def _cmd_plan(args: argparse.Namespace) -> int:
     finally:
         bar.close()
     out: Path = args.out
-    out.mkdir(parents=True, exist_ok=True)
-    written = [write_json(result_dict(result), out / "result.json")]
-    if not args.no_figures:
-        from .figures import write_figures
-
-        written += write_figures(result, out)
-    replay = None
-    if args.html is not None or args.view:
-        from .replay import result_from_dict
-
-        try:
-            replay = result_from_dict(result_dict(result), str(out / "result.json"))
-        except ResultError as exc:
-            print(f"planner: cannot replay this plan: {exc}", file=sys.stderr)
-    if args.html is not None and replay is not None:
-        from .viewer import write_html
-
-        written.append(write_html(replay, args.html))
+    written: list[Path] = []
+    try:
+        replay = _write_outputs(args, result, out, written)
+    except KeyboardInterrupt:
+        saved = ", ".join(str(p) for p in written) if written else "nothing"
+        print(f"\nplanner: interrupted; saved: {saved}", file=sys.stderr)
+        return EXIT_INTERRUPTED
     if not args.quiet:
         print(format_tables(result))
         print()
@@ -182,6 +190,41 @@ def _cmd_plan(args: argparse.Namespace) -> int:
     if args.view and replay is not None:
         _view(replay, speed=1.0, loop=False, wait=True)
     return status
+
+
+def _write_outputs(
+    args: argparse.Namespace, result: Plan, out: Path, written: list[Path]
+) -> LoadedResult | None:
+    """Write result.json, timing.json, the figures and the HTML replay, atomically each.
+
+    Every completed file is appended to ``written`` as soon as it is in place,
+    so an interrupted run can say what it saved.  Returns the replay, when
+    ``--view`` or ``--html`` asked for one and the plan can be replayed.
+    """
+    from .report import result_dict, timing_dict, write_json
+
+    out.mkdir(parents=True, exist_ok=True)
+    data = result_dict(result)
+    written.append(write_json(data, out / "result.json"))
+    written.append(write_json(timing_dict(result), out / "timing.json"))
+    if not args.no_figures:
+        from .figures import FIGURE_NAMES, write_figures
+
+        for name in FIGURE_NAMES:
+            written += write_figures(result, out, names=[name])
+    replay = None
+    if args.html is not None or args.view:
+        from .replay import result_from_dict
+
+        try:
+            replay = result_from_dict(data, str(out / "result.json"))
+        except ResultError as exc:
+            print(f"planner: cannot replay this plan: {exc}", file=sys.stderr)
+    if args.html is not None and replay is not None:
+        from .viewer import write_html
+
+        written.append(write_html(replay, args.html))
+    return replay
 
 
 def _view(replay: object, speed: float, loop: bool, wait: bool) -> None:
@@ -226,11 +269,18 @@ def _cmd_scenario(args: argparse.Namespace) -> int:
     return EXIT_OK
 
 
+def _sigterm(signum: int, frame: object) -> None:
+    raise KeyboardInterrupt
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     """Run the ``planner`` command; returns the exit status."""
+    import signal
+
     parser = build_parser()
     args = parser.parse_args(argv)
     commands = {"plan": _cmd_plan, "replay": _cmd_replay, "scenario": _cmd_scenario}
+    previous = signal.signal(signal.SIGTERM, _sigterm)  # SIGTERM ends a run like Ctrl-C
     try:
         return commands[args.command](args)
     except PlannerError as exc:
@@ -238,6 +288,11 @@ def main(argv: Sequence[str] | None = None) -> int:
             raise
         print(f"planner: error: {exc}", file=sys.stderr)
         return EXIT_BAD_INPUT
+    except KeyboardInterrupt:
+        print("\nplanner: interrupted; nothing was written", file=sys.stderr)
+        return EXIT_INTERRUPTED
+    finally:
+        signal.signal(signal.SIGTERM, previous)
 
 
 if __name__ == "__main__":  # pragma: no cover

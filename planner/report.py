@@ -3,8 +3,9 @@
 result.json (``FORMAT``, version ``FORMAT_VERSION``) holds the scenario, the
 seed, the genes by name, every index, the dense verification, the trajectory
 (durations and polynomial coefficients, enough to replay it without the
-optimizer) and the per-generation history.  Timings are kept apart, under
-``"timing"``, so that the rest is reproducible.
+optimizer) and the per-generation history.  Timings are kept apart, in
+timing.json (:func:`timing_dict`), so that the same scenario and seed give a
+byte-identical result.json.
 """
 
 from __future__ import annotations
@@ -27,6 +28,7 @@ __all__ = [
     "format_tables",
     "key_states",
     "result_dict",
+    "timing_dict",
     "write_json",
 ]
 
@@ -208,9 +210,13 @@ def result_dict(plan: Plan) -> dict[str, Any]:
             "evaluations": plan.evaluations,
             "candidate_rank": plan.candidate_rank,
             "history": [dataclasses.asdict(h) for h in plan.history],
-            "timing": {"search_seconds": plan.search_seconds},
         }
     )
+
+
+def timing_dict(plan: Plan) -> dict[str, Any]:
+    """The run's timings (timing.json), kept apart from the reproducible result."""
+    return _jsonable({"format": FORMAT + ".timing", "search_seconds": plan.search_seconds})
 
 
 def write_json(data: dict[str, Any], path: str | Path) -> Path:

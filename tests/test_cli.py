@@ -1,0 +1,196 @@
+"""The command line: exit codes, one-line errors, atomic outputs, byte-identical results."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+from planner import report
+from planner.cli import main
+
+# a reduced budget on a one-obstacle variant of the paper's scenario (feasible plans exist)
+EASY = """
+[[obstacles]]
+center = [-0.4, 1.5]
+radius = 0.2
+[ga]
+population = 12
+generations = 6
+"""
+
+
+def _run(args, env=None, **kw):
+    full_env = {**os.environ, **(env or {})}
+    return subprocess.run(
+        [sys.executable, "-m", "planner", *args],
+        capture_output=True,
+        text=True,
+        env=full_env,
+        **kw,
+    )
+
+
+@pytest.fixture
+def easy(tmp_path):
+    path = tmp_path / "easy.toml"
+    path.write_text(EASY)
+    return path
+
+
+def test_same_seed_same_bytes_across_runs_and_thread_counts(tmp_path, easy):
+    outs = []
+    for i, threads in enumerate(["1", "2", "2"]):
+        out = tmp_path / f"run{i}"
+        r = _run(
+            [
+                "plan",
+                "--scenario",
+                str(easy),
+                "--seed",
+                "3",
+                "--out",
+                str(out),
+                "-q",
+                "--no-figures",
+            ],
+            env={"PLANNER_NUM_THREADS": threads},
+        )
+        assert r.returncode in (0, 1), r.stderr
+        outs.append((out / "result.json").read_bytes())
+        assert json.loads((out / "timing.json").read_text())["search_seconds"] > 0
+    assert outs[0] == outs[1] == outs[2]
+    assert b"search_seconds" not in outs[0]  # timings live apart
+
+
+def test_bad_input_is_one_line_and_status_2(tmp_path):
+    bad = tmp_path / "bad.toml"
+    bad.write_text("[ga]\npopulaton = 50\n")
+    r = _run(["plan", "--scenario", str(bad), "--out", str(tmp_path / "o")])
+    assert r.returncode == 2
+    lines = r.stderr.strip().splitlines()
+    assert len(lines) == 1
+    assert "ga.populaton" in lines[0] and "population" in lines[0]
+    assert "Traceback" not in r.stderr
+    assert not (tmp_path / "o").exists()  # nothing half-written
+    r = _run(["--debug", "plan", "--scenario", str(bad)])
+    assert r.returncode != 0 and "Traceback" in r.stderr
+
+
+@pytest.mark.parametrize(
+    "args",
+    [
+        ["plan", "--seed", "-1"],
+        ["plan", "--population", "1"],
+        ["plan", "--generations", "0"],
+        ["plan", "--scenario", "/nonexistent/s.toml"],
+        ["replay", "/nonexistent/result.json"],
+    ],
+)
+def test_bad_arguments_exit_2_without_traceback(args, capsys):
+    with pytest.raises(SystemExit) as ex:
+        status = main(args)
+        raise SystemExit(status)
+    assert ex.value.code == 2
+    err = capsys.readouterr().err
+    assert "Traceback" not in err and err.strip()
+
+
+def test_infeasible_is_status_1_and_says_why(tmp_path):
+    # two individuals, one generation: the paper's scenario has no feasible plan there
+    out = tmp_path / "o"
+    r = _run(
+        [
+            "plan",
+            "--population",
+            "2",
+            "--generations",
+            "1",
+            "--seed",
+            "0",
+            "--out",
+            str(out),
+            "-q",
+            "--no-figures",
+        ]
+    )
+    data = json.loads((out / "result.json").read_text())
+    assert data["feasible"] is False
+    assert r.returncode == 1
+    assert "no plan passed" in r.stderr
+    v = data["verification"]
+    assert v["passed"] is False
+    assert (
+        (not v["reachable"])
+        or v["first_contact"]
+        or v["worst_torque"]
+        or (not v["within_joint_limits"])
+    )
+
+
+def test_sigterm_leaves_previous_files_whole(tmp_path):
+    out = tmp_path / "o"
+    out.mkdir()
+    previous = b'{"previous": true}\n'
+    (out / "result.json").write_bytes(previous)
+    proc = subprocess.Popen(
+        [
+            sys.executable,
+            "-m",
+            "planner",
+            "plan",
+            "--generations",
+            "1000000",
+            "--out",
+            str(out),
+            "-q",
+        ],
+        stderr=subprocess.PIPE,
+        stdout=subprocess.PIPE,
+        text=True,
+    )
+    time.sleep(3.0)
+    proc.send_signal(signal.SIGTERM)
+    _, err = proc.communicate(timeout=60)
+    assert proc.returncode == 130
+    assert "interrupted" in err and "Traceback" not in err
+    assert (out / "result.json").read_bytes() == previous
+    assert sorted(p.name for p in out.iterdir()) == ["result.json"]  # no temporary left
+
+
+def test_interrupted_write_keeps_the_old_file(tmp_path, monkeypatch):
+    path = tmp_path / "result.json"
+    path.write_text('{"old": 1}\n')
+
+    def explode(*args, **kwargs):
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(report.json, "dump", explode)
+    with pytest.raises(KeyboardInterrupt):
+        report.write_json({"new": 2}, path)
+    assert path.read_text() == '{"old": 1}\n'
+    assert [p.name for p in tmp_path.iterdir()] == ["result.json"]
+
+
+def test_written_files_are_world_readable(tmp_path, easy):
+    out = tmp_path / "o"
+    assert main(["plan", "--scenario", str(easy), "--out", str(out), "-q", "--no-figures"]) in (
+        0,
+        1,
+    )
+    mode = (out / "result.json").stat().st_mode & 0o777
+    umask = os.umask(0)
+    os.umask(umask)
+    assert mode == 0o666 & ~umask
+
+
+def test_exit_codes_are_documented():
+    readme = (Path(__file__).resolve().parents[1] / "README.md").read_text()
+    for code in ("**0**", "**1**", "**2**", "**130**"):
+        assert code in readme
