@@ -168,6 +168,38 @@ class CollisionModel:
             out[near] = np.asarray(res, dtype=bool)
         return out.reshape(shape)
 
+    def trajectories_collide(
+        self, q: np.ndarray, points_xy: np.ndarray | None = None, stride: int = 8
+    ) -> np.ndarray:
+        """Whether each trajectory touches an obstacle at any of its samples.
+
+        Coarse to fine: every ``stride``-th sample first; only trajectories
+        still free are checked at their other samples.  The answer is the same
+        as :meth:`collides` on every sample, with less work for trajectories
+        that collide.
+
+        Args:
+            q: ``(B, N, n)`` sampled joint angles [rad].
+            points_xy: ``(B, N, n + 1, 2)`` their joint origins and end effector
+                (enables the broad phase), optional.
+            stride: Spacing of the first pass.
+
+        Returns:
+            ``(B,)`` booleans.
+        """
+        coarse = np.zeros(q.shape[1], dtype=bool)
+        coarse[::stride] = True
+        coarse[-1] = True
+        pts = points_xy
+        hit = self.collides(q[:, coarse], None if pts is None else pts[:, coarse]).any(axis=1)
+        rest = np.flatnonzero(~hit)
+        if rest.size:
+            fine = ~coarse
+            sub_q = q[rest][:, fine]
+            sub_p = None if pts is None else pts[rest][:, fine]
+            hit[rest] = self.collides(sub_q, sub_p).any(axis=1)
+        return hit
+
     def broad_phase(self, points_xy: np.ndarray) -> np.ndarray:
         """Configurations where some link's bounding box reaches some obstacle.
 

@@ -13,14 +13,25 @@ For a trajectory sampled at b time samples (j = 1..b) with a joints:
 Two more conditions zero the fitness like a collision does: a goal
 orientation theta_g whose wrist point is out of reach (no configuration
 exists), and a joint leaving its URDF position limits at a sample.
+
+How far an infeasible individual is from feasibility is its *violation*
+(:attr:`BatchEvaluation.violation`, 0 exactly when F_fit > 0): summed over
+the samples, 1e-6 per sample in contact plus the contacts' penetration depths
+[m] (analytic for planar arms, :mod:`planner.clearance`; 1e-3 per contact
+sample otherwise), plus the joint-limit excess [rad]; infinite when the goal
+is unreachable.  Torque excess is not a violation here: the paper prices it in
+F_penalty (w1 f_torque).  Constraint-handling optimizers rank by it
+(:mod:`planner.optimizers`).
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import lru_cache
 
 import numpy as np
 
+from .clearance import PlanarClearance
 from .kinematics import end_effector_xy, point_positions_xy
 from .problem import Problem, build_problem
 from .scenario import Scenario
@@ -44,6 +55,10 @@ class BatchEvaluation:
         reachable: The goal orientation admits a configuration.
         within_joint_limits: Every sample within the URDF position limits.
         max_abs_torque: ``(B, n)`` peak |tau| per joint [N·m].
+        violation: How far from feasible (0 where F_fit > 0; see the module
+            docstring): contact samples and depths [m] plus joint-limit
+            excess [rad], summed over samples; inf where the goal is
+            unreachable.
     """
 
     t_total: np.ndarray
@@ -56,6 +71,7 @@ class BatchEvaluation:
     reachable: np.ndarray
     within_joint_limits: np.ndarray
     max_abs_torque: np.ndarray
+    violation: np.ndarray
 
     def __len__(self) -> int:
         return int(self.fitness.shape[0])
@@ -126,7 +142,8 @@ def indices(
         samples: Sampled trajectories, ``(B, N, ...)``.
         tau: ``(B, N, n)`` torques [N·m].
         durations: ``(B, S)`` segment durations [s].
-        collides: ``(B, N)`` contact at each sample.
+        collides: ``(B, N)`` contact at each sample (or ``(B, 1)``: contact
+            at any sample).
         reachable: ``(B,)`` goal reachable.
         points_xy: ``(B, N, n + 1, 2)`` joint origins and end effector, if
             already computed.
@@ -149,6 +166,7 @@ def indices(
     collision_free = ~collides.any(axis=1)
     within = ((q >= robot.lower_limits) & (q <= robot.upper_limits)).all(axis=(1, 2))
     ok = reachable & collision_free & within
+    violation = _violation(problem, q, collides, reachable, points_xy)
     penalty = np.where(reachable, penalty, np.inf)
     fitness = np.where(ok, 1.0 / np.where(ok, penalty, 1.0), 0.0)
     return BatchEvaluation(
@@ -162,7 +180,43 @@ def indices(
         reachable=reachable,
         within_joint_limits=within & reachable,
         max_abs_torque=np.where(reachable[:, None], abs_tau.max(axis=1), np.nan),
+        violation=violation,
     )
+
+
+#: Violation of one sample in contact, on top of its penetration depth [m].
+CONTACT_VIOLATION = 1e-6
+#: Violation of one contact sample whose depth is unknown (non-planar arms) [m].
+UNKNOWN_DEPTH_VIOLATION = 1e-3
+
+
+@lru_cache(maxsize=16)
+def planar_clearance(problem: Problem) -> PlanarClearance | None:
+    """The analytic clearance of a problem's arm, or None if it is not planar."""
+    return PlanarClearance(problem) if problem.robot.planar else None
+
+
+def _violation(
+    problem: Problem,
+    q: np.ndarray,
+    collides: np.ndarray,
+    reachable: np.ndarray,
+    points_xy: np.ndarray | None,
+) -> np.ndarray:
+    """``(B,)`` violation measure (module docstring) from sampled quantities."""
+    robot = problem.robot
+    excess = np.maximum(robot.lower_limits - q, 0.0) + np.maximum(q - robot.upper_limits, 0.0)
+    total = excess.sum(axis=(1, 2))
+    if collides.any():
+        b, j = np.nonzero(collides)
+        clearance = planar_clearance(problem)
+        if clearance is None:
+            depth = np.full(b.shape, UNKNOWN_DEPTH_VIOLATION)
+        else:
+            pts = points_xy[b, j] if points_xy is not None else point_positions_xy(robot, q[b, j])
+            depth = np.maximum(-clearance.pairs(pts), 0.0).sum(axis=(-2, -1))
+        np.add.at(total, b, CONTACT_VIOLATION + depth)
+    return np.where(reachable, total, np.inf)
 
 
 def sample_genes(
@@ -210,7 +264,10 @@ def evaluate_batch(
     k = samples_per_segment or problem.scenario.trajectory.samples_per_segment
     s, durations, reachable = sample_genes(problem, g, k)
     points = point_positions_xy(problem.robot, s.q)
-    collides = problem.collision.collides(s.q, points)
+    if prune:  # coarse to fine: a trajectory is done at its first colliding sample found
+        collides = problem.collision.trajectories_collide(s.q, points)[:, None]
+    else:
+        collides = problem.collision.collides(s.q, points)
     if prune:
         robot = problem.robot
         within = ((s.q >= robot.lower_limits) & (s.q <= robot.upper_limits)).all(axis=(1, 2))
@@ -312,6 +369,15 @@ class CachedEvaluator:
             self._fields[key][n : n + m] = value
         self.computed += m
 
+    def _evaluate_new(self, genes: np.ndarray) -> BatchEvaluation:
+        """Evaluate chromosomes not seen before (subclasses may add work here)."""
+        return evaluate_batch(self.problem, genes, prune=self.prune)
+
+    def rows(self, genes: np.ndarray) -> np.ndarray:
+        """Archive rows of genes already evaluated (KeyError for others)."""
+        g = np.asarray(genes, dtype=float).reshape(-1, self.problem.chromosome.size)
+        return np.fromiter((self._index[r.tobytes()] for r in g), dtype=int, count=len(g))
+
     def archive(self) -> tuple[np.ndarray, BatchEvaluation]:
         """Every distinct chromosome evaluated so far, with its evaluation."""
         n = self.computed
@@ -329,7 +395,7 @@ class CachedEvaluator:
         if new:
             rows = np.fromiter(new.values(), dtype=int, count=len(new))
             base = self.computed
-            self._append(g[rows], evaluate_batch(self.problem, g[rows], prune=self.prune))
+            self._append(g[rows], self._evaluate_new(g[rows]))
             for j, key in enumerate(new):
                 self._index[key] = base + j
         where = np.fromiter((self._index[k] for k in keys), dtype=int, count=len(keys))

@@ -117,3 +117,19 @@ def test_travel_bound_bounds_total_variation():
 def test_chain_reach():
     rho = chain_reach(np.array([[1.2, 0, 0], [0.9, 0, 0], [0.7, 0, 0]]))
     assert np.allclose(rho, [[1.2, 2.1, 2.8], [0, 0.9, 1.6], [0, 0, 0.7]])
+
+
+@pytest.mark.parametrize("stride", [1, 3, 8, 200])
+def test_coarse_to_fine_answers_like_every_sample(stride):
+    sc = planner.load_scenario()
+    p = planner.build_problem(sc.replace(obstacles=sc.obstacles[:1]))  # some free, some not
+    rng = np.random.default_rng(stride)
+    g = p.chromosome.random(rng, 120)
+    s = p.trajectory(g).sample(20)
+    ok = np.isfinite(s.q).all(axis=(1, 2))  # drop unreachable goals
+    q = s.q[ok]
+    pts = point_positions_xy(p.robot, q)
+    every = p.collision.collides(q).any(axis=1)
+    assert every.any() and not every.all()
+    np.testing.assert_array_equal(p.collision.trajectories_collide(q, pts, stride), every)
+    np.testing.assert_array_equal(p.collision.trajectories_collide(q, None, stride), every)
