@@ -195,6 +195,14 @@ def main(argv: list[str] | None = None) -> int:
         assert np.array_equal(ef.collision_free, el.collision_free)
         # equal up to rounding: batch shapes change numpy's summation order
         assert np.allclose(ef.fitness, eb.fitness, rtol=1e-12, atol=0.0)
+    # the same run on one thread, side by side (results do not depend on it)
+    single = planner.build_problem(scenario, num_threads=1)
+    planner.plan(single, seed=args.seed)
+    one_thread = []
+    for _ in range(args.runs):
+        t0 = time.perf_counter()
+        planner.plan(single, seed=args.seed)
+        one_thread.append(time.perf_counter() - t0)
     evaluations = int(sum(len(b) for b in batches))
     med = {
         k: statistics.median(v)
@@ -268,6 +276,7 @@ def main(argv: list[str] | None = None) -> int:
             f"{label:32}{med[key]:12.3f}{evaluations / med[key]:12.0f}"
             f"{med[key] / med['plan']:9.1f}"
         )
+    print(f"{'(a) on 1 thread':32}{statistics.median(one_thread):12.3f}")
     if cmd:
         print(f"{'planner plan command (figures)':32}{statistics.median(cmd):12.3f}")
     print(f"peak RSS of the default run: {rss:.0f} MB")
