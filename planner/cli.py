@@ -81,9 +81,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--population", type=int, default=None, help="override ga.population")
     p.add_argument("--generations", type=int, default=None, help="override ga.generations")
     p.add_argument("--no-figures", action="store_true", help="skip the PNG figures")
-    p.add_argument(
-        "-q", "--quiet", action="store_true", help="no progress bar and no tables"
-    )
+    p.add_argument("-q", "--quiet", action="store_true", help="no progress bar and no tables")
     p.add_argument(
         "--view",
         action="store_true",
@@ -137,6 +135,7 @@ def _cmd_plan(args: argparse.Namespace) -> int:
     from .planning import plan
     from .report import format_tables
     from .scenario import load_scenario
+    from .verification import violations
 
     scenario = load_scenario(args.scenario)
     overrides = {}
@@ -183,7 +182,9 @@ def _cmd_plan(args: argparse.Namespace) -> int:
     status = EXIT_OK
     if not result.feasible:
         print(
-            "no plan passed the dense verification (see result.json 'verification')",
+            "no plan passed the dense verification: "
+            + "; ".join(violations(result.verification))
+            + " (see result.json 'verification')",
             file=sys.stderr,
         )
         status = EXIT_INFEASIBLE

@@ -20,6 +20,7 @@ import numpy as np
 
 from .planning import Plan
 from .problem import Problem, build_problem
+from .verification import violations
 
 __all__ = [
     "FORMAT",
@@ -180,6 +181,9 @@ def result_dict(plan: Plan) -> dict[str, Any]:
     v = plan.verification
     verification = _jsonable(v)
     verification["passed"] = v.passed
+    verification["violations"] = violations(v)
+    if v.worst_torque is not None:
+        verification["worst_torque"]["excess"] = v.worst_torque.excess
     return _jsonable(
         {
             "format": FORMAT,

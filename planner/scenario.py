@@ -18,6 +18,7 @@ import math
 import tomllib
 from collections.abc import Mapping
 from dataclasses import dataclass, field
+from difflib import get_close_matches
 from importlib import resources
 from pathlib import Path
 from typing import Any
@@ -224,17 +225,29 @@ class Weights:
             )
 
 
+#: Names accepted by ``ga.optimizer`` (see :mod:`planner.optimizers`).
+OPTIMIZER_NAMES = ("default", "paper", "cmaes", "de")
+
+
 @dataclass(frozen=True)
 class GASpec:
-    """Genetic-algorithm settings.
+    """Search settings.
+
+    The budget of every optimizer is ``population x generations`` chromosome
+    evaluations (the paper's 50 x 200 = 10,000).
 
     Attributes:
         population: Individuals per generation (>= 2).
         generations: Populations evaluated, the random first one included (>= 1).
-        crossover_probability: Pc.
-        mutation_probability: Pm.
-        elitism: Best individuals copied unchanged into the next generation.
+        crossover_probability: Pc (the "paper" optimizer only).
+        mutation_probability: Pm (the "paper" optimizer only).
+        elitism: Best individuals copied unchanged into the next generation
+            (the "paper" optimizer only).
         seed: Seed of the ``numpy.random.Generator``.
+        optimizer: ``"default"`` (feasibility-first differential evolution with
+            time-scaling repair), ``"paper"`` (the paper's GA as printed),
+            ``"cmaes"`` (the ``cma`` package) or ``"de"`` (SciPy's
+            ``differential_evolution``); see :mod:`planner.optimizers`.
     """
 
     population: int = 50
@@ -243,8 +256,17 @@ class GASpec:
     mutation_probability: float = 0.07
     elitism: int = 1
     seed: int = 0
+    optimizer: str = "default"
 
     def __post_init__(self) -> None:
+        if self.optimizer not in OPTIMIZER_NAMES:
+            close = get_close_matches(str(self.optimizer), OPTIMIZER_NAMES, n=1)
+            hint = f" (did you mean '{close[0]}'?)" if close else ""
+            raise ScenarioError(
+                "ga.optimizer",
+                f"must be one of {', '.join(repr(n) for n in OPTIMIZER_NAMES)}{hint}",
+                self.optimizer,
+            )
         if self.population < 2:
             raise ScenarioError("ga.population", "must be >= 2", self.population)
         if self.generations < 1:

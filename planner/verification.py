@@ -19,7 +19,7 @@ from .certification import certify
 from .objective import sample_genes
 from .problem import Problem
 
-__all__ = ["Contact", "TorqueExcess", "Verification", "verify"]
+__all__ = ["Contact", "TorqueExcess", "Verification", "verify", "violations"]
 
 
 @dataclass(frozen=True)
@@ -182,3 +182,28 @@ def verify(problem: Problem, genes: np.ndarray, factor: int | None = None) -> Ve
         first_contact=first_contact,
         worst_torque=worst,
     )
+
+
+def violations(v: Verification) -> list[str]:
+    """What a failed verification breaks, one phrase each (empty when it passed)."""
+    out = []
+    if not v.reachable:
+        out.append("the goal orientation theta_g has no configuration (out of reach)")
+        return out
+    if v.first_contact is not None:
+        c = v.first_contact
+        out.append(
+            f"link {c.link} touches obstacle {c.obstacle} at t = {c.time:.3f} s "
+            f"(distance {c.distance:.4f} m)"
+        )
+    elif not v.collision_free:
+        out.append("a contact cannot be ruled out (grazing at the certificate's resolution)")
+    if v.worst_torque is not None:
+        w = v.worst_torque
+        out.append(
+            f"joint {w.joint} exceeds its torque limit by {w.excess:.3f} N·m "
+            f"({w.torque:.3f} N·m, limit {w.limit:g}) at t = {w.time:.3f} s"
+        )
+    if not v.within_joint_limits:
+        out.append("a joint leaves its position limits")
+    return out

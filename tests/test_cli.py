@@ -194,3 +194,23 @@ def test_exit_codes_are_documented():
     readme = (Path(__file__).resolve().parents[1] / "README.md").read_text()
     for code in ("**0**", "**1**", "**2**", "**130**"):
         assert code in readme
+
+
+def test_violations_name_link_obstacle_joint_and_time():
+    import numpy as np
+
+    import planner
+    from planner.verification import violations
+
+    # the paper's reported plan, rebuilt (REPRODUCTION.md): it collides and
+    # exceeds joint 3's torque limit between the paper's samples
+    genes = np.array([-0.336, 1.714, 1.048, -0.39629, 0.39352, 0.30168, 1.537, 1.588, 2.545])
+    problem = planner.build_problem(planner.load_scenario())
+    v = planner.verify(problem, genes)
+    text = violations(v)
+    c, w = v.first_contact, v.worst_torque
+    assert c is not None and w is not None
+    assert any(f"link {c.link} touches obstacle {c.obstacle}" in t for t in text)
+    assert any(f"joint {w.joint} exceeds its torque limit by" in t for t in text)
+    assert w.joint == 3 and w.excess > 0
+    assert violations(planner.verify(problem, genes)) == text  # repeatable

@@ -1,0 +1,75 @@
+"""Analytic link-obstacle clearances of planar arms, in numpy.
+
+For a planar arm (:attr:`planner.robot.Robot.planar`) every link capsule lies
+in the paper's plane and every obstacle is a cylinder across that plane, so
+the Coal distance between link i and obstacle k is the plane distance from
+the obstacle's centre to the link's segment, minus the obstacle's radius and
+the capsule radius.  Computed in closed form for whole batches of samples, it
+agrees with Coal to ~1e-6 m (tests/test_optimizers.py) at a fraction of the
+cost, and, unlike a collision query, it says how deep a contact is and how
+close a near miss comes.
+
+The search of :mod:`planner.optimizers` uses it for its violation measures
+and clearance margins, and to send only near-contact samples to Coal;
+:func:`planner.objective.indices` uses it for the depth of contacts.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .problem import Problem
+
+__all__ = ["PlanarClearance"]
+
+
+class PlanarClearance:
+    """Closed-form capsule-cylinder clearances of a planar arm.
+
+    Args:
+        problem: A built problem whose robot is planar.
+
+    Raises:
+        ValueError: The robot is not planar.
+    """
+
+    def __init__(self, problem: Problem) -> None:
+        if not problem.robot.planar:
+            raise ValueError("analytic clearances need a planar arm")
+        obstacles = problem.collision.obstacles
+        centers = np.array([o.center for o in obstacles], dtype=float).reshape(-1, 2)
+        self._cx = centers[:, 0]
+        self._cy = centers[:, 1]
+        self._reach = np.array([o.radius for o in obstacles], dtype=float)
+        self._reach = self._reach + problem.collision.link_radius
+        lengths = np.asarray(problem.robot.link_lengths, dtype=float)
+        self._inv_len2 = (1.0 / np.maximum(lengths, 1e-300) ** 2)[:, None]
+        self.n_obstacles = len(obstacles)
+
+    def pairs(self, points_xy: np.ndarray) -> np.ndarray:
+        """Signed clearance of every link to every obstacle [m].
+
+        Args:
+            points_xy: ``(..., n + 1, 2)`` joint origins and end effector in the
+                paper plane [m] (:func:`planner.kinematics.point_positions_xy`).
+
+        Returns:
+            ``(..., n, K)`` distances; negative values are penetration depths.
+        """
+        ax = points_xy[..., :-1, 0, None]
+        ay = points_xy[..., :-1, 1, None]
+        ux = points_xy[..., 1:, 0, None] - ax
+        uy = points_xy[..., 1:, 1, None] - ay
+        dx = self._cx - ax
+        dy = self._cy - ay
+        t = (dx * ux + dy * uy) * self._inv_len2
+        np.clip(t, 0.0, 1.0, out=t)
+        dx -= t * ux
+        dy -= t * uy
+        return np.sqrt(dx * dx + dy * dy) - self._reach
+
+    def links(self, points_xy: np.ndarray) -> np.ndarray:
+        """Clearance of every link to its nearest obstacle, ``(..., n)`` [m] (inf if none)."""
+        if self.n_obstacles == 0:
+            return np.full(points_xy.shape[:-2] + (points_xy.shape[-2] - 1,), np.inf)
+        return self.pairs(points_xy).min(axis=-1)
