@@ -108,7 +108,8 @@ class CollisionModel:
         obst_ids = []
         for k, ob in enumerate(self.obstacles):
             shape = coal.Cylinder(float(ob.radius), 2.0 * OBSTACLE_HALF_DEPTH)
-            placement = pin.SE3(_align_z(np.array([0.0, 1.0, 0.0])), to_model_point(ob.center))
+            center = to_model_point(np.asarray(ob.center, dtype=float))
+            placement = pin.SE3(_align_z(np.array([0.0, 1.0, 0.0])), center)
             obj = pin.GeometryObject(f"obstacle{k + 1}", 0, placement, shape)
             obst_ids.append(gm.addGeometryObject(obj))
         self.pair_index = np.zeros((n, len(obst_ids)), dtype=int)
@@ -191,7 +192,9 @@ class CollisionModel:
         coarse[::stride] = True
         coarse[-1] = True
         pts = points_xy
-        hit = self.collides(q[:, coarse], None if pts is None else pts[:, coarse]).any(axis=1)
+        hit = np.asarray(
+            self.collides(q[:, coarse], None if pts is None else pts[:, coarse]).any(axis=1)
+        )
         rest = np.flatnonzero(~hit)
         if rest.size:
             fine = ~coarse

@@ -10,6 +10,8 @@ from __future__ import annotations
 from collections.abc import Iterable, Sequence
 from difflib import get_close_matches
 
+import numpy as np
+
 __all__ = [
     "FrameNotFound",
     "GeneError",
@@ -98,7 +100,7 @@ class UnreachableError(PlannerError, ValueError):
     def __init__(
         self,
         what: str,
-        point: Sequence[float],
+        point: Sequence[float] | np.ndarray,
         distance: float,
         reach: tuple[float, float],
     ) -> None:

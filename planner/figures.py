@@ -32,8 +32,10 @@ import secrets
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import numpy as np
+from matplotlib.axes import Axes
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 from matplotlib.lines import Line2D
@@ -139,7 +141,7 @@ def _motion(plan: Plan) -> _Motion:
     )
 
 
-def _new_figure(size: tuple[float, float] = _SIZE) -> tuple[Figure, object]:
+def _new_figure(size: tuple[float, float] = _SIZE) -> tuple[Figure, Axes]:
     fig = Figure(figsize=size, dpi=DPI, layout="constrained")
     FigureCanvasAgg(fig)
     return fig, fig.add_subplot()
@@ -154,7 +156,7 @@ def _via_label(times: np.ndarray) -> str:
 
 
 def _draw_arm(
-    ax: object,
+    ax: Axes,
     pts: np.ndarray,
     colour: str,
     lw: float,
@@ -193,7 +195,7 @@ def _fig_path(plan: Plan, mo: _Motion) -> Figure:
     robot = mo.problem.robot
     radius = sc.robot.link_radius
     fig, ax = _new_figure((9.2, 6.4))
-    handles: list[object] = []
+    handles: list[Any] = []
 
     for k, ob in enumerate(sc.obstacles):
         ax.add_patch(Circle(ob.center, ob.radius, fc="0.55", ec="0.25", lw=1.0, zorder=2))
