@@ -254,3 +254,14 @@ def test_garbage_toml_files_are_rejected(tmp_path_factory, text):
         return
     with contextlib.suppress(planner.ScenarioError):  # accepted, or rejected by name
         planner.load_scenario(path)
+
+
+def test_urdf_without_joints(tmp_path):
+    path = tmp_path / "base_only.urdf"
+    path.write_text(
+        "<robot name='x'><link name='base_link'/><link name='tool'/>"
+        "<joint name='j' type='fixed'><parent link='base_link'/>"
+        "<child link='tool'/></joint></robot>"
+    )
+    with pytest.raises(planner.ModelError, match="at least one joint"):
+        planner.build_problem(_with_urdf(path))
