@@ -265,25 +265,13 @@ def replay_data(scenario: Scenario, genes: np.ndarray) -> dict[str, Any]:
     from . import __version__
     from .objective import evaluate
     from .problem import build_problem
+    from .report import indices_dict
 
     problem = build_problem(scenario)
     g = problem.chromosome.check(np.asarray(genes, dtype=float))[0]
     traj = problem.trajectory(g)
     e = evaluate(scenario, g)
-    indices = {
-        k: getattr(e, k)
-        for k in (
-            "t_total",
-            "f_theta",
-            "f_traj",
-            "f_torque",
-            "penalty",
-            "fitness",
-            "collision_free",
-            "max_abs_torque",
-            "min_clearance",
-        )
-    }
+    indices = indices_dict(e)
     data = {
         "format": FORMAT,
         "format_version": FORMAT_VERSION,

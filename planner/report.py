@@ -18,6 +18,7 @@ from typing import Any, NamedTuple
 
 import numpy as np
 
+from .objective import Evaluation
 from .planning import Plan
 from .problem import Problem, build_problem
 from .verification import violations
@@ -27,6 +28,7 @@ __all__ = [
     "FORMAT_VERSION",
     "KeyStates",
     "format_tables",
+    "indices_dict",
     "key_states",
     "result_dict",
     "timing_dict",
@@ -154,6 +156,27 @@ def _jsonable(value: Any) -> Any:
     return value
 
 
+#: The indices of an :class:`~planner.objective.Evaluation` stored in result.json.
+INDEX_FIELDS = (
+    "t_total",
+    "f_theta",
+    "f_traj",
+    "f_torque",
+    "penalty",
+    "fitness",
+    "collision_free",
+    "reachable",
+    "within_joint_limits",
+    "max_abs_torque",
+    "min_clearance",
+)
+
+
+def indices_dict(evaluation: Evaluation) -> dict[str, Any]:
+    """The ``"indices"`` section of result.json for one evaluation."""
+    return {k: getattr(evaluation, k) for k in INDEX_FIELDS}
+
+
 def result_dict(plan: Plan) -> dict[str, Any]:
     """Everything about a plan, as JSON-ready data."""
     from . import __version__
@@ -162,22 +185,7 @@ def result_dict(plan: Plan) -> dict[str, Any]:
     traj = problem.trajectory(plan.genes)
     ks = key_states(problem, plan.genes)
     e = plan.evaluation
-    indices = {
-        k: getattr(e, k)
-        for k in (
-            "t_total",
-            "f_theta",
-            "f_traj",
-            "f_torque",
-            "penalty",
-            "fitness",
-            "collision_free",
-            "reachable",
-            "within_joint_limits",
-            "max_abs_torque",
-            "min_clearance",
-        )
-    }
+    indices = indices_dict(e)
     v = plan.verification
     verification = _jsonable(v)
     verification["passed"] = v.passed
