@@ -29,6 +29,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 from PIL import Image
+from plans import COLLIDING_GENES, FREE_GENES
 
 import planner
 from planner.replay import load_result, replay_data
@@ -59,24 +60,6 @@ CHROMIUM_FLAGS = [
     "--host-resolver-rules=MAP * ~NOTFOUND, EXCLUDE 127.0.0.1",
     f"--window-size={WIDTH},{HEIGHT}",
 ]
-
-# The same plans as in test_viewer.py: collision-free, and with link 3
-# sweeping through obstacle 1 around t = 1.45-1.65 s.
-FREE_GENES = np.array(
-    [
-        0.14248316117220705,
-        2.641313931204012,
-        -0.0006546219069853976,
-        0.7914107120926825,
-        0.705438505529929,
-        0.6241574232916483,
-        1.998915945978565,
-        1.706638057284579,
-        3.013973045327825,
-    ]
-)
-COLLIDING_GENES = FREE_GENES.copy()
-COLLIDING_GENES[0] = 0.75
 
 
 @pytest.fixture(scope="module")

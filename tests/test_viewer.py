@@ -17,6 +17,7 @@ import meshcat
 import numpy as np
 import pytest
 import umsgpack
+from plans import COLLIDING_GENES, FREE_GENES
 
 import planner
 from planner.cli import main
@@ -31,25 +32,6 @@ from planner.viewer import (
     serve,
     write_html,
 )
-
-# A collision-free plan of the paper scenario (seed 0 of the default run) and
-# the same plan with the via angle of joint 1 changed so that link 3 sweeps
-# through obstacle 1 (the paper's (-0.4, 1.5), r = 0.2) on its way.
-FREE_GENES = np.array(
-    [
-        0.14248316117220705,
-        2.641313931204012,
-        -0.0006546219069853976,
-        0.7914107120926825,
-        0.705438505529929,
-        0.6241574232916483,
-        1.998915945978565,
-        1.706638057284579,
-        3.013973045327825,
-    ]
-)
-COLLIDING_GENES = FREE_GENES.copy()
-COLLIDING_GENES[0] = 0.75
 
 
 @pytest.fixture(scope="module")
