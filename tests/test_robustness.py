@@ -265,3 +265,10 @@ def test_urdf_without_joints(tmp_path):
     )
     with pytest.raises(planner.ModelError, match="at least one joint"):
         planner.build_problem(_with_urdf(path))
+
+
+def test_urdf_with_a_zero_length_link(tmp_path):
+    old = '<origin xyz="0.9 0 0" rpy="0 0 0"/>\n    <axis xyz="0 -1 0"/>'
+    path = _urdf_variant(tmp_path, old, old.replace("0.9 0 0", "0 0 0"))
+    with pytest.raises(planner.ModelError, match=r"joint2.*zero length"):
+        planner.build_problem(_with_urdf(path))
