@@ -42,6 +42,11 @@ __all__ = [
 
 BUILTIN_PREFIX = "builtin:"
 
+#: Limits that keep a run within memory: via points per trajectory, and
+#: verification samples per segment (samples_per_segment * verify_factor).
+MAX_VIA_POINTS = 20
+MAX_DENSE_SAMPLES = 100_000
+
 
 def _finite(key: str, value: float) -> None:
     if not math.isfinite(value):
@@ -164,8 +169,16 @@ class SamplingSpec:
     verify_factor: int = 10
 
     def __post_init__(self) -> None:
-        if self.via_points < 1:
-            raise ScenarioError("trajectory.via_points", "must be >= 1", self.via_points)
+        if not 1 <= self.via_points <= MAX_VIA_POINTS:
+            raise ScenarioError(
+                "trajectory.via_points", f"must lie in [1, {MAX_VIA_POINTS}]", self.via_points
+            )
+        if self.samples_per_segment * self.verify_factor > MAX_DENSE_SAMPLES:
+            raise ScenarioError(
+                "trajectory.samples_per_segment",
+                f"times verify_factor must be <= {MAX_DENSE_SAMPLES} samples per segment",
+                self.samples_per_segment,
+            )
         if self.samples_per_segment < 2:
             raise ScenarioError(
                 "trajectory.samples_per_segment", "must be >= 2", self.samples_per_segment

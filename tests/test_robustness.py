@@ -272,3 +272,13 @@ def test_urdf_with_a_zero_length_link(tmp_path):
     path = _urdf_variant(tmp_path, old, old.replace("0.9 0 0", "0 0 0"))
     with pytest.raises(planner.ModelError, match=r"joint2.*zero length"):
         planner.build_problem(_with_urdf(path))
+
+
+@pytest.mark.parametrize(
+    ("field", "value"), [("via_points", 0), ("via_points", 21), ("samples_per_segment", 10**6)]
+)
+def test_sampling_limits_keep_runs_within_memory(field, value):
+    sc = planner.load_scenario()
+    with pytest.raises(planner.ScenarioError) as err:
+        dataclasses.replace(sc.trajectory, **{field: value})
+    assert err.value.key == f"trajectory.{field}"
