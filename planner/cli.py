@@ -80,6 +80,12 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.add_argument("--population", type=int, default=None, help="override ga.population")
     p.add_argument("--generations", type=int, default=None, help="override ga.generations")
+    p.add_argument(
+        "--optimizer",
+        default=None,
+        metavar="NAME",
+        help="override ga.optimizer: default, paper (the paper's GA as printed), cmaes, de",
+    )
     p.add_argument("--no-figures", action="store_true", help="skip the PNG figures")
     p.add_argument("-q", "--quiet", action="store_true", help="no progress bar and no tables")
     p.add_argument(
@@ -143,6 +149,8 @@ def _cmd_plan(args: argparse.Namespace) -> int:
         overrides["population"] = args.population
     if args.generations is not None:
         overrides["generations"] = args.generations
+    if args.optimizer is not None:
+        overrides["optimizer"] = args.optimizer
     if overrides:
         scenario = scenario.replace(ga=dataclasses.replace(scenario.ga, **overrides))
     bar = tqdm(
