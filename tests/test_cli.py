@@ -91,6 +91,7 @@ def test_bad_input_is_one_line_and_status_2(tmp_path):
         ["plan", "--generations", "0"],
         ["plan", "--scenario", "/nonexistent/s.toml"],
         ["replay", "/nonexistent/result.json"],
+        ["plan", "--optimizer", "papr"],
     ],
 )
 def test_bad_arguments_exit_2_without_traceback(args, capsys):
