@@ -69,7 +69,25 @@ class PlanarClearance:
         return np.sqrt(dx * dx + dy * dy) - self._reach
 
     def links(self, points_xy: np.ndarray) -> np.ndarray:
-        """Clearance of every link to its nearest obstacle, ``(..., n)`` [m] (inf if none)."""
-        if self.n_obstacles == 0:
-            return np.full(points_xy.shape[:-2] + (points_xy.shape[-2] - 1,), np.inf)
-        return self.pairs(points_xy).min(axis=-1)
+        """Clearance of every link to its nearest obstacle, ``(..., n)`` [m] (inf if none).
+
+        Obstacle by obstacle (a few), elementwise minima: faster than
+        reducing :meth:`pairs` over its short last axis.
+        """
+        ax = points_xy[..., :-1, 0]
+        ay = points_xy[..., :-1, 1]
+        ux = points_xy[..., 1:, 0] - ax
+        uy = points_xy[..., 1:, 1] - ay
+        inv = self._inv_len2[:, 0]
+        out = np.full(ax.shape, np.inf)
+        for cx, cy, reach in zip(self._cx, self._cy, self._reach, strict=True):
+            dx = cx - ax
+            dy = cy - ay
+            t = (dx * ux + dy * uy) * inv
+            np.clip(t, 0.0, 1.0, out=t)
+            dx -= t * ux
+            dy -= t * uy
+            d = np.sqrt(dx * dx + dy * dy)
+            d -= reach
+            np.minimum(out, d, out=out)
+        return out

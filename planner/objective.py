@@ -16,11 +16,11 @@ exists), and a joint leaving its URDF position limits at a sample.
 
 How far an infeasible individual is from feasibility is its *violation*
 (:attr:`BatchEvaluation.violation`, 0 exactly when F_fit > 0): summed over
-the samples, 1e-6 per sample in contact plus the contacts' penetration depths
-[m] (analytic for planar arms, :mod:`planner.clearance`; 1e-3 per contact
-sample otherwise), plus the joint-limit excess [rad]; infinite when the goal
-is unreachable.  Torque excess is not a violation here: the paper prices it in
-F_penalty (w1 f_torque).  Constraint-handling optimizers rank by it
+the samples, for planar arms 1e-6 per sample in contact plus each link's
+penetration depth into its nearest obstacle [m] (:mod:`planner.clearance`),
+for other arms 1e-3 per contact found; plus the joint-limit excess [rad];
+infinite when the goal is unreachable.  Torque excess is not a violation
+here: the paper prices it in F_penalty (w1 f_torque).  Constraint-handling optimizers rank by it
 (:mod:`planner.optimizers`).
 """
 
@@ -134,6 +134,7 @@ def indices(
     collides: np.ndarray,
     reachable: np.ndarray,
     points_xy: np.ndarray | None = None,
+    violation: np.ndarray | None = None,
 ) -> BatchEvaluation:
     """Combine sampled quantities into the paper's indices.
 
@@ -147,6 +148,8 @@ def indices(
         reachable: ``(B,)`` goal reachable.
         points_xy: ``(B, N, n + 1, 2)`` joint origins and end effector, if
             already computed.
+        violation: ``(B,)`` the violation measure, if already computed (it
+            must be the module docstring's).
     """
     robot = problem.robot
     w = problem.scenario.weights
@@ -166,7 +169,8 @@ def indices(
     collision_free = ~collides.any(axis=1)
     within = ((q >= robot.lower_limits) & (q <= robot.upper_limits)).all(axis=(1, 2))
     ok = reachable & collision_free & within
-    violation = _violation(problem, q, collides, reachable, points_xy)
+    if violation is None:
+        violation = _violation(problem, q, collides, reachable, points_xy)
     penalty = np.where(reachable, penalty, np.inf)
     fitness = np.where(ok, 1.0 / np.where(ok, penalty, 1.0), 0.0)
     return BatchEvaluation(
@@ -203,19 +207,26 @@ def _violation(
     reachable: np.ndarray,
     points_xy: np.ndarray | None,
 ) -> np.ndarray:
-    """``(B,)`` violation measure (module docstring) from sampled quantities."""
+    """``(B,)`` violation measure (module docstring) from sampled quantities.
+
+    The same whether ``collides`` is per sample or per trajectory: for planar
+    arms the depths of colliding trajectories are measured at every sample.
+    """
     robot = problem.robot
     excess = np.maximum(robot.lower_limits - q, 0.0) + np.maximum(q - robot.upper_limits, 0.0)
     total = excess.sum(axis=(1, 2))
-    if collides.any():
-        b, j = np.nonzero(collides)
+    hit = np.flatnonzero(collides.any(axis=1))
+    if hit.size:
         clearance = planar_clearance(problem)
         if clearance is None:
-            depth = np.full(b.shape, UNKNOWN_DEPTH_VIOLATION)
+            total[hit] += UNKNOWN_DEPTH_VIOLATION * collides[hit].sum(axis=1)
         else:
-            pts = points_xy[b, j] if points_xy is not None else point_positions_xy(robot, q[b, j])
-            depth = np.maximum(-clearance.pairs(pts), 0.0).sum(axis=(-2, -1))
-        np.add.at(total, b, CONTACT_VIOLATION + depth)
+            pts = points_xy[hit] if points_xy is not None else point_positions_xy(robot, q[hit])
+            depth = np.maximum(-clearance.links(pts), 0.0).sum(axis=-1)  # (H, N)
+            touching = depth > 0
+            contact = (CONTACT_VIOLATION * touching + depth).sum(axis=1)
+            # Coal's contact with no analytic penetration (a graze at rounding level)
+            total[hit] += np.where(touching.any(axis=1), contact, CONTACT_VIOLATION)
     return np.where(reachable, total, np.inf)
 
 

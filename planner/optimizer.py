@@ -1,213 +1,23 @@
-"""The paper's genetic algorithm (section 4.2).
+"""Compatibility module: the optimizers live in :mod:`planner.optimizers`.
 
-* Real-coded chromosome (:mod:`planner.chromosome`); the initial population is
-  drawn uniformly within the gene bounds.
-* Reproduction: fitness-proportionate ("roulette") selection of a mating pool
-  as large as the population; a chromosome's expected copies are its fitness
-  over the mean fitness.  When no individual is feasible (all fitness 0) the
-  pool is drawn uniformly.
-* Crossover: consecutive pool members are paired; with probability Pc a pair
-  swaps the genes after one cut point drawn uniformly among the gene
-  boundaries (single-point crossover; real genes are never split).
-* Mutation: with probability Pm a child has one gene, drawn uniformly, reset
-  to a uniform value within that gene's bounds.
-* Elitism (not stated by the paper; ``ga.elitism``, default 1): the best
-  individuals of a generation replace the first children of the next, unchanged
-  and not evaluated again.  With 0 the GA is purely generational.
-
-``ga.generations`` counts evaluated populations, the random first one
-included, so the paper's budget is 50 x 200 = 10,000 chromosomes (fewer with
-elitism, whose copies are not re-evaluated).
+``from planner.optimizer import PaperGA, GenerationStats, OptimizerResult``
+keeps working; the paper's GA is :mod:`planner.optimizers.paper`.
 """
 
 from __future__ import annotations
 
-from collections.abc import Callable
-from dataclasses import dataclass
+from .optimizers import (
+    FeasibilityFirstDE,
+    GenerationStats,
+    OptimizerResult,
+    PaperGA,
+    make_optimizer,
+)
 
-import numpy as np
-
-from .objective import BatchEvaluation, CachedEvaluator
-from .problem import Problem
-from .scenario import GASpec
-
-__all__ = ["GenerationStats", "OptimizerResult", "PaperGA"]
-
-
-@dataclass(frozen=True)
-class GenerationStats:
-    """Progress after one generation; indices are those of the best so far.
-
-    While no feasible individual has been found, ``best_penalty`` is inf and
-    the indices are NaN.
-
-    Attributes:
-        generation: 1-based generation number.
-        evaluations: Chromosomes evaluated so far.
-        best_fitness: F_fit of the best individual so far.
-        best_penalty: Its F_penalty (inf while none is feasible).
-        t_total: Its travel time [s].
-        f_theta: Its joint travel [rad].
-        f_traj: Its path length [m].
-        f_torque: Its torque excess [N·m].
-        mean_fitness: Mean F_fit of this generation.
-        feasible_fraction: Share of this generation with F_fit > 0.
-    """
-
-    generation: int
-    evaluations: int
-    best_fitness: float
-    best_penalty: float
-    t_total: float
-    f_theta: float
-    f_traj: float
-    f_torque: float
-    mean_fitness: float
-    feasible_fraction: float
-
-
-@dataclass(frozen=True, eq=False)
-class OptimizerResult:
-    """Outcome of a GA run.
-
-    Attributes:
-        genes: ``(size,)`` best individual found.
-        fitness: Its F_fit.
-        candidates: ``(K, size)`` best distinct individuals ever seen, best
-            first (the hall of fame; ``genes`` is the first).
-        candidate_fitness: ``(K,)`` their F_fit.
-        history: One entry per generation.
-        evaluations: Chromosomes evaluated (the GA's budget count).
-        unique_evaluations: Distinct chromosomes, the ones actually computed;
-            copies are answered from memory (:class:`CachedEvaluator`).
-    """
-
-    genes: np.ndarray
-    fitness: float
-    candidates: np.ndarray
-    candidate_fitness: np.ndarray
-    history: tuple[GenerationStats, ...]
-    evaluations: int
-    unique_evaluations: int
-
-
-class PaperGA:
-    """The paper's GA on a built problem.
-
-    Args:
-        problem: The problem.
-        spec: GA settings (population, generations, Pc, Pm, elitism).
-        hall_of_fame: How many distinct best individuals to keep for the
-            final dense verification.
-    """
-
-    def __init__(self, problem: Problem, spec: GASpec, hall_of_fame: int = 10) -> None:
-        self.problem = problem
-        self.spec = spec
-        self.hall_of_fame = hall_of_fame
-        self.chromosome = problem.chromosome
-
-    def select(self, rng: np.random.Generator, fitness: np.ndarray) -> np.ndarray:
-        """Roulette-wheel mating pool: indices, as many as the population."""
-        p = len(fitness)
-        total = fitness.sum()
-        if total <= 0:
-            return rng.integers(0, p, size=p)
-        return rng.choice(p, size=p, p=fitness / total)
-
-    def crossover(self, rng: np.random.Generator, pool: np.ndarray) -> np.ndarray:
-        """Single-point crossover of consecutive pairs with probability Pc."""
-        children = pool.copy()
-        g = children.shape[1]
-        for a in range(0, len(children) - 1, 2):
-            if rng.random() < self.spec.crossover_probability:
-                cut = int(rng.integers(1, g))
-                tail = children[a, cut:].copy()
-                children[a, cut:] = children[a + 1, cut:]
-                children[a + 1, cut:] = tail
-        return children
-
-    def mutate(self, rng: np.random.Generator, children: np.ndarray) -> np.ndarray:
-        """One-gene random reset with probability Pm per child."""
-        lo, hi = self.chromosome.lower, self.chromosome.upper
-        for c in range(len(children)):
-            if rng.random() < self.spec.mutation_probability:
-                j = int(rng.integers(0, children.shape[1]))
-                children[c, j] = rng.uniform(lo[j], hi[j])
-        return children
-
-    def run(
-        self,
-        rng: np.random.Generator,
-        progress: Callable[[GenerationStats], None] | None = None,
-    ) -> OptimizerResult:
-        """Run the GA.
-
-        Args:
-            rng: The random generator (seeded by the caller).
-            progress: Called after each generation.
-        """
-        spec = self.spec
-        evaluate = CachedEvaluator(self.problem)
-        pop = self.chromosome.random(rng, spec.population)
-        ev = evaluate(pop)
-        evaluations = len(pop)
-        best_genes, best_eval = pop[0], ev.take(np.array([0]))
-        history: list[GenerationStats] = []
-        for generation in range(1, spec.generations + 1):
-            i = int(np.argmax(ev.fitness))
-            if generation == 1 or ev.fitness[i] > best_eval.fitness[0]:
-                best_genes, best_eval = pop[i].copy(), ev.take(np.array([i]))
-            stats = _stats(generation, evaluations, best_eval, ev)
-            history.append(stats)
-            if progress is not None:
-                progress(stats)
-            if generation == spec.generations:
-                break
-            pool = pop[self.select(rng, ev.fitness)]
-            children = self.mutate(rng, self.crossover(rng, pool))
-            e = spec.elitism
-            if e:
-                elite = np.argsort(-ev.fitness, kind="stable")[:e]
-                child_ev = evaluate(children[e:])
-                pop = np.concatenate([pop[elite], children[e:]])
-                ev = BatchEvaluation.concatenate([ev.take(elite), child_ev])
-                evaluations += len(children) - e
-            else:
-                pop = children
-                ev = evaluate(pop)
-                evaluations += len(pop)
-        # hall of fame: the best distinct feasible chromosomes ever evaluated
-        seen, seen_ev = evaluate.archive()
-        order = np.argsort(-seen_ev.fitness, kind="stable")[: self.hall_of_fame]
-        order = order[seen_ev.fitness[order] > 0]
-        hof_genes, hof_fit = seen[order], seen_ev.fitness[order]
-        if hof_fit.size == 0:  # nothing feasible: the best (first) individual stands alone
-            hof_genes, hof_fit = best_genes[None], best_eval.fitness
-        return OptimizerResult(
-            genes=hof_genes[0].copy(),
-            fitness=float(hof_fit[0]),
-            candidates=hof_genes,
-            candidate_fitness=hof_fit,
-            history=tuple(history),
-            evaluations=evaluations,
-            unique_evaluations=evaluate.computed,
-        )
-
-
-def _stats(
-    generation: int, evaluations: int, best: BatchEvaluation, ev: BatchEvaluation
-) -> GenerationStats:
-    feasible = best.fitness[0] > 0
-    return GenerationStats(
-        generation=generation,
-        evaluations=evaluations,
-        best_fitness=float(best.fitness[0]),
-        best_penalty=float(best.penalty[0]) if feasible else float("inf"),
-        t_total=float(best.t_total[0]) if feasible else float("nan"),
-        f_theta=float(best.f_theta[0]) if feasible else float("nan"),
-        f_traj=float(best.f_traj[0]) if feasible else float("nan"),
-        f_torque=float(best.f_torque[0]) if feasible else float("nan"),
-        mean_fitness=float(ev.fitness.mean()),
-        feasible_fraction=float((ev.fitness > 0).mean()),
-    )
+__all__ = [
+    "FeasibilityFirstDE",
+    "GenerationStats",
+    "OptimizerResult",
+    "PaperGA",
+    "make_optimizer",
+]

@@ -1,4 +1,4 @@
-"""Planning: build the problem, run the GA, verify, report.
+"""Planning: build the problem, run the optimizer, verify, report.
 
 :func:`plan` is the package's main entry point.  After the search, the hall of
 fame (the best distinct feasible individuals) is re-checked densely, best
@@ -15,7 +15,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .objective import Evaluation, evaluate
-from .optimizer import GenerationStats, PaperGA
+from .optimizers import GenerationStats, make_optimizer
 from .problem import Problem, build_problem
 from .scenario import Scenario
 from .verification import Verification, verify
@@ -60,7 +60,7 @@ def plan(
     seed: int | None = None,
     progress: Callable[[GenerationStats], None] | None = None,
 ) -> Plan:
-    """Plan a motion with the paper's GA.
+    """Plan a motion with the scenario's optimizer (``ga.optimizer``).
 
     Args:
         scenario: The scenario (or an already built problem).
@@ -77,7 +77,7 @@ def plan(
         raise ValueError(f"seed must be >= 0, got {seed}")
     t0 = time.perf_counter()
     rng = np.random.default_rng(seed)
-    result = PaperGA(problem, sc.ga).run(rng, progress)
+    result = make_optimizer(problem, sc.ga).run(rng, progress)
     chosen, check = 0, None
     for rank, genes in enumerate(result.candidates):
         v = verify(problem, genes)

@@ -1,10 +1,12 @@
 #!/usr/bin/env python3
 """Benchmark the default planning run against two baselines, side by side.
 
-(a) ``planner.plan`` on the default scenario at the paper's budget (50 x 200),
-    as shipped: broad phase, pruning, evaluation memory, batched Pinocchio.
-(b) The same chromosome evaluations, in the same order, by a straightforward
-    per-sample Python loop: ``pinocchio.rnea`` and ``pinocchio.computeCollisions``
+(a) ``planner.plan`` on the default scenario at the paper's budget (50 x 200
+    = 10,000 chromosome evaluations), as shipped (the default optimizer), and
+    the same with the paper's GA (``ga.optimizer = "paper"``): broad phase,
+    pruning, evaluation memory, batched Pinocchio.
+(b) The paper GA's 10,000 chromosome evaluations, in its order, by a
+    straightforward per-sample Python loop: ``pinocchio.rnea`` and ``pinocchio.computeCollisions``
     one configuration at a time.
 (c) The same evaluations by brute-force batching: every sample of every
     requested chromosome through one ``rneaInParallel`` and one
@@ -175,14 +177,22 @@ def main(argv: list[str] | None = None) -> int:
         scenario = scenario.replace(
             ga=dataclasses.replace(scenario.ga, population=10, generations=10)
         )
-    problem = planner.build_problem(scenario)
-    planner.plan(problem, seed=args.seed)  # warm-up (imports, caches, thread pools)
+    default = planner.build_problem(scenario)
+    planner.plan(default, seed=args.seed)  # warm-up (imports, caches, thread pools)
+    import dataclasses as _dc
 
-    plan_times, loop_times, brute_times = [], [], []
+    scenario = scenario.replace(ga=_dc.replace(scenario.ga, optimizer="paper"))
+    problem = planner.build_problem(scenario)
+    planner.plan(problem, seed=args.seed)
+
+    plan_times, paper_times, loop_times, brute_times = [], [], [], []
     batches: list[np.ndarray] = []
     for _ in range(args.runs):
-        t_plan, batches = record_batches(problem, args.seed)
-        plan_times.append(t_plan)
+        t0 = time.perf_counter()
+        planner.plan(default, seed=args.seed)
+        plan_times.append(time.perf_counter() - t0)
+        t_paper, batches = record_batches(problem, args.seed)
+        paper_times.append(t_paper)
         t_b, ev_b = time_replay(brute_force, problem, batches)
         brute_times.append(t_b)
         t_l, ev_l = time_replay(per_sample_loop, problem, batches)
@@ -206,7 +216,12 @@ def main(argv: list[str] | None = None) -> int:
     evaluations = int(sum(len(b) for b in batches))
     med = {
         k: statistics.median(v)
-        for k, v in (("plan", plan_times), ("loop", loop_times), ("brute", brute_times))
+        for k, v in (
+            ("plan", plan_times),
+            ("paper", paper_times),
+            ("loop", loop_times),
+            ("brute", brute_times),
+        )
     }
     cmd = [] if args.quick else command_seconds(max(3, min(args.runs, 5)))
     rss = peak_rss_of_default_run(args.seed)
@@ -229,12 +244,14 @@ def main(argv: list[str] | None = None) -> int:
         "runs": args.runs,
         "seconds": {
             "plan": plan_times,
+            "plan_paper_optimizer": paper_times,
             "per_sample_loop": loop_times,
             "brute_force_batched": brute_times,
             "planner_plan_command": cmd,
         },
         "median_seconds": {
             "plan": med["plan"],
+            "plan_paper_optimizer": med["paper"],
             "per_sample_loop": med["loop"],
             "brute_force_batched": med["brute"],
             "planner_plan_command": statistics.median(cmd) if cmd else None,
@@ -268,7 +285,8 @@ def main(argv: list[str] | None = None) -> int:
     )
     print(f"{'':32}{'median [s]':>12}{'evals/s':>12}{'x plan':>9}")
     for label, key in (
-        ("(a) planner.plan", "plan"),
+        ("(a) planner.plan (default)", "plan"),
+        ("(a') planner.plan, paper GA", "paper"),
         ("(b) per-sample Python loop", "loop"),
         ("(c) brute-force batched", "brute"),
     ):
@@ -276,7 +294,8 @@ def main(argv: list[str] | None = None) -> int:
             f"{label:32}{med[key]:12.3f}{evaluations / med[key]:12.0f}"
             f"{med[key] / med['plan']:9.1f}"
         )
-    print(f"{'(a) on 1 thread':32}{statistics.median(one_thread):12.3f}")
+    label = "(a') paper GA on 1 thread"
+    print(f"{label:32}{statistics.median(one_thread):12.3f}")
     if cmd:
         print(f"{'planner plan command (figures)':32}{statistics.median(cmd):12.3f}")
     print(f"peak RSS of the default run: {rss:.0f} MB")

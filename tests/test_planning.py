@@ -144,22 +144,28 @@ def test_toml_writer_round_trip(easy_scenario):
 # --- the GA's bookkeeping ---------------------------------------------------------------
 
 
-def test_plan_history_and_result(easy_scenario):
-    problem = build_problem(easy_scenario)
+@pytest.mark.parametrize("optimizer", ["paper", "default"])
+def test_plan_history_and_result(easy_scenario, optimizer):
+    sc = easy_scenario.replace(ga=dataclasses.replace(easy_scenario.ga, optimizer=optimizer))
+    problem = build_problem(sc)
     p = planner.plan(problem, seed=2)
-    ga = easy_scenario.ga
+    ga = sc.ga
     assert len(p.history) == ga.generations
     assert [h.generation for h in p.history] == list(range(1, ga.generations + 1))
     best = [h.best_fitness for h in p.history]
     assert all(b2 >= b1 for b1, b2 in itertools.pairwise(best))  # best so far
     evals = [h.evaluations for h in p.history]
     assert evals[0] == ga.population
-    assert np.all(np.diff(evals) == ga.population - ga.elitism)
-    assert (
-        p.evaluations
-        == evals[-1]
-        == ga.population + (ga.generations - 1) * (ga.population - ga.elitism)
-    )
+    if optimizer == "paper":  # elites are not evaluated again
+        assert np.all(np.diff(evals) == ga.population - ga.elitism)
+        assert (
+            p.evaluations
+            == evals[-1]
+            == ga.population + (ga.generations - 1) * (ga.population - ga.elitism)
+        )
+    else:  # one entry per population's worth of evaluations, the whole budget
+        assert np.all(np.diff(evals) == ga.population)
+        assert p.evaluations == evals[-1] == ga.population * ga.generations
     for h in p.history:
         assert 0.0 <= h.feasible_fraction <= 1.0
         if h.best_fitness > 0:

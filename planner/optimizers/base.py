@@ -14,6 +14,7 @@ selection blind (almost every random plan of the paper's scenario collides).
 
 from __future__ import annotations
 
+import dataclasses
 from collections.abc import Callable
 from dataclasses import dataclass
 
@@ -25,6 +26,7 @@ __all__ = [
     "GenerationStats",
     "OptimizerResult",
     "Progress",
+    "as_infeasible",
     "beats",
     "feasibility_first_order",
     "stats_of",
@@ -150,6 +152,11 @@ def beats(
     if ties:
         return (v1 < v2) | ((v1 == v2) & (p1 <= p2))
     return (v1 < v2) | ((v1 == v2) & (p1 < p2))
+
+
+def as_infeasible(best: BatchEvaluation) -> BatchEvaluation:
+    """The same evaluation with F_fit 0: a plan the search does not count as feasible."""
+    return dataclasses.replace(best, fitness=np.zeros(len(best)))
 
 
 def stats_of(

@@ -1,0 +1,503 @@
+#!/usr/bin/env python3
+"""Compare the optimizers on the paper's scenario and on random obstacle layouts.
+
+For every scenario (the packaged paper scenario and ``--layouts`` random ones
+drawn reproducibly from ``--layout-seed``, each with a start and a goal that
+admit a plan: one is found and verified before the layout is kept) it runs
+every optimizer for ``--seeds`` seeds at the scenario's budget (population x
+generations = 10,000 chromosome evaluations) through :func:`planner.plan`, and
+finds a best known plan with a budget ``--best-factor`` times larger (every
+optimizer once, plus every run above; only plans that pass the dense,
+certified verification count).  It reports per scenario and optimizer: the
+share of runs whose plan is verified feasible, the median and interquartile
+range of F_penalty (a run without a verified plan counts as +inf), the median
+ratio to the best known, and the time per run; as a Markdown table
+(``compare.md``), a box plot (``compare.png``) and JSON (``compare.json``).
+
+Runs go to ``--processes`` worker processes with ``PLANNER_NUM_THREADS=1``.
+
+Usage:
+    python scripts/compare_optimizers.py [--out docs] [--seeds 20] [--layouts 5]
+    python scripts/compare_optimizers.py --quick --out /tmp/cmp   # seconds, for tests
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import math
+import os
+import platform
+import statistics
+import sys
+import time
+from collections.abc import Sequence
+from concurrent.futures import ProcessPoolExecutor
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+OPTIMIZERS = ("default", "paper", "cmaes", "de")
+PAPER_PENALTY = 42.217  # the paper's Table 2: 2*0 + 11.177 + 3*6.180 + 4*3.125
+
+
+# -- scenarios -----------------------------------------------------------------------------
+
+
+def random_layout(rng: np.random.Generator, base: Any, n_obstacles: int = 4) -> Any:
+    """A random task on the paper's arm: start, goal and circular obstacles.
+
+    Start and goal end-effector positions lie 1.2-2.4 m from the base, 90-180
+    degrees apart around it; obstacles have radii 0.15-0.25 m and centres
+    0.8-2.5 m from the base, two of them between the start's and the goal's
+    directions (across the short way round), the others anywhere.  Returns a
+    scenario; :func:`planner.build_problem` rejects the ones no plan can solve
+    (start colliding, goal in an obstacle, out of reach).
+    """
+    import planner
+
+    def point(r_lo: float, r_hi: float, phi: float) -> tuple[float, float]:
+        r = rng.uniform(r_lo, r_hi)
+        return (round(r * math.cos(phi), 3), round(r * math.sin(phi), 3))
+
+    phi_start = rng.uniform(-math.pi, math.pi)
+    phi_goal = phi_start + rng.choice([-1, 1]) * rng.uniform(math.pi / 2, math.pi)
+    # two obstacles across the direct way round, two anywhere
+    phis = [phi_start + rng.uniform(0.2, 0.8) * (phi_goal - phi_start) for _ in range(2)]
+    phis += [rng.uniform(-math.pi, math.pi) for _ in range(n_obstacles - 2)]
+    obstacles = tuple(
+        planner.Obstacle(
+            center=point(0.8, 2.5, phi), radius=round(float(rng.uniform(0.15, 0.25)), 3)
+        )
+        for phi in phis[:n_obstacles]
+    )
+    return base.replace(
+        start=dataclasses.replace(
+            base.start,
+            position=point(1.2, 2.4, phi_start),
+            orientation=round(float(rng.uniform(-math.pi, math.pi)), 4),
+        ),
+        goal=dataclasses.replace(base.goal, position=point(1.2, 2.4, phi_goal)),
+        obstacles=obstacles,
+    )
+
+
+def with_optimizer(scenario: Any, name: str, budget_factor: int = 1) -> Any:
+    """The scenario with ``ga.optimizer = name`` and ``budget_factor`` x the generations."""
+    ga = dataclasses.replace(
+        scenario.ga, optimizer=name, generations=scenario.ga.generations * budget_factor
+    )
+    return scenario.replace(ga=ga)
+
+
+def make_layouts(count: int, seed: int, base: Any, quick: bool) -> list[tuple[str, Any]]:
+    """``count`` random layouts that admit a verified plan (found by the default optimizer)."""
+    import planner
+    from planner.exceptions import PlannerError
+
+    out: list[tuple[str, Any]] = []
+    attempt = 0
+    while len(out) < count:
+        if attempt > 1000:  # pragma: no cover - a layout is found in a few attempts
+            raise RuntimeError("no layout admitting a plan in 1000 attempts")
+        rng = np.random.default_rng([seed, len(out), attempt])
+        attempt += 1
+        sc = random_layout(rng, base, n_obstacles=1 if quick else 4)
+        try:
+            problem = planner.build_problem(sc)
+        except PlannerError:
+            continue
+        found = any(planner.plan(problem, seed=s).feasible for s in range(1 if quick else 2))
+        if found:
+            out.append((f"layout{len(out) + 1}", sc))
+    return out
+
+
+# -- runs ----------------------------------------------------------------------------------
+
+
+def _run(job: tuple[str, dict, str, int, int]) -> dict:
+    """One planning run in a worker: (scenario name, scenario dict, optimizer, seed, factor)."""
+    import planner
+    from planner.scenario import scenario_from_dict
+
+    name, data, optimizer, seed, factor = job
+    sc = with_optimizer(scenario_from_dict(data), optimizer, factor)
+    problem = planner.build_problem(sc)
+    t0 = time.perf_counter()
+    p = planner.plan(problem, seed=seed)
+    seconds = time.perf_counter() - t0
+    return {
+        "scenario": name,
+        "optimizer": optimizer,
+        "seed": seed,
+        "budget_factor": factor,
+        "feasible": bool(p.feasible),
+        "penalty": float(p.evaluation.penalty) if p.feasible else math.inf,
+        "search_penalty": float(p.evaluation.penalty),
+        "evaluations": int(p.evaluations),
+        "seconds": seconds,
+        "genes": [float(v) for v in p.genes],
+    }
+
+
+#: Ablations of the default optimizer: name -> (FeasibilityFirstDE kwargs, SearchSettings kwargs).
+VARIANTS: dict[str, tuple[dict, dict]] = {
+    "default": ({}, {}),
+    "no time-scaling repair": ({}, {"repair": False}),
+    "no between-sample check": ({}, {"refine_levels": 0}),
+    "no coarse screening": ({"screen": False}, {}),
+    "four islands of half the population": ({"islands": 4}, {}),
+    "no restarts or early stop": ({"stall_generations": 0}, {}),
+    "coarse grid 10/segment": ({}, {"coarse_samples_per_segment": 10}),
+}
+
+
+def _run_variant(job: tuple[str, dict, str, int]) -> dict:
+    """One run of a variant of the default optimizer, verified as :func:`planner.plan` does."""
+    import planner
+    from planner.optimizers import FeasibilityFirstDE, SearchSettings
+    from planner.scenario import scenario_from_dict
+
+    name, data, variant, seed = job
+    kwargs, settings = VARIANTS[variant]
+    sc = scenario_from_dict(data)
+    problem = planner.build_problem(sc)
+    t0 = time.perf_counter()
+    opt = FeasibilityFirstDE(problem, sc.ga, settings=SearchSettings(**settings), **kwargs)
+    result = opt.run(np.random.default_rng(seed))
+    feasible, penalty = False, math.inf
+    for genes in result.candidates:
+        if planner.verify(problem, genes).passed and planner.evaluate(problem, genes).feasible:
+            feasible, penalty = True, planner.evaluate(problem, genes).penalty
+            break
+    return {
+        "scenario": name,
+        "optimizer": variant,
+        "seed": seed,
+        "feasible": feasible,
+        "penalty": float(penalty),
+        "seconds": time.perf_counter() - t0,
+        "fully_evaluated": opt.counters["fully_evaluated"],
+    }
+
+
+def ablation(scenarios: list[tuple[str, Any]], seeds: int, processes: int, out: Path) -> None:
+    """Run every variant of :data:`VARIANTS` and write ablation.md and ablation.json."""
+    data = {n: sc.to_dict() for n, sc in scenarios}
+    jobs = [(n, data[n], v, s) for n, _ in scenarios for v in VARIANTS for s in range(seeds)]
+    if processes <= 1:
+        _init_worker()
+        runs = [_run_variant(j) for j in jobs]
+    else:
+        with ProcessPoolExecutor(processes, initializer=_init_worker) as pool:
+            runs = list(pool.map(_run_variant, jobs))
+    lines = [
+        "| scenario | variant | verified feasible | median F_penalty | IQR "
+        "| full evaluations | time per run [s] |",
+        "|---|---|---|---|---|---|---|",
+    ]
+    for n, _ in scenarios:
+        for v in VARIANTS:
+            rs = [r for r in runs if r["scenario"] == n and r["optimizer"] == v]
+            pen = [r["penalty"] for r in rs]
+            lines.append(
+                f"| {n} | {v} | {100 * sum(r['feasible'] for r in rs) / len(rs):.0f} % "
+                f"| {_fmt(quantile(pen, 0.5))} | {_fmt(quantile(pen, 0.25))} – "
+                f"{_fmt(quantile(pen, 0.75))} "
+                f"| {statistics.median(r['fully_evaluated'] for r in rs):.0f} "
+                f"| {statistics.median(r['seconds'] for r in rs):.2f} |"
+            )
+    text = "\n".join(lines) + "\n"
+    out.mkdir(parents=True, exist_ok=True)
+    (out / "ablation.md").write_text(text)
+    safe = [{k: ("inf" if v == math.inf else v) for k, v in r.items()} for r in runs]
+    (out / "ablation.json").write_text(json.dumps({"seeds": seeds, "runs": safe}, indent=1))
+    print(text)
+
+
+def _init_worker() -> None:
+    os.environ["PLANNER_NUM_THREADS"] = "1"
+
+
+def run_all(jobs: list[tuple], processes: int) -> list[dict]:
+    """Run jobs, longest first, in ``processes`` workers (in-process if 1)."""
+    order = sorted(range(len(jobs)), key=lambda i: -jobs[i][4])
+    if processes <= 1:
+        _init_worker()
+        results = [_run(jobs[i]) for i in order]
+    else:
+        with ProcessPoolExecutor(processes, initializer=_init_worker) as pool:
+            results = list(pool.map(_run, [jobs[i] for i in order]))
+    back = [None] * len(jobs)
+    for i, r in zip(order, results, strict=True):
+        back[i] = r
+    return back  # type: ignore[return-value]
+
+
+# -- statistics ----------------------------------------------------------------------------
+
+
+def quantile(values: Sequence[float], q: float) -> float:
+    """Linear-interpolated quantile that keeps +inf (infeasible runs) in order."""
+    v = sorted(values)
+    if not v:
+        return math.nan
+    pos = q * (len(v) - 1)
+    lo, hi = math.floor(pos), math.ceil(pos)
+    if lo == hi or v[lo] == v[hi]:
+        return v[lo]
+    if math.isinf(v[hi]):
+        return math.inf
+    return v[lo] + (v[hi] - v[lo]) * (pos - lo)
+
+
+def summarize(runs: list[dict], best: dict[str, float]) -> list[dict]:
+    """Per scenario and optimizer: feasible share, median/IQR, ratio, time."""
+    rows = []
+    scenarios = list(dict.fromkeys(r["scenario"] for r in runs))
+    for sc in scenarios:
+        for opt in dict.fromkeys(r["optimizer"] for r in runs):
+            rs = [r for r in runs if r["scenario"] == sc and r["optimizer"] == opt]
+            if not rs:
+                continue
+            pen = [r["penalty"] for r in rs]
+            ratio = [p / best[sc] for p in pen]
+            rows.append(
+                {
+                    "scenario": sc,
+                    "optimizer": opt,
+                    "runs": len(rs),
+                    "feasible_share": sum(r["feasible"] for r in rs) / len(rs),
+                    "median": quantile(pen, 0.5),
+                    "q1": quantile(pen, 0.25),
+                    "q3": quantile(pen, 0.75),
+                    "median_ratio": quantile(ratio, 0.5),
+                    "seconds": statistics.median(r["seconds"] for r in rs),
+                    "best_known": best[sc],
+                }
+            )
+    return rows
+
+
+def _fmt(x: float, digits: int = 3) -> str:
+    return "inf" if math.isinf(x) else f"{x:.{digits}f}"
+
+
+def markdown(rows: list[dict], meta: dict) -> str:
+    """The comparison as a Markdown table, with the targets checked."""
+    lines = [
+        "| scenario | best known | optimizer | verified feasible | median F_penalty "
+        "| IQR | median / best known | time per run [s] |",
+        "|---|---|---|---|---|---|---|---|",
+    ]
+    for r in rows:
+        lines.append(
+            f"| {r['scenario']} | {_fmt(r['best_known'])} | {r['optimizer']} "
+            f"| {100 * r['feasible_share']:.0f} % | {_fmt(r['median'])} "
+            f"| {_fmt(r['q1'])} – {_fmt(r['q3'])} | {_fmt(r['median_ratio'])} "
+            f"| {r['seconds']:.2f} |"
+        )
+    lines.append("")
+    lines.append(
+        f"{meta['seeds']} seeds per optimizer and scenario at {meta['budget']} chromosome "
+        f"evaluations; best known from every run plus one run per optimizer at "
+        f"{meta['best_factor']}x that budget (verified: dense torque check and certified "
+        f"collision check). Runs without a verified plan count as +inf. "
+        f"{meta['processes']} processes, PLANNER_NUM_THREADS=1, {meta['machine']}; "
+        f"total {meta['total_seconds'] / 60:.1f} min."
+    )
+    lines.append("")
+    lines.append("Targets for `default`:")
+    for name, ok in meta["targets"].items():
+        lines.append(f"- {name}: {'met' if ok else 'NOT met'}")
+    return "\n".join(lines) + "\n"
+
+
+def targets(rows: list[dict]) -> dict[str, bool]:
+    """The issue's targets for the default optimizer."""
+    by = {(r["scenario"], r["optimizer"]): r for r in rows}
+    scen = list(dict.fromkeys(r["scenario"] for r in rows))
+    d = {s: by[(s, "default")] for s in scen if (s, "default") in by}
+    out = {
+        "100 % of runs verified feasible on every scenario": all(
+            r["feasible_share"] == 1.0 for r in d.values()
+        ),
+        "median F_penalty <= 1.05 x best known on every scenario": all(
+            r["median_ratio"] <= 1.05 for r in d.values()
+        ),
+        "median below the paper optimizer's on every scenario": all(
+            r["median"] < by[(s, "paper")]["median"] for s, r in d.items() if (s, "paper") in by
+        ),
+    }
+    if "paper" in d:
+        out[f"median below the paper's own {PAPER_PENALTY} on the paper's scenario"] = (
+            d["paper"]["median"] < PAPER_PENALTY
+        )
+    return out
+
+
+def box_plot(runs: list[dict], best: dict[str, float], path: Path) -> None:
+    """Box plots of F_penalty / best known per scenario and optimizer (Agg)."""
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+
+    scenarios = list(dict.fromkeys(r["scenario"] for r in runs))
+    fig = Figure(figsize=(2.6 * len(scenarios) + 1, 4.2), layout="constrained")
+    FigureCanvasAgg(fig)
+    axes = fig.subplots(1, len(scenarios), sharey=True, squeeze=False)[0]
+    top = 2.0
+    for ax, sc in zip(axes, scenarios, strict=True):
+        data, labels, failed = [], [], []
+        for opt in dict.fromkeys(r["optimizer"] for r in runs):
+            rs = [r for r in runs if r["scenario"] == sc and r["optimizer"] == opt]
+            if not rs:
+                continue
+            ratio = np.array([r["penalty"] / best[sc] for r in rs])
+            data.append(np.minimum(ratio[np.isfinite(ratio)], top))
+            labels.append(opt)
+            failed.append(int((~np.isfinite(ratio)).sum()))
+        ax.boxplot(data, tick_labels=labels, whis=(0, 100))
+        for i, f in enumerate(failed):
+            if f:
+                ax.text(i + 1, top * 0.985, f"{f}\nfailed", ha="center", va="top", fontsize=6.5)
+        ax.axhline(1.05, color="tab:red", lw=0.8, ls="--")
+        ax.set_title(f"{sc}\nbest known {best[sc]:.3f}", fontsize=9)
+        ax.tick_params(axis="x", labelrotation=45, labelsize=8)
+        ax.set_ylim(0.98, top)
+    axes[0].set_ylabel("F_penalty / best known (clipped at 2)")
+    fig.suptitle(
+        "Verified plans per optimizer and scenario; runs without one counted above the boxes "
+        "(dashed: 1.05 x best known)",
+        fontsize=10,
+    )
+    fig.savefig(path, dpi=120)
+
+
+# -- main ----------------------------------------------------------------------------------
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--out", type=Path, default=Path("docs"), help="output folder")
+    parser.add_argument("--seeds", type=int, default=20, help="seeds per optimizer (>= 1)")
+    parser.add_argument("--layouts", type=int, default=5, help="random layouts (>= 0)")
+    parser.add_argument("--layout-seed", type=int, default=2025)
+    parser.add_argument("--best-factor", type=int, default=20, help="best known budget factor")
+    parser.add_argument("--processes", type=int, default=2)
+    parser.add_argument(
+        "--optimizers", default=",".join(OPTIMIZERS), help="comma-separated subset to run"
+    )
+    parser.add_argument(
+        "--ablation",
+        default=None,
+        metavar="SCENARIOS",
+        help="instead: run the default optimizer's ablations on these comma-separated "
+        "scenarios (paper, layout1, ...), writing ablation.md and ablation.json",
+    )
+    parser.add_argument(
+        "--quick",
+        action="store_true",
+        help="tiny budgets (population 10, 6 generations, 2 seeds, 1 layout), for tests",
+    )
+    args = parser.parse_args(argv)
+    if args.seeds < 1 or args.layouts < 0 or args.best_factor < 1 or args.processes < 1:
+        parser.error("--seeds, --best-factor and --processes must be >= 1, --layouts >= 0")
+    os.environ["PLANNER_NUM_THREADS"] = "1"
+    import planner
+
+    t_start = time.perf_counter()
+    base = planner.load_scenario()
+    if args.quick:
+        ga = dataclasses.replace(base.ga, population=10, generations=6)
+        tr = dataclasses.replace(base.trajectory, samples_per_segment=20)
+        base = base.replace(ga=ga, trajectory=tr)
+        args.seeds, args.layouts, args.best_factor = min(args.seeds, 2), min(args.layouts, 1), 2
+    chosen = {o for o in args.optimizers.split(",") if o}
+    optimizers = tuple(o for o in OPTIMIZERS if o in chosen)
+    if not optimizers:
+        parser.error(f"--optimizers: choose among {', '.join(OPTIMIZERS)}")
+    # the paper's scenario with the obstacle layouts' easy version in --quick
+    paper = base if not args.quick else base.replace(obstacles=base.obstacles[:1])
+    scenarios = [
+        ("paper", paper),
+        *make_layouts(args.layouts, args.layout_seed, paper, args.quick),
+    ]
+    if args.ablation:
+        wanted = args.ablation.split(",")
+        chosen_sc = [(n, sc) for n, sc in scenarios if n in wanted]
+        ablation(chosen_sc, args.seeds, args.processes, args.out)
+        return 0
+    data = {name: sc.to_dict() for name, sc in scenarios}
+
+    jobs = [
+        (n, data[n], o, s, 1) for n, _ in scenarios for o in optimizers for s in range(args.seeds)
+    ]
+    jobs += [(n, data[n], o, 1000, args.best_factor) for n, _ in scenarios for o in optimizers]
+    results = run_all(jobs, args.processes)
+    runs = [r for r in results if r["budget_factor"] == 1]
+    long_runs = [r for r in results if r["budget_factor"] > 1]
+    best: dict[str, float] = {}
+    best_run: dict[str, dict] = {}
+    for r in results:
+        if r["feasible"] and r["penalty"] < best.get(r["scenario"], math.inf):
+            best[r["scenario"]], best_run[r["scenario"]] = r["penalty"], r
+    for name, _ in scenarios:
+        if name not in best:  # pragma: no cover - every layout admits a verified plan
+            best[name] = math.nan
+    rows = summarize(runs, best)
+    total = time.perf_counter() - t_start
+    budget = base.ga.population * base.ga.generations
+    meta = {
+        "seeds": args.seeds,
+        "budget": budget,
+        "best_factor": args.best_factor,
+        "processes": args.processes,
+        "layout_seed": args.layout_seed,
+        "machine": f"{os.cpu_count()} CPUs, {platform.platform()}",
+        "total_seconds": total,
+        "quick": args.quick,
+    }
+    meta["targets"] = targets(rows)
+    args.out.mkdir(parents=True, exist_ok=True)
+    (args.out / "compare.md").write_text(markdown(rows, meta))
+    box_plot(runs, best, args.out / "compare.png")
+
+    def clean(x: Any) -> Any:
+        if isinstance(x, float) and not math.isfinite(x):
+            return None if math.isnan(x) else ("inf" if x > 0 else "-inf")
+        if isinstance(x, dict):
+            return {k: clean(v) for k, v in x.items()}
+        if isinstance(x, list):
+            return [clean(v) for v in x]
+        return x
+
+    report = {
+        "meta": meta,
+        "scenarios": data,
+        "best_known": {
+            n: {
+                "penalty": best[n],
+                "optimizer": best_run[n]["optimizer"] if n in best_run else None,
+                "budget_factor": best_run[n]["budget_factor"] if n in best_run else None,
+                "seed": best_run[n]["seed"] if n in best_run else None,
+                "genes": best_run[n]["genes"] if n in best_run else None,
+            }
+            for n, _ in scenarios
+        },
+        "summary": rows,
+        "runs": runs,
+        "best_known_runs": long_runs,
+    }
+    (args.out / "compare.json").write_text(json.dumps(clean(report), indent=1) + "\n")
+    print(markdown(rows, meta))
+    print(
+        f"wrote {args.out / 'compare.md'}, {args.out / 'compare.png'}, {args.out / 'compare.json'}"
+    )
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
