@@ -121,22 +121,7 @@ class _Baseline:
         if f.used % self.spec.population:  # a last, partial generation
             f.record()
         final = finalize(ev, self.hall_of_fame, n_polish)
-        used = f.used
-        if final.polished:
-            used += final.evaluations
-            track.record(used, final.best, final.fitness[: final.polished])
-        best = final.best
-        return OptimizerResult(
-            genes=final.candidates[0].copy(),
-            fitness=float(final.fitness[0]),
-            candidates=final.candidates,
-            candidate_fitness=final.fitness,
-            history=tuple(track.history),
-            evaluations=used,
-            unique_evaluations=ev.computed,
-            optimizer=self.name,
-            violation=float(best.violation[0]) if not best.fitness[0] > 0 else 0.0,
-        )
+        return final.result(track, f.used, ev, self.name)
 
 
 def _missing(package: str, name: str) -> ScenarioError:

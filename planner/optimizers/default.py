@@ -210,28 +210,15 @@ class FeasibilityFirstDE:
             self._record(track, ev, used, best, islands, spec.population)
 
         final = finalize(ev, self.hall_of_fame, n_polish)
-        if final.polished:  # the polish is the last generation's share of the budget
-            used += final.evaluations
-            track.record(used, final.best, final.fitness[: final.polished])
-        best = final.best
+        result = final.result(track, used, ev, self.name)
         self.counters = {
             "restarts": self.restarts,
-            "requested": used,
+            "requested": result.evaluations,
             "screened": ev.screened,
             "fully_evaluated": ev.computed,
             "refined": ev.refined,
         }
-        return OptimizerResult(
-            genes=final.candidates[0].copy(),
-            fitness=float(final.fitness[0]),
-            candidates=final.candidates,
-            candidate_fitness=final.fitness,
-            history=tuple(track.history),
-            evaluations=used,
-            unique_evaluations=ev.computed,
-            optimizer=self.name,
-            violation=float(best.violation[0]) if not best.fitness[0] > 0 else 0.0,
-        )
+        return result
 
     @staticmethod
     def _record(

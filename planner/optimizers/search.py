@@ -72,7 +72,7 @@ from ..problem import Problem
 from ..robot import Robot
 from ..scenario import GASpec
 from ..trajectory import Trajectory
-from .base import feasibility_first_order
+from .base import OptimizerResult, Progress, feasibility_first_order
 
 __all__ = [
     "Finalized",
@@ -767,6 +767,30 @@ class Finalized:
     best: BatchEvaluation
     evaluations: int
     polished: int
+
+    def result(
+        self, track: Progress, used: int, evaluator: SearchEvaluator, name: str
+    ) -> OptimizerResult:
+        """The optimizer's result, after ``used`` evaluations before the polish.
+
+        The polish is the last generation's share of the budget: its
+        evaluations are added and recorded as a last history entry.
+        """
+        if self.polished:
+            used += self.evaluations
+            track.record(used, self.best, self.fitness[: self.polished])
+        best = self.best
+        return OptimizerResult(
+            genes=self.candidates[0].copy(),
+            fitness=float(self.fitness[0]),
+            candidates=self.candidates,
+            candidate_fitness=self.fitness,
+            history=tuple(track.history),
+            evaluations=used,
+            unique_evaluations=evaluator.computed,
+            optimizer=name,
+            violation=float(best.violation[0]) if not best.fitness[0] > 0 else 0.0,
+        )
 
 
 def finalize(evaluator: SearchEvaluator, size: int, polish_count: int) -> Finalized:
