@@ -46,6 +46,9 @@ BUILTIN_PREFIX = "builtin:"
 #: verification samples per segment (samples_per_segment * verify_factor).
 MAX_VIA_POINTS = 20
 MAX_DENSE_SAMPLES = 100_000
+#: GA sizes beyond which a run cannot fit in memory or time on one machine.
+MAX_POPULATION = 100_000
+MAX_GENERATIONS = 1_000_000
 
 
 def _finite(key: str, value: float) -> None:
@@ -280,10 +283,14 @@ class GASpec:
                 f"must be one of {', '.join(repr(n) for n in OPTIMIZER_NAMES)}{hint}",
                 self.optimizer,
             )
-        if self.population < 2:
-            raise ScenarioError("ga.population", "must be >= 2", self.population)
-        if self.generations < 1:
-            raise ScenarioError("ga.generations", "must be >= 1", self.generations)
+        if not 2 <= self.population <= MAX_POPULATION:
+            raise ScenarioError(
+                "ga.population", f"must lie in [2, {MAX_POPULATION}]", self.population
+            )
+        if not 1 <= self.generations <= MAX_GENERATIONS:
+            raise ScenarioError(
+                "ga.generations", f"must lie in [1, {MAX_GENERATIONS}]", self.generations
+            )
         _probability("ga.crossover_probability", self.crossover_probability)
         _probability("ga.mutation_probability", self.mutation_probability)
         if not 0 <= self.elitism < self.population:

@@ -282,3 +282,11 @@ def test_sampling_limits_keep_runs_within_memory(field, value):
     with pytest.raises(planner.ScenarioError) as err:
         dataclasses.replace(sc.trajectory, **{field: value})
     assert err.value.key == f"trajectory.{field}"
+
+
+@pytest.mark.parametrize(("field", "value"), [("population", 10**9), ("generations", 10**9)])
+def test_ga_size_limits(field, value):
+    sc = planner.load_scenario()
+    with pytest.raises(planner.ScenarioError) as err:
+        dataclasses.replace(sc.ga, **{field: value})
+    assert err.value.key == f"ga.{field}"
