@@ -1,4 +1,4 @@
-"""Analytic link-obstacle clearances of planar arms, in numpy.
+"""Analytic link-obstacle clearances of planar arms.
 
 For a planar arm (:attr:`planner.robot.Robot.planar`) every link capsule lies
 in the paper's plane and every obstacle is a cylinder across that plane, so
@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from .kernels import link_clearances_into
 from .problem import Problem
 
 __all__ = ["PlanarClearance"]
@@ -45,6 +46,13 @@ class PlanarClearance:
         lengths = np.asarray(problem.robot.link_lengths, dtype=float)
         self._inv_len2 = (1.0 / np.maximum(lengths, 1e-300) ** 2)[:, None]
         self.n_obstacles = len(obstacles)
+        #: ``(cx, cy, reach, inv_len2)``: what the kernels take
+        self.arrays = (
+            np.ascontiguousarray(self._cx),
+            np.ascontiguousarray(self._cy),
+            np.ascontiguousarray(self._reach),
+            np.ascontiguousarray(self._inv_len2[:, 0]),
+        )
 
     def pairs(self, points_xy: np.ndarray) -> np.ndarray:
         """Signed clearance of every link to every obstacle [m].
@@ -71,23 +79,12 @@ class PlanarClearance:
     def links(self, points_xy: np.ndarray) -> np.ndarray:
         """Clearance of every link to its nearest obstacle, ``(..., n)`` [m] (inf if none).
 
-        Obstacle by obstacle (a few), elementwise minima: faster than
-        reducing :meth:`pairs` over its short last axis.
+        The same distances as :meth:`pairs`, reduced over the obstacles
+        (:func:`planner.kernels.link_clearances_into`).
         """
-        ax = points_xy[..., :-1, 0]
-        ay = points_xy[..., :-1, 1]
-        ux = points_xy[..., 1:, 0] - ax
-        uy = points_xy[..., 1:, 1] - ay
-        inv = self._inv_len2[:, 0]
-        out = np.full(ax.shape, np.inf)
-        for cx, cy, reach in zip(self._cx, self._cy, self._reach, strict=True):
-            dx = cx - ax
-            dy = cy - ay
-            t = (dx * ux + dy * uy) * inv
-            np.clip(t, 0.0, 1.0, out=t)
-            dx -= t * ux
-            dy -= t * uy
-            d = np.sqrt(dx * dx + dy * dy)
-            d -= reach
-            np.minimum(out, d, out=out)
-        return out
+        pts = np.asarray(points_xy, dtype=float)
+        n = pts.shape[-2] - 1
+        flat = np.ascontiguousarray(pts.reshape(-1, 1, n + 1, 2))
+        out = np.empty((flat.shape[0], 1, n))
+        link_clearances_into(flat, self.arrays, out)
+        return out.reshape(pts.shape[:-2] + (n,))

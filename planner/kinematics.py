@@ -20,14 +20,17 @@ import numpy as np
 import pinocchio as pin
 
 from .exceptions import ModelError, UnreachableError
+from .kernels import planar_points_into
 from .robot import Robot, to_plane_point
 
 __all__ = [
     "IKSolution",
+    "PlanarChain",
     "end_effector_xy",
     "forward_kinematics",
     "inverse_kinematics",
     "inverse_kinematics_batch",
+    "planar_chain",
     "point_positions_xy",
 ]
 
@@ -69,44 +72,57 @@ def forward_kinematics(robot: Robot, q: np.ndarray) -> np.ndarray:
     return out.reshape(q.shape[:-1] + (robot.nq + 1, 3))
 
 
-@lru_cache(maxsize=32)
-def _planar_chain(robot: Robot) -> tuple[np.ndarray, np.ndarray]:
-    """Complex offsets and angle offsets of a planar chain.
+class PlanarChain(NamedTuple):
+    """A planar chain in the paper plane.
 
-    In the paper plane a joint frame is a point p and an angle theta; joint j's
-    placement is a translation ``t_j`` (complex x + iy) in its parent's frame
-    and a turn ``beta_j`` about the plane normal.  Returns ``(t, beta)`` with
-    the end effector's translation appended to ``t``.
+    Joint j's placement in its parent's frame is a translation
+    ``t_re[j] + i t_im[j]`` and a turn ``beta[j]`` about the plane normal; the
+    end effector's translation in the last link's frame is appended to ``t``.
+
+    Attributes:
+        t_re: ``(n + 1,)`` x of the translations [m].
+        t_im: ``(n + 1,)`` y of the translations [m].
+        beta: ``(n,)`` turns [rad].
     """
+
+    t_re: np.ndarray
+    t_im: np.ndarray
+    beta: np.ndarray
+
+
+@lru_cache(maxsize=32)
+def planar_chain(robot: Robot) -> PlanarChain:
+    """The :class:`PlanarChain` of a planar robot (model frame (X, Z) = paper (x, y))."""
     model = robot.model
-    t = np.empty(robot.nq + 1, dtype=complex)
-    beta = np.empty(robot.nq)
+    n = robot.nq
+    t_re, t_im, beta = np.empty(n + 1), np.empty(n + 1), np.empty(n)
     for j in range(1, model.njoints):
         M = model.jointPlacements[j]
-        t[j - 1] = complex(M.translation[0], M.translation[2])
+        t_re[j - 1], t_im[j - 1] = M.translation[0], M.translation[2]
         beta[j - 1] = np.arctan2(M.rotation[2, 0], M.rotation[0, 0])
     ee = model.frames[robot.ee_frame_id].placement.translation
-    t[-1] = complex(ee[0], ee[2])
-    return t, beta
+    t_re[-1], t_im[-1] = ee[0], ee[2]
+    for a in (t_re, t_im, beta):
+        a.setflags(write=False)
+    return PlanarChain(t_re, t_im, beta)
 
 
 def point_positions_xy(robot: Robot, q: np.ndarray) -> np.ndarray:
     """Joint origins and end effector in the paper plane, ``(..., n + 1, 2)`` [m].
 
-    Planar arms take a closed form (cumulative angles and complex
-    exponentials, the same composition as :func:`forward_kinematics`); other
-    arms go through :func:`forward_kinematics`.
+    Planar arms take a closed form (p_1 = t_1, p_{j+1} = p_j + e^{i theta_j}
+    t_{j+1} with theta_j the cumulative angle, the same composition as
+    :func:`forward_kinematics`; :func:`planner.kernels.planar_points_into`);
+    other arms go through :func:`forward_kinematics`.
     """
     if not robot.planar:
         return to_plane_point(forward_kinematics(robot, q))
     q = np.asarray(q, dtype=float)
-    t, beta = _planar_chain(robot)
-    theta = np.cumsum(q + beta, axis=-1)  # frame angle after each joint
-    rot = np.exp(1j * theta)
-    # p_1 = t_1, p_{j+1} = p_j + e^{i theta_j} t_{j+1}
-    steps = np.concatenate([np.broadcast_to(t[0], q.shape[:-1] + (1,)), rot * t[1:]], axis=-1)
-    z = np.cumsum(steps, axis=-1)
-    return np.stack([z.real, z.imag], axis=-1)
+    n = robot.nq
+    flat = np.ascontiguousarray(q.reshape(-1, 1, n))
+    out = np.empty((flat.shape[0], 1, n + 1, 2))
+    planar_points_into(flat, planar_chain(robot), out)
+    return out.reshape(q.shape[:-1] + (n + 1, 2))
 
 
 def end_effector_xy(robot: Robot, q: np.ndarray) -> np.ndarray:

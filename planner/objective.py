@@ -154,9 +154,8 @@ def indices(
     robot = problem.robot
     w = problem.scenario.weights
     q = samples.q
-    f_theta = np.abs(np.diff(q, axis=1)).sum(axis=(1, 2))
     ee = end_effector_xy(robot, q) if points_xy is None else points_xy[..., -1, :]
-    f_traj = np.linalg.norm(np.diff(ee, axis=1), axis=-1).sum(axis=1)
+    f_theta, f_traj = path_indices(q, ee)
     abs_tau = np.abs(tau)
     f_torque = np.maximum(abs_tau - robot.torque_limits, 0.0).sum(axis=(1, 2))
     t_total = durations.sum(axis=1)
@@ -230,21 +229,40 @@ def _violation(
     return np.where(reachable, total, np.inf)
 
 
-def sample_genes(
-    problem: Problem, genes: np.ndarray, samples_per_segment: int
-) -> tuple[TrajectorySamples, np.ndarray, np.ndarray]:
-    """Sample the trajectories of checked genes.
+def genes_trajectory(problem: Problem, genes: np.ndarray) -> tuple[Trajectory, np.ndarray]:
+    """The trajectories of checked genes, and goal reachability ``(B,)``.
 
-    Returns:
-        Samples, segment durations ``(B, S)`` and goal reachability ``(B,)``.
-        Unreachable goals are replaced by the start configuration so that the
-        samples stay finite; such individuals must be masked by the caller.
+    Unreachable goals are replaced by the start configuration so that the
+    trajectories stay finite; such individuals must be masked by the caller.
     """
     d = problem.chromosome.decode(genes)
     q_goal, reachable = problem.goal_configurations(d.theta_g)
     q_goal = np.where(reachable[:, None], q_goal, problem.q_start)
     traj = Trajectory.through_vias(problem.q_start, d.q_via, d.v_via, q_goal, d.durations)
-    return traj.sample(samples_per_segment), d.durations, reachable
+    return traj, reachable
+
+
+def sample_genes(
+    problem: Problem, genes: np.ndarray, samples_per_segment: int
+) -> tuple[TrajectorySamples, np.ndarray, np.ndarray]:
+    """Sample the trajectories of checked genes (:func:`genes_trajectory`).
+
+    Returns:
+        Samples, segment durations ``(B, S)`` and goal reachability ``(B,)``.
+    """
+    traj, reachable = genes_trajectory(problem, genes)
+    return traj.sample(samples_per_segment), traj.durations, reachable
+
+
+def path_indices(q: np.ndarray, ee_xy: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """f_theta [rad] and f_traj [m] of ``(B, N, n)`` samples with end effector ``(B, N, 2)``.
+
+    f_theta sums |dq| over consecutive samples and joints (paper eq. 40);
+    f_traj is the length of the end effector's polygon (eq. 41).
+    """
+    f_theta = np.abs(np.diff(q, axis=1)).sum(axis=(1, 2))
+    f_traj = np.linalg.norm(np.diff(ee_xy, axis=1), axis=-1).sum(axis=1)
+    return f_theta, f_traj
 
 
 def evaluate_batch(

@@ -38,6 +38,8 @@ from typing import NamedTuple
 
 import numpy as np
 
+from .kernels import sample_into
+
 __all__ = [
     "Trajectory",
     "TrajectorySamples",
@@ -185,33 +187,28 @@ class Trajectory:
         """Sample every segment uniformly in its own time.
 
         Each segment gets ``samples_per_segment`` intervals; segment ends are
-        shared, so there are ``S * samples_per_segment + 1`` samples.  With
-        u = tau / T the polynomial is sum_p (c_p T^p) u^p, so all segments
-        share one basis matrix in u and sampling is a matrix product.
+        shared, so there are ``S * samples_per_segment + 1`` samples.  Each
+        segment starts at the sum of the earlier durations; the polynomials
+        are evaluated by Horner's rule (:func:`planner.kernels.sample_into`).
         """
         k = int(samples_per_segment)
+        if k < 1:
+            raise ValueError(f"samples_per_segment must be >= 1, got {k}")
         b, s = self.durations.shape
         n = self.coefficients.shape[2]
-        u = np.arange(k + 1) / k  # [0, 1], the last one only for the last segment
-        p = np.arange(_DEG)
-        with np.errstate(divide="ignore", invalid="ignore"):
-            u0 = u[:, None] ** p
-            u1 = np.where(p >= 1, p * u[:, None] ** (p - 1), 0.0)
-            u2 = np.where(p >= 2, p * (p - 1) * u[:, None] ** (p - 2), 0.0)
-        T = self.durations[:, :, None, None]  # (B, S, 1, 1)
-        scaled = self.coefficients * T**p  # (B, S, n, 6): c_p T^p
-        out = []
-        for basis, power in ((u0, 0), (u1, 1), (u2, 2)):
-            x = scaled @ basis.T  # (B, S, n, k + 1)
-            if power:
-                x = x / T**power
-            x = np.swapaxes(x, 2, 3)  # (B, S, k + 1, n)
-            inner = x[:, :, :k].reshape(b, s * k, n)
-            out.append(np.concatenate([inner, x[:, -1, k:]], axis=1))
-        starts = self.segment_starts[:, :, None]
-        t = (starts + self.durations[:, :, None] * u[:k]).reshape(b, s * k)
-        t = np.concatenate([t, self.total_time[:, None]], axis=1)
-        return TrajectorySamples(t=t, q=out[0], qd=out[1], qdd=out[2])
+        shape = (b, s * k + 1, n)
+        t = np.empty(shape[:2])
+        q, qd, qdd = np.empty(shape), np.empty(shape), np.empty(shape)
+        sample_into(
+            np.ascontiguousarray(self.coefficients, dtype=float),
+            np.ascontiguousarray(self.durations, dtype=float),
+            k,
+            t,
+            q,
+            qd,
+            qdd,
+        )
+        return TrajectorySamples(t=t, q=q, qd=qd, qdd=qdd)
 
     def at(self, t: np.ndarray) -> TrajectorySamples:
         """Evaluate at global times ``t`` [s], shape ``(K,)`` or ``(B, K)``.

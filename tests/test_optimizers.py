@@ -194,12 +194,19 @@ def test_paper_ga_reports_the_least_violating_plan_when_nothing_is_feasible(pape
 # --- the search evaluator ---------------------------------------------------------------------
 
 
-def test_search_evaluator_matches_evaluate_batch_bit_for_bit(problem):
+def test_search_evaluator_matches_evaluate_batch(problem):
+    """The compiled one-pass evaluation gives evaluate_batch's answers: the same
+    decisions exactly, the same numbers up to the order of summation."""
     genes = cloud(problem, np.random.default_rng(2), 120)
     ev = SearchEvaluator(problem)
     a, b = ev(genes), evaluate_batch(problem, genes)
-    for key in vars(b):
-        assert np.array_equal(getattr(a, key), getattr(b, key), equal_nan=True), key
+    for key, want in vars(b).items():
+        got = getattr(a, key)
+        if want.dtype == bool:
+            assert np.array_equal(got, want), key
+        else:
+            assert np.array_equal(np.isnan(got), np.isnan(want)), key
+            np.testing.assert_allclose(got, want, rtol=1e-12, atol=0, err_msg=key)
     assert (a.fitness > 0).any() and (a.fitness == 0).any()
     assert ev.requested == ev.computed == len(genes)
 
@@ -228,7 +235,7 @@ def test_analytic_clearance_agrees_with_coal_and_the_reference(problem, paper_sc
 
 def test_planar_gravity_is_rnea_at_rest(problem):
     q = np.random.default_rng(5).uniform(-6, 6, (40, 7, 3))
-    g = PlanarGravity(problem.robot)(q, point_positions_xy(problem.robot, q))
+    g = PlanarGravity(problem.robot)(q)
     np.testing.assert_allclose(g, problem.dynamics.torques(q, 0 * q, 0 * q), atol=1e-10)
 
 

@@ -57,21 +57,24 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .. import kernels
 from ..certification import chain_reach
-from ..kinematics import _planar_chain, point_positions_xy
+from ..kernels import planar_gravity_into
+from ..kinematics import planar_chain, point_positions_xy
 from ..objective import (
     CONTACT_VIOLATION,
     UNKNOWN_DEPTH_VIOLATION,
     BatchEvaluation,
     CachedEvaluator,
-    indices,
+    genes_trajectory,
+    path_indices,
     planar_clearance,
     sample_genes,
 )
 from ..problem import Problem
 from ..robot import Robot
 from ..scenario import GASpec
-from ..trajectory import Trajectory
+from ..trajectory import Trajectory, TrajectorySamples
 from .base import OptimizerResult, Progress, feasibility_first_order
 
 __all__ = [
@@ -245,23 +248,20 @@ class PlanarGravity:
         self.g = float(-g[2])
         self.robot = robot
         model = robot.model
-        self.mass = np.array([model.inertias[j].mass for j in range(1, model.njoints)])
-        self.lever = np.array(
-            [
-                complex(model.inertias[j].lever[0], model.inertias[j].lever[2])
-                for j in range(1, model.njoints)
-            ]
-        )
-        self._t, self._beta = _planar_chain(robot)
+        bodies = range(1, model.njoints)
+        self.mass = np.array([model.inertias[j].mass for j in bodies])
+        lever_re = np.array([model.inertias[j].lever[0] for j in bodies])
+        lever_im = np.array([model.inertias[j].lever[2] for j in bodies])
+        #: ``(mass, lever_re, lever_im, g)``: what the kernels take
+        self.body = (self.mass, lever_re, lever_im, self.g)
 
-    def __call__(self, q: np.ndarray, points_xy: np.ndarray) -> np.ndarray:
-        """``(..., n)`` gravity torques [N·m] at ``q``, joint points ``(..., n + 1, 2)``."""
-        theta = np.cumsum(q + self._beta, axis=-1)
-        joint_x = points_xy[..., :-1, 0]
-        com_x = joint_x + (np.exp(1j * theta) * self.lever).real
-        moment = np.cumsum((self.mass * com_x)[..., ::-1], axis=-1)[..., ::-1]
-        mass_out = np.cumsum(self.mass[::-1])[::-1]
-        return self.g * (moment - joint_x * mass_out)
+    def __call__(self, q: np.ndarray) -> np.ndarray:
+        """``(..., n)`` gravity torques [N·m] at configurations ``(..., n)`` [rad]."""
+        q = np.asarray(q, dtype=float)
+        flat = np.ascontiguousarray(q.reshape(-1, 1, q.shape[-1]))
+        out = np.empty(flat.shape)
+        planar_gravity_into(flat, planar_chain(self.robot), self.body, out)
+        return out.reshape(q.shape)
 
 
 class SearchEvaluator(CachedEvaluator):
@@ -299,8 +299,10 @@ class SearchEvaluator(CachedEvaluator):
             self._gravity: PlanarGravity | None = PlanarGravity(robot)
         except ValueError:
             self._gravity = None
-        #: the last batch's samples and link clearances, for :meth:`refine`
-        self._stash: tuple[int, np.ndarray, np.ndarray] | None = None
+        zero = np.zeros(robot.nq)
+        self._body = self._gravity.body if self._gravity is not None else (zero, zero, zero, 0.0)
+        #: the last batch's trajectories, samples and link clearances, for :meth:`refine`
+        self._stash: tuple[int, Trajectory, np.ndarray, np.ndarray] | None = None
         k = problem.scenario.trajectory.samples_per_segment
         self.samples_per_segment = k
         self.coarse_samples_per_segment = min(k, self.settings.coarse_samples_per_segment)
@@ -377,131 +379,187 @@ class SearchEvaluator(CachedEvaluator):
 
     # -- evaluation ------------------------------------------------------------------------
 
-    def _geometry(
-        self, genes: np.ndarray, k: int, exact: bool
-    ) -> tuple[object, np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray | None]:
-        """Samples, segment durations, reachability, points, contacts, link clearances."""
+    def _pass(self, genes: np.ndarray, k: int, exact: bool) -> _Pass:
+        """Sample, check and reduce ``(B, size)`` chromosomes at k intervals per segment.
+
+        Planar arms take one :func:`planner.kernels.search_samples` pass (Coal
+        decides the samples within ``coal_band`` of contact when ``exact``);
+        other arms, or ``analytic=False``, go through numpy and Coal.
+        """
         problem = self.problem
-        s, durations, reachable = sample_genes(problem, genes, k)
-        points = point_positions_xy(problem.robot, s.q)
+        robot = problem.robot
+        traj, reachable = genes_trajectory(problem, genes)
+        durations = traj.durations
+        b, n = len(genes), robot.nq
         if self.clearance is None:
-            collides = problem.collision.collides(s.q, points)
-            return s, durations, reachable, points, collides, None
-        link = self.clearance.links(points)  # (B, N, n)
-        nearest = np.minimum.reduce([link[..., i] for i in range(link.shape[-1])])
-        if not exact:
-            return s, durations, reachable, points, nearest < 0.0, link
-        band = self.settings.coal_band
-        collides = nearest < -band
-        near = np.abs(nearest) <= band
-        if near.any():
-            collides[near] = problem.collision.collides(s.q[near])
-        return s, durations, reachable, points, collides, link
+            s = traj.sample(k)
+            points = point_positions_xy(robot, s.q)
+            per_sample = problem.collision.collides(s.q, points)
+            excess = _joint_excess(robot, s.q)
+            f_theta, f_traj = path_indices(s.q, points[..., -1, :])
+            count = per_sample.sum(axis=1)
+            contact = UNKNOWN_DEPTH_VIOLATION * count
+            gravity = self._gravity(s.q) if self._gravity is not None else None
+            return _Pass(
+                traj,
+                s,
+                reachable,
+                excess,
+                f_theta,
+                f_traj,
+                count,
+                excess + contact,
+                excess + contact,
+                gravity,
+                None,
+            )
+        shape = (b, durations.shape[1] * k + 1, n)
+        t = np.empty(shape[:2])
+        q, qd, qdd, gravity, link = (np.empty(shape) for _ in range(5))
+        nearest = np.empty(shape[:2])
+        sums = np.empty((b, kernels.ROW_SUMS))
+        band = self.settings.coal_band if exact else 0.0
+        kernels.search_samples(
+            traj.coefficients,
+            durations,
+            k,
+            planar_chain(robot),
+            self.clearance.arrays,
+            self._body,
+            robot.lower_limits,
+            robot.upper_limits,
+            self.settings.clearance_margin,
+            band,
+            CONTACT_VIOLATION,
+            t,
+            q,
+            qd,
+            qdd,
+            gravity,
+            link,
+            nearest,
+            sums,
+        )
+        count = sums[:, kernels.HIT].astype(int)
+        if exact and sums[:, kernels.NEAR].any():  # near contact: Coal decides
+            rows, cols = np.nonzero(np.abs(nearest) <= band)
+            hit = problem.collision.collides(q[rows, cols])
+            np.add.at(count, rows[hit], 1)
+        excess = sums[:, kernels.EXCESS]
+        touching = sums[:, kernels.TOUCHING] > 0
+        graze = CONTACT_VIOLATION  # Coal's contact without analytic penetration
+        contact = np.where(count > 0, np.where(touching, sums[:, kernels.DEPTH], graze), 0.0)
+        search = excess + sums[:, kernels.MARGIN] + CONTACT_VIOLATION * count
+        return _Pass(
+            traj,
+            TrajectorySamples(t=t, q=q, qd=qd, qdd=qdd),
+            reachable,
+            excess,
+            sums[:, kernels.F_THETA],
+            sums[:, kernels.F_TRAJ],
+            count,
+            search,
+            excess + contact,
+            gravity if self._gravity is not None else None,
+            link,
+        )
 
-    def _joint_excess(self, q: np.ndarray) -> np.ndarray:
-        """``(B,)`` joint-limit excess summed over samples [rad]."""
-        robot = self.problem.robot
-        excess = np.maximum(robot.lower_limits - q, 0.0)
-        excess += np.maximum(q - robot.upper_limits, 0.0)
-        return excess.sum(axis=(1, 2))
+    def _repair(self, genes: np.ndarray, p: _Pass, need: np.ndarray) -> np.ndarray:
+        """Torques of rows ``need`` and their time-scaling repair.
 
-    def _violations(
-        self,
-        excess: np.ndarray,
-        reachable: np.ndarray,
-        collides: np.ndarray,
-        link: np.ndarray | None,
-    ) -> tuple[np.ndarray, np.ndarray]:
-        """Search violation before torques, and :attr:`BatchEvaluation.violation`."""
-        if link is None:
-            contact = UNKNOWN_DEPTH_VIOLATION * collides.sum(axis=1)
-            search = excess + contact
-        else:
-            depth = np.maximum(-link, 0.0).sum(axis=-1)  # (B, N)
-            touching = depth > 0
-            contact = (CONTACT_VIOLATION * touching + depth).sum(axis=1)
-            hit = collides.any(axis=1)
-            graze = CONTACT_VIOLATION  # Coal's contact without analytic penetration
-            contact = np.where(hit, np.where(touching.any(axis=1), contact, graze), 0.0)
-            margin = np.maximum(self.settings.clearance_margin - link, 0.0).sum(axis=(1, 2))
-            search = excess + margin + CONTACT_VIOLATION * collides.sum(axis=1)
-        fit = np.where(reachable, excess + contact, np.inf)
-        return np.where(reachable, search, np.inf), fit
-
-    def _torque_values(
-        self,
-        genes: np.ndarray,
-        samples: object,
-        points: np.ndarray,
-        need: np.ndarray,
-        limits: np.ndarray,
-    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """Torques at s = 1, repair scales and repaired torques of rows ``need``."""
+        Returns:
+            ``(len(need), REPAIR_SUMS)`` values (:func:`planner.kernels.repair_torques`);
+            sets ``p.max_abs`` and ``p.max_abs_repaired`` ``(len(need), n)``.
+        """
         dyn = self.problem.dynamics
-        q, qd, qdd = samples.q[need], samples.qd[need], samples.qdd[need]
-        tau = dyn.torques(q, qd, qdd)
-        if not self.settings.repair:
-            return tau, np.ones(len(q)), tau
-        if self._gravity is not None:
-            gravity = self._gravity(q, points[need])
+        s = p.samples
+        q, qd, qdd = s.q[need], s.qd[need], s.qdd[need]
+        tau = np.ascontiguousarray(dyn.torques(q, qd, qdd))
+        if p.gravity is not None:
+            gravity = np.ascontiguousarray(p.gravity[need])
         else:
             zero = np.zeros_like(q)
-            gravity = dyn.torques(q, zero, zero)
-        inertial = tau - gravity
-        s = repair_scale(self.problem, genes[need], inertial, gravity, limits)
-        return tau, s, inertial / (s * s)[:, None, None] + gravity
-
-    def _torque_violation(self, tau: np.ndarray) -> np.ndarray:
-        """``(B,)`` torque excess over the repair's target, relative to the limits."""
-        excess = np.maximum(np.abs(tau) - self._target * (1 + _TORQUE_ROUNDING), 0.0)
-        return (excess / self._limits).sum(axis=(1, 2))
+            gravity = np.ascontiguousarray(dyn.torques(q, zero, zero))
+        lo, hi = time_scale_bounds(self.problem, genes[need])
+        m, n = len(q), q.shape[-1]
+        out = np.empty((m, kernels.REPAIR_SUMS))
+        p.max_abs, p.max_abs_repaired = np.empty((m, n)), np.empty((m, n))
+        kernels.repair_torques(
+            tau,
+            gravity,
+            self._limits,
+            self._target,
+            _TORQUE_ROUNDING,
+            lo,
+            hi,
+            self.settings.repair,
+            p.max_abs,
+            p.max_abs_repaired,
+            out,
+        )
+        return out
 
     def _evaluate_new(self, genes: np.ndarray) -> BatchEvaluation:
         problem = self.problem
-        k = self.samples_per_segment
-        s, durations, reachable, points, collides, link = self._geometry(genes, k, exact=True)
-        q = s.q
-        excess = self._joint_excess(q)
-        violation, fit_violation = self._violations(excess, reachable, collides, link)
-        need = reachable & ~collides.any(axis=1) & (excess == 0)
-        tau = np.full(q.shape, np.nan)
-        scale = np.ones(len(genes))
-        penalty = np.full(len(genes), np.inf)
-        ev = None
+        w = problem.scenario.weights
+        p = self._pass(genes, self.samples_per_segment, exact=True)
+        reachable = p.reachable
+        free = p.contacts == 0
+        within = p.excess == 0
+        need = reachable & free & within
+        b, n = len(genes), problem.robot.nq
+        nan = np.full(b, np.nan)
+        f_torque, f_torque_r, scale = nan.copy(), nan.copy(), np.ones(b)
+        max_abs, max_abs_r = np.full((b, n), np.nan), np.full((b, n), np.nan)
+        violation = p.search.copy()
         if need.any():
-            tau_n, scale_n, repaired_n = self._torque_values(genes, s, points, need, self._target)
-            tau[need] = tau_n
-            scale[need] = scale_n
-        ev = indices(
-            problem, s, tau, durations, collides, reachable, points, violation=fit_violation
+            r = self._repair(genes, p, need)
+            f_torque[need], f_torque_r[need] = (
+                r[:, kernels.F_TORQUE],
+                r[:, kernels.F_TORQUE_REPAIRED],
+            )
+            scale[need] = r[:, kernels.SCALE]
+            max_abs[need], max_abs_r[need] = p.max_abs, p.max_abs_repaired
+            violation[need] += r[:, kernels.TORQUE_VIOLATION]
+        t_total = p.traj.total_time
+        path = w.joint_distance * p.f_theta + w.path_length * p.f_traj
+        penalty = np.where(reachable, w.torque * f_torque + path + w.time * t_total, np.inf)
+        ok = need
+        fitness = np.where(ok, 1.0 / np.where(ok, penalty, 1.0), 0.0)
+        ev = BatchEvaluation(
+            t_total=t_total,
+            f_theta=np.where(reachable, p.f_theta, np.nan),
+            f_traj=np.where(reachable, p.f_traj, np.nan),
+            f_torque=f_torque,
+            penalty=penalty,
+            fitness=fitness,
+            collision_free=free & reachable,
+            reachable=reachable,
+            within_joint_limits=within & reachable,
+            max_abs_torque=max_abs,
+            violation=np.where(reachable, p.fit, np.inf),
         )
         # the repaired chromosome's evaluation, predicted from the same samples
-        f_torque = ev.f_torque.copy()
-        max_abs = ev.max_abs_torque.copy()
-        if need.any():
-            violation[need] += self._torque_violation(repaired_n)
-            abs_r = np.abs(repaired_n)
-            f_torque[need] = np.maximum(abs_r - self._limits, 0.0).sum(axis=(1, 2))
-            max_abs[need] = abs_r.max(axis=1)
-            w = problem.scenario.weights
-            penalty[need] = (
-                w.torque * f_torque[need]
-                + w.joint_distance * ev.f_theta[need]
-                + w.path_length * ev.f_traj[need]
-                + w.time * ev.t_total[need] * scale_n
-            )
-        ok = ev.fitness > 0
+        search_penalty = np.where(
+            need, w.torque * f_torque_r + path + w.time * t_total * scale, np.inf
+        )
+        repaired_penalty = np.where(need, search_penalty, penalty)
         repaired = dataclasses.replace(
             ev,
-            t_total=ev.t_total * scale,
-            f_torque=f_torque,
-            penalty=np.where(need, penalty, ev.penalty),
-            fitness=np.where(ok, 1.0 / np.where(ok, penalty, 1.0), 0.0),
-            max_abs_torque=max_abs,
+            t_total=t_total * scale,
+            f_torque=np.where(need, f_torque_r, f_torque),
+            penalty=repaired_penalty,
+            fitness=np.where(ok, 1.0 / np.where(ok, repaired_penalty, 1.0), 0.0),
+            max_abs_torque=np.where(need[:, None], max_abs_r, max_abs),
         )
-        self._pending = (scale_genes(problem, genes, scale), violation, penalty, repaired)
-        if link is not None:
-            self._stash = (self.computed, q, link)
+        self._pending = (
+            scale_genes(problem, genes, scale),
+            np.where(reachable, violation, np.inf),
+            search_penalty,
+            repaired,
+        )
+        if p.link is not None:
+            self._stash = (self.computed, p.traj, p.samples.q, p.link)
         return ev
 
     def screen(self, genes: np.ndarray) -> SearchBatch:
@@ -511,27 +569,19 @@ class SearchEvaluator(CachedEvaluator):
         """
         g = np.asarray(genes, dtype=float)
         self.screened += len(g)
-        k = self.coarse_samples_per_segment
-        s, durations, reachable, points, collides, link = self._geometry(g, k, exact=False)
-        q = s.q
-        violation, _ = self._violations(self._joint_excess(q), reachable, collides, link)
+        p = self._pass(g, self.coarse_samples_per_segment, exact=False)
+        violation = np.where(p.reachable, p.search, np.inf)
         need = violation == 0
         penalty = np.full(len(g), np.inf)
         if need.any():
-            _, scale, tau = self._torque_values(g, s, points, need, self._target)
+            r = self._repair(g, p, need)
             w = self.problem.scenario.weights
-            qn = q[need]
-            f_theta = np.abs(np.diff(qn, axis=1)).sum(axis=(1, 2))
-            ee = points[need][:, :, -1, :]
-            step = np.diff(ee, axis=1)
-            f_traj = np.hypot(step[..., 0], step[..., 1]).sum(axis=1)
-            f_torque = np.maximum(np.abs(tau) - self._limits, 0.0).sum(axis=(1, 2))
-            violation[need] += self._torque_violation(tau)
+            violation[need] += r[:, kernels.TORQUE_VIOLATION]
             penalty[need] = (
-                w.torque * f_torque
-                + w.joint_distance * f_theta
-                + w.path_length * f_traj
-                + w.time * durations[need].sum(axis=1) * scale
+                w.torque * r[:, kernels.F_TORQUE_REPAIRED]
+                + w.joint_distance * p.f_theta[need]
+                + w.path_length * p.f_traj[need]
+                + w.time * p.traj.total_time[need] * r[:, kernels.SCALE]
             )
         return SearchBatch(genes=g, violation=violation, penalty=penalty)
 
@@ -554,114 +604,89 @@ class SearchEvaluator(CachedEvaluator):
         free = self._x_ev["collision_free"][rows] & near
         todo = np.unique(rows[~self._x_refined[rows] & free])
         if todo.size and self.clearance is not None and self.settings.refine_levels > 0:
-            q = link = None
-            if self._stash is not None:
-                base, sq, sl = self._stash
-                local = todo - base
-                if local.min() >= 0 and local.max() < len(sq):
-                    q, link = sq[local], sl[local]
-            self._x_violation[todo] += self._between_samples(self._genes[todo], q, link)
+            self._x_violation[todo] += self._between_samples(todo)
             self.refined += todo.size
         self._x_refined[rows] = True
         return self._x_violation[rows].copy()
 
-    def _between_samples(
-        self, genes: np.ndarray, q: np.ndarray | None = None, link: np.ndarray | None = None
-    ) -> np.ndarray:
-        """Violation of the clearance margin between samples, ``(B,)`` [m].
+    def _between_samples(self, rows: np.ndarray) -> np.ndarray:
+        """Violation of the clearance margin between the samples of archive ``rows`` [m].
 
-        An interval whose clearance bound is below delta is cut into
-        ``2 ** refine_levels`` pieces, in at most two passes (eight pieces
-        first, then the rest where still needed); pieces whose bound stays
-        below delta count, as do new points closer than delta.
-
-        Args:
-            genes: ``(B, size)`` chromosomes.
-            q: ``(B, N, n)`` their samples, if at hand.
-            link: ``(B, N, n)`` their link clearances there, if at hand.
+        See :func:`planner.kernels.between_samples`: intervals whose bound
+        is below delta are cut into 8 pieces, then the pieces still below it
+        into ``2 ** refine_levels / 8`` more (``2 ** refine_levels`` in all).
         """
         assert self.clearance is not None
-        problem = self.problem
-        delta = self.settings.clearance_margin
         k = self.samples_per_segment
-        if q is None or link is None:
-            q = sample_genes(problem, genes, k)[0].q
-            link = self.clearance.links(point_positions_xy(problem.robot, q))  # (B, N, n)
-        trajectory = problem.trajectory(genes)
-        out = np.zeros(len(genes))
-        d_a, d_b = link[:, :-1], link[:, 1:]
-        low = _interval_bound(d_a, d_b, np.abs(np.diff(q, axis=1)) @ self._rho)
-        b, j = np.nonzero((low < delta).any(axis=-1))
-        if b.size == 0:
-            return out
-        seg = j // k
-        h = trajectory.durations[b, seg] / k
-        iv = _Intervals(b, seg, (j % k) * h, (j % k + 1) * h, q[b, j], q[b, j + 1])
-        iv.d_a, iv.d_b, iv.low = d_a[b, j], d_b[b, j], low[b, j]
+        coefficients = durations = q = link = None
+        if self._stash is not None:  # the samples of the last batch, if they are these
+            base, traj, sq, sl = self._stash
+            local = rows - base
+            if local.min() >= 0 and local.max() < len(sq):
+                coefficients, durations = traj.coefficients[local], traj.durations[local]
+                q, link = sq[local], sl[local]
+        if q is None:
+            p = self._pass(self._genes[rows], k, exact=False)
+            coefficients, durations = p.traj.coefficients, p.traj.durations
+            q, link = p.samples.q, p.link
         pieces = 2**self.settings.refine_levels
         first = min(pieces, 8)
-        for m in (first, pieces // first):
-            if m < 2 or iv.b.size == 0:
-                continue
-            iv = self._split(trajectory, iv, m, out)
-        if iv.b.size:
-            np.add.at(out, iv.b, np.maximum(delta - iv.low, 0.0).sum(axis=-1))
+        levels = np.array([m for m in (first, pieces // first) if m >= 2], dtype=np.int64)
+        out = np.zeros(len(rows))
+        kernels.between_samples(
+            np.ascontiguousarray(coefficients),
+            np.ascontiguousarray(durations),
+            k,
+            np.ascontiguousarray(q),
+            np.ascontiguousarray(link),
+            self._rho,
+            planar_chain(self.problem.robot),
+            self.clearance.arrays,
+            self.settings.clearance_margin,
+            levels,
+            out,
+        )
         return out
 
-    def _split(
-        self, trajectory: Trajectory, iv: _Intervals, m: int, out: np.ndarray
-    ) -> _Intervals:
-        """Cut intervals into m pieces; add the violations of the new points to ``out``.
 
-        Returns:
-            The pieces whose bound is still below delta (between points that
-            keep delta).
-        """
-        assert self.clearance is not None
-        delta = self.settings.clearance_margin
-        u = np.arange(1, m) / m
-        t = iv.lo[:, None] + (iv.hi - iv.lo)[:, None] * u  # (F, m - 1)
-        coeffs = trajectory.coefficients[iv.b, iv.seg]  # (F, n, 6)
-        powers = t[..., None] ** np.arange(coeffs.shape[-1])  # (F, m - 1, 6)
-        q_in = np.einsum("fnp,fkp->fkn", coeffs, powers)
-        d_in = self.clearance.links(point_positions_xy(self.problem.robot, q_in))  # (F, m-1, n)
-        np.add.at(out, iv.b, np.maximum(delta - d_in, 0.0).sum(axis=(1, 2)))
-        qs = np.concatenate([iv.q_a[:, None], q_in, iv.q_b[:, None]], axis=1)  # (F, m + 1, n)
-        ds = np.concatenate([iv.d_a[:, None], d_in, iv.d_b[:, None]], axis=1)
-        low = _interval_bound(ds[:, :-1], ds[:, 1:], np.abs(np.diff(qs, axis=1)) @ self._rho)
-        ends_ok = (ds[:, :-1] >= delta).all(axis=-1) & (ds[:, 1:] >= delta).all(axis=-1)
-        fi, pi = np.nonzero((low < delta).any(axis=-1) & ends_ok)
-        width = (iv.hi - iv.lo)[fi] / m
-        lo = iv.lo[fi] + pi * width
-        nxt = _Intervals(iv.b[fi], iv.seg[fi], lo, lo + width, qs[fi, pi], qs[fi, pi + 1])
-        nxt.d_a, nxt.d_b, nxt.low = ds[fi, pi], ds[fi, pi + 1], low[fi, pi]
-        return nxt
+@dataclass(eq=False)
+class _Pass:
+    """What one sampling pass of :class:`SearchEvaluator` found, per chromosome ``(B,)``.
 
-
-class _Intervals:
-    """Time intervals of sampled trajectories, with their end samples."""
-
-    def __init__(
-        self,
-        b: np.ndarray,
-        seg: np.ndarray,
-        lo: np.ndarray,
-        hi: np.ndarray,
-        q_a: np.ndarray,
-        q_b: np.ndarray,
-    ) -> None:
-        self.b, self.seg, self.lo, self.hi, self.q_a, self.q_b = b, seg, lo, hi, q_a, q_b
-        self.d_a = self.d_b = self.low = np.empty((0,))
-
-
-def _interval_bound(d_a: np.ndarray, d_b: np.ndarray, travel: np.ndarray) -> np.ndarray:
-    """Lower bound of a link's clearance over an interval [m].
-
-    With d_a, d_b the clearances at its ends and ``travel`` a bound of how
-    far the link's points move within it, d(t) >= max(d_a - B(a, t),
-    d_b - B(t, b)) >= (d_a + d_b - B) / 2; never more than the ends'.
+    Attributes:
+        traj: The trajectories (unreachable goals replaced by the start).
+        samples: Their samples.
+        reachable: Goal reachable.
+        excess: Joint-limit excess [rad].
+        f_theta: Joint travel [rad]; f_traj: path length [m].
+        contacts: Samples in contact.
+        search: Search violation before torques (margins, contacts, excess).
+        fit: :attr:`BatchEvaluation.violation` (for reachable rows).
+        gravity: ``(B, N, n)`` gravity torques, or None (RNEA computes them).
+        link: ``(B, N, n)`` link clearances [m], or None (no analytic clearance).
+        max_abs, max_abs_repaired: Set by :meth:`SearchEvaluator._repair`.
     """
-    return np.minimum(np.minimum(d_a, d_b), 0.5 * (d_a + d_b - travel))
+
+    traj: Trajectory
+    samples: TrajectorySamples
+    reachable: np.ndarray
+    excess: np.ndarray
+    f_theta: np.ndarray
+    f_traj: np.ndarray
+    contacts: np.ndarray
+    search: np.ndarray
+    fit: np.ndarray
+    gravity: np.ndarray | None
+    link: np.ndarray | None
+    max_abs: np.ndarray | None = None
+    max_abs_repaired: np.ndarray | None = None
+
+
+def _joint_excess(robot: Robot, q: np.ndarray) -> np.ndarray:
+    """``(B,)`` joint-limit excess summed over samples [rad]."""
+    excess = np.maximum(robot.lower_limits - q, 0.0)
+    excess += np.maximum(q - robot.upper_limits, 0.0)
+    return excess.sum(axis=(1, 2))
 
 
 def budget_plan(problem: Problem, spec: GASpec, hall_of_fame: int) -> tuple[int, int]:

@@ -1,0 +1,522 @@
+"""Compiled inner loops (numba): sampling, planar kinematics, clearances, search sums.
+
+Every per-sample computation the search repeats millions of times lives here,
+once, as a loop compiled by numba (``cache=True``: compiled on first use, then
+loaded from the cache).  The numpy-facing functions of the package are thin
+wrappers of these kernels, so each formula has one implementation:
+
+* :func:`sample_into`: q, q', q'' of piecewise polynomials at uniform local
+  times (:meth:`planner.trajectory.Trajectory.sample`);
+* :func:`planar_points_into`: joint origins and end effector of a planar chain
+  (:func:`planner.kinematics.point_positions_xy`);
+* :func:`link_clearances_into`: capsule-cylinder clearance of each link to its
+  nearest obstacle (:meth:`planner.clearance.PlanarClearance.links`);
+* :func:`planar_gravity_into`: gravity torques of a planar chain in closed form
+  (:class:`planner.optimizers.search.PlanarGravity`);
+* :func:`search_samples`: all of the above for whole trajectories in one pass,
+  with the sums the search needs (joint-limit excess, clearance margin,
+  contact depth, joint travel, path length) - no (B, N, ...) temporaries;
+* :func:`repair_torques`: the time-scaling repair and its torque sums;
+* :func:`between_samples`: the search's between-sample clearance check.
+
+Conventions are those of the numpy wrappers: the paper plane (x, y), a
+planar chain given as complex joint offsets ``t = t_re + i t_im`` and angle
+offsets ``beta`` (:func:`planner.kinematics._planar_chain`), obstacles as
+centres ``(cx, cy)`` and reaches (obstacle radius plus capsule radius) [m].
+Kernels write into arrays the caller allocates (C-contiguous float64) and
+take no Python objects.  They run on one thread; Pinocchio's OpenMP pool has
+the cores.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit
+
+__all__ = [
+    "between_samples",
+    "link_clearances_into",
+    "planar_gravity_into",
+    "planar_points_into",
+    "repair_torques",
+    "sample_into",
+    "search_samples",
+]
+
+_JIT = {"cache": True, "nogil": True, "error_model": "numpy"}
+
+#: Columns of the row sums written by :func:`search_samples`.
+EXCESS, MARGIN, DEPTH, TOUCHING, F_THETA, F_TRAJ, HIT, NEAR = range(8)
+ROW_SUMS = 8
+#: Columns of the row values written by :func:`repair_torques`.
+SCALE, F_TORQUE, F_TORQUE_REPAIRED, TORQUE_VIOLATION = range(4)
+REPAIR_SUMS = 4
+
+
+@njit(**_JIT)
+def _poly(c: np.ndarray, tau: float) -> tuple[float, float, float]:
+    """q, q', q'' of the polynomial sum_p c_p tau^p (degree 5), by Horner."""
+    q = c[0] + tau * (c[1] + tau * (c[2] + tau * (c[3] + tau * (c[4] + tau * c[5]))))
+    qd = c[1] + tau * (2.0 * c[2] + tau * (3.0 * c[3] + tau * (4.0 * c[4] + tau * 5.0 * c[5])))
+    qdd = 2.0 * c[2] + tau * (6.0 * c[3] + tau * (12.0 * c[4] + tau * 20.0 * c[5]))
+    return q, qd, qdd
+
+
+@njit(**_JIT)
+def sample_into(
+    coeffs: np.ndarray,
+    durations: np.ndarray,
+    k: int,
+    t: np.ndarray,
+    q: np.ndarray,
+    qd: np.ndarray,
+    qdd: np.ndarray,
+) -> None:
+    """Sample ``(B, S, n, 6)`` segments at k intervals each: ``(B, S k + 1, ...)`` outputs.
+
+    Segment s is sampled at local times T_s i / k, i = 0..k-1 (and i = k for
+    the last segment); its start time is the sum of the earlier durations.
+    """
+    nb, ns, nj, _ = coeffs.shape
+    for b in range(nb):
+        start = 0.0
+        for s in range(ns):
+            T = durations[b, s]
+            count = k + 1 if s == ns - 1 else k
+            for i in range(count):
+                tau = T * (i / k)
+                r = s * k + i
+                t[b, r] = start + tau
+                for j in range(nj):
+                    q[b, r, j], qd[b, r, j], qdd[b, r, j] = _poly(coeffs[b, s, j], tau)
+            start += T
+
+
+@njit(**_JIT)
+def _chain(
+    q: np.ndarray,
+    b: int,
+    r: int,
+    chain: tuple[np.ndarray, np.ndarray, np.ndarray],
+    c: np.ndarray,
+    s: np.ndarray,
+    px: np.ndarray,
+    py: np.ndarray,
+) -> None:
+    """Planar forward kinematics of configuration ``q[b, r]``.
+
+    p_0 = t_0, p_{j+1} = p_j + e^{i theta_j} t_{j+1}, theta_j = sum_{i <= j}
+    (q_i + beta_i): points into ``px, py`` ``(n + 1,)``, cos and sin of the
+    theta_j into ``c, s`` ``(n,)``.
+    """
+    t_re, t_im, beta = chain
+    x, y = t_re[0], t_im[0]
+    px[0], py[0] = x, y
+    theta = 0.0
+    for j in range(q.shape[2]):
+        theta += q[b, r, j] + beta[j]
+        cj, sj = math.cos(theta), math.sin(theta)
+        c[j], s[j] = cj, sj
+        x += cj * t_re[j + 1] - sj * t_im[j + 1]
+        y += sj * t_re[j + 1] + cj * t_im[j + 1]
+        px[j + 1], py[j + 1] = x, y
+
+
+@njit(**_JIT)
+def _clearances(
+    px: np.ndarray,
+    py: np.ndarray,
+    obstacles: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray],
+    out: np.ndarray,
+    b: int,
+    r: int,
+) -> None:
+    """``out[b, r, j]``: clearance of link j (segment p_j -> p_{j+1}) to its nearest obstacle."""
+    cx, cy, reach, inv_len2 = obstacles
+    for j in range(out.shape[2]):
+        ax, ay = px[j], py[j]
+        ux, uy = px[j + 1] - ax, py[j + 1] - ay
+        best = np.inf
+        for o in range(cx.shape[0]):
+            dx, dy = cx[o] - ax, cy[o] - ay
+            u = (dx * ux + dy * uy) * inv_len2[j]
+            u = min(max(u, 0.0), 1.0)
+            dx -= u * ux
+            dy -= u * uy
+            best = min(best, math.sqrt(dx * dx + dy * dy) - reach[o])
+        out[b, r, j] = best
+
+
+@njit(**_JIT)
+def _gravity(
+    px: np.ndarray,
+    c: np.ndarray,
+    s: np.ndarray,
+    body: tuple[np.ndarray, np.ndarray, np.ndarray, float],
+    out: np.ndarray,
+    b: int,
+    r: int,
+) -> None:
+    """``out[b, r, i] = g sum_{k >= i} m_k (x_k - x_i)``, x_k body k's centre-of-mass x."""
+    mass, lever_re, lever_im, g = body
+    moment = 0.0
+    mass_out = 0.0
+    for j in range(out.shape[2] - 1, -1, -1):
+        moment += mass[j] * (px[j] + c[j] * lever_re[j] - s[j] * lever_im[j])
+        mass_out += mass[j]
+        out[b, r, j] = g * (moment - px[j] * mass_out)
+
+
+@njit(**_JIT)
+def planar_points_into(
+    q: np.ndarray, chain: tuple[np.ndarray, np.ndarray, np.ndarray], pts: np.ndarray
+) -> None:
+    """Points ``(B, N, n + 1, 2)`` of configurations ``(B, N, n)``."""
+    n = q.shape[2]
+    c, s, px, py = np.empty(n), np.empty(n), np.empty(n + 1), np.empty(n + 1)
+    for b in range(q.shape[0]):
+        for r in range(q.shape[1]):
+            _chain(q, b, r, chain, c, s, px, py)
+            for j in range(n + 1):
+                pts[b, r, j, 0], pts[b, r, j, 1] = px[j], py[j]
+
+
+@njit(**_JIT)
+def link_clearances_into(
+    pts: np.ndarray,
+    obstacles: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray],
+    out: np.ndarray,
+) -> None:
+    """Clearances ``(B, N, n)`` of points ``(B, N, n + 1, 2)``."""
+    for b in range(pts.shape[0]):
+        for r in range(pts.shape[1]):
+            _clearances(pts[b, r, :, 0], pts[b, r, :, 1], obstacles, out, b, r)
+
+
+@njit(**_JIT)
+def planar_gravity_into(
+    q: np.ndarray,
+    chain: tuple[np.ndarray, np.ndarray, np.ndarray],
+    body: tuple[np.ndarray, np.ndarray, np.ndarray, float],
+    out: np.ndarray,
+) -> None:
+    """Gravity torques ``(B, N, n)`` of configurations ``(B, N, n)`` [N·m]."""
+    n = q.shape[2]
+    c, s, px, py = np.empty(n), np.empty(n), np.empty(n + 1), np.empty(n + 1)
+    for b in range(q.shape[0]):
+        for r in range(q.shape[1]):
+            _chain(q, b, r, chain, c, s, px, py)
+            _gravity(px, c, s, body, out, b, r)
+
+
+@njit(**_JIT)
+def search_samples(
+    coeffs: np.ndarray,
+    durations: np.ndarray,
+    k: int,
+    chain: tuple[np.ndarray, np.ndarray, np.ndarray],
+    obstacles: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray],
+    body: tuple[np.ndarray, np.ndarray, np.ndarray, float],
+    lower: np.ndarray,
+    upper: np.ndarray,
+    delta: float,
+    band: float,
+    contact: float,
+    t: np.ndarray,
+    q: np.ndarray,
+    qd: np.ndarray,
+    qdd: np.ndarray,
+    gravity: np.ndarray,
+    link: np.ndarray,
+    nearest: np.ndarray,
+    sums: np.ndarray,
+) -> None:
+    """Sample B planar-arm trajectories and reduce what the search needs, in one pass.
+
+    Args:
+        coeffs: ``(B, S, n, 6)`` segment coefficients; durations ``(B, S)`` [s].
+        k: Intervals per segment (N = S k + 1 samples).
+        chain: ``(t_re, t_im, beta)`` of the planar chain.
+        obstacles: ``(cx, cy, reach, inv_len2)``: obstacle centres and reaches
+            [m], and 1 / link length^2 per link.
+        body: ``(mass, lever_re, lever_im, g)`` for the gravity torques.
+        lower, upper: ``(n,)`` joint limits [rad].
+        delta: Clearance margin [m].
+        band: Samples with ``|nearest| <= band`` are counted as near contact.
+        contact: Violation of a sample in contact, on top of its depth [m].
+        t, q, qd, qdd, gravity, link, nearest: Outputs ``(B, N[, n])``: times,
+            samples, gravity torques [N·m], link clearances and their minimum [m].
+        sums: Output ``(B, ROW_SUMS)``: joint-limit excess [rad]; clearance
+            margin sum_{samples, links} max(0, delta - d) [m]; contact depth
+            sum over touching samples of (contact + sum_links max(0, -d)) [m];
+            samples touching (some d < 0); f_theta [rad]; f_traj [m]; samples
+            with nearest < -band; samples with |nearest| <= band.
+    """
+    sample_into(coeffs, durations, k, t, q, qd, qdd)
+    nb, nn, nj = q.shape
+    c, s, px, py = np.empty(nj), np.empty(nj), np.empty(nj + 1), np.empty(nj + 1)
+    for b in range(nb):
+        excess = margin = depth_sum = f_theta = f_traj = 0.0
+        touching = hit = near = 0
+        ee_x = ee_y = 0.0
+        for r in range(nn):
+            _chain(q, b, r, chain, c, s, px, py)
+            _gravity(px, c, s, body, gravity, b, r)
+            _clearances(px, py, obstacles, link, b, r)
+            depth = 0.0
+            low = np.inf
+            for j in range(nj):
+                d = link[b, r, j]
+                low = min(low, d)
+                if d < 0.0:
+                    depth -= d
+                if d < delta:
+                    margin += delta - d
+                x = q[b, r, j]
+                if x < lower[j]:
+                    excess += lower[j] - x
+                if x > upper[j]:
+                    excess += x - upper[j]
+                if r > 0:
+                    f_theta += abs(x - q[b, r - 1, j])
+            nearest[b, r] = low
+            if depth > 0.0:
+                touching += 1
+                depth_sum += contact + depth
+            if low < -band:
+                hit += 1
+            elif low <= band:
+                near += 1
+            x, y = px[nj], py[nj]
+            if r > 0:
+                f_traj += math.sqrt((x - ee_x) * (x - ee_x) + (y - ee_y) * (y - ee_y))
+            ee_x, ee_y = x, y
+        sums[b, EXCESS] = excess
+        sums[b, MARGIN] = margin
+        sums[b, DEPTH] = depth_sum
+        sums[b, TOUCHING] = touching
+        sums[b, F_THETA] = f_theta
+        sums[b, F_TRAJ] = f_traj
+        sums[b, HIT] = hit
+        sums[b, NEAR] = near
+
+
+@njit(**_JIT)
+def repair_torques(
+    tau: np.ndarray,
+    gravity: np.ndarray,
+    limits: np.ndarray,
+    target: np.ndarray,
+    rounding: float,
+    lo: np.ndarray,
+    hi: np.ndarray,
+    repair: bool,
+    max_abs: np.ndarray,
+    max_abs_repaired: np.ndarray,
+    out: np.ndarray,
+) -> None:
+    """Time-scaling repair of B sampled trajectories (see :func:`~.search.repair_scale`).
+
+    With D = tau - G, the smallest s with |D / s^2 + G| <= target everywhere
+    is 1 / sqrt(min u), u = (target - sign(D) G) / |D| over samples with D != 0;
+    s is clipped to [lo, hi] (1 where lo > hi, or without ``repair``).
+
+    Args:
+        tau, gravity: ``(B, N, n)`` torques at s = 1 and gravity torques [N·m].
+        limits, target: ``(n,)`` torque limits and the repair's target [N·m].
+        rounding: Relative tolerance of the repaired torques against the target.
+        lo, hi: ``(B,)`` admissible range of s.
+        repair: Apply the repair (else s = 1).
+        max_abs, max_abs_repaired: Outputs ``(B, n)``: peak |tau| at s = 1 and
+            after the repair [N·m].
+        out: Output ``(B, REPAIR_SUMS)``: s; f_torque at s = 1 and after the
+            repair [N·m]; sum of (|tau| - target (1 + rounding))^+ / limit
+            after the repair.
+    """
+    nb, nn, nj = tau.shape
+    for b in range(nb):
+        u_min = np.inf
+        f1 = 0.0
+        for j in range(nj):
+            max_abs[b, j] = 0.0
+        for r in range(nn):
+            for j in range(nj):
+                x = tau[b, r, j]
+                a = abs(x)
+                if a > max_abs[b, j]:
+                    max_abs[b, j] = a
+                if a > limits[j]:
+                    f1 += a - limits[j]
+                d = x - gravity[b, r, j]
+                if d != 0.0:
+                    sign = 1.0 if d > 0.0 else -1.0
+                    u_min = min(u_min, (target[j] - sign * gravity[b, r, j]) / abs(d))
+        s = 1.0
+        if repair and lo[b] <= hi[b]:
+            s = 1.0 / math.sqrt(u_min) if u_min > 0.0 else np.inf
+            s = min(max(s, lo[b]), hi[b])
+        inv = 1.0 / (s * s)
+        f2 = viol = 0.0
+        for j in range(nj):
+            max_abs_repaired[b, j] = 0.0
+        for r in range(nn):
+            for j in range(nj):
+                g = gravity[b, r, j]
+                a = abs((tau[b, r, j] - g) * inv + g)
+                if a > max_abs_repaired[b, j]:
+                    max_abs_repaired[b, j] = a
+                if a > limits[j]:
+                    f2 += a - limits[j]
+                e = a - target[j] * (1.0 + rounding)
+                if e > 0.0:
+                    viol += e / limits[j]
+        out[b, SCALE] = s
+        out[b, F_TORQUE] = f1
+        out[b, F_TORQUE_REPAIRED] = f2
+        out[b, TORQUE_VIOLATION] = viol
+
+
+@njit(**_JIT)
+def _interval_low(
+    qa: np.ndarray,
+    qb: np.ndarray,
+    da: np.ndarray,
+    db: np.ndarray,
+    rho: np.ndarray,
+    out: np.ndarray,
+) -> None:
+    """Lower bounds ``(n,)`` of each link's clearance over an interval [m].
+
+    min(d_a, d_b, (d_a + d_b - B) / 2), B = sum_i |q_b,i - q_a,i| rho[i, link]:
+    the clearance changes no faster than the link's points move.
+    """
+    n = qa.shape[0]
+    for link in range(n):
+        travel = 0.0
+        for i in range(n):
+            travel += abs(qb[i] - qa[i]) * rho[i, link]
+        out[link] = min(min(da[link], db[link]), 0.5 * (da[link] + db[link] - travel))
+
+
+@njit(**_JIT)
+def between_samples(
+    coeffs: np.ndarray,
+    durations: np.ndarray,
+    k: int,
+    q: np.ndarray,
+    link: np.ndarray,
+    rho: np.ndarray,
+    chain: tuple[np.ndarray, np.ndarray, np.ndarray],
+    obstacles: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray],
+    delta: float,
+    levels: np.ndarray,
+    out: np.ndarray,
+) -> None:
+    """Violation of the clearance margin between the samples, ``(B,)`` [m].
+
+    A link whose points move at most B over an interval keeps a clearance of
+    at least min(d_a, d_b, (d_a + d_b - B) / 2) there, B from the joint
+    increments and the chain reach ``rho`` (:func:`planner.certification.chain_reach`).
+    An interval whose bound is below delta for some link is cut into
+    ``levels[0]`` pieces (new clearances at the cuts); each piece whose ends
+    keep delta and whose bound is still below it is cut into ``levels[1]``,
+    and so on.  The violation adds max(0, delta - d) at every new point and
+    max(0, delta - bound) per link for the pieces left below delta after the
+    last level.
+
+    Args:
+        coeffs, durations, k: The trajectories and the sampling of ``q``.
+        q: ``(B, N, n)`` samples; link ``(B, N, n)`` their link clearances [m].
+        rho: ``(n, n)`` chain reach [m].
+        chain, obstacles: As for :func:`search_samples`.
+        delta: Clearance margin [m].
+        levels: Pieces per cut at each level (each >= 2).
+        out: Output ``(B,)``.
+    """
+    nb, nn, nj = q.shape
+    depth = levels.shape[0]
+    cap = 1
+    for m in levels:
+        cap += m
+    # a depth-first stack of intervals: times, level, end samples and clearances
+    s_lo = np.empty(cap)
+    s_hi = np.empty(cap)
+    s_lev = np.empty(cap, dtype=np.int64)
+    s_q = np.empty((cap, 2, nj))
+    s_d = np.empty((cap, 2, nj))
+    low = np.empty(nj)
+    q_mid = np.empty((1, 1, nj))
+    d_mid3 = np.empty((1, 1, nj))
+    d_mid = d_mid3[0, 0]
+    c, s, px, py = np.empty(nj), np.empty(nj), np.empty(nj + 1), np.empty(nj + 1)
+    q_prev = np.empty(nj)
+    d_prev = np.empty(nj)
+    q_end = np.empty(nj)
+    d_end = np.empty(nj)
+    for b in range(nb):
+        total = 0.0
+        for r in range(nn - 1):
+            _interval_low(q[b, r], q[b, r + 1], link[b, r], link[b, r + 1], rho, low)
+            below = False
+            for j in range(nj):
+                below = below or low[j] < delta
+            if not below:
+                continue
+            seg = r // k
+            h = durations[b, seg] / k
+            s_lo[0] = (r % k) * h
+            s_hi[0] = s_lo[0] + h
+            s_lev[0] = 0
+            s_q[0, 0] = q[b, r]
+            s_q[0, 1] = q[b, r + 1]
+            s_d[0, 0] = link[b, r]
+            s_d[0, 1] = link[b, r + 1]
+            top = 1
+            while top > 0:
+                top -= 1
+                lo, hi, lev = s_lo[top], s_hi[top], s_lev[top]
+                if lev == depth:  # left below delta after the last level
+                    _interval_low(s_q[top, 0], s_q[top, 1], s_d[top, 0], s_d[top, 1], rho, low)
+                    for j in range(nj):
+                        if low[j] < delta:
+                            total += delta - low[j]
+                    continue
+                m = levels[lev]
+                width = (hi - lo) / m
+                q_prev[:] = s_q[top, 0]
+                d_prev[:] = s_d[top, 0]
+                q_end[:] = s_q[top, 1]
+                d_end[:] = s_d[top, 1]
+                for p in range(m):
+                    if p < m - 1:
+                        tau = lo + (hi - lo) * ((p + 1) / m)
+                        for j in range(nj):
+                            q_mid[0, 0, j] = _poly(coeffs[b, seg, j], tau)[0]
+                        _chain(q_mid, 0, 0, chain, c, s, px, py)
+                        _clearances(px, py, obstacles, d_mid3, 0, 0)
+                        for j in range(nj):
+                            if d_mid[j] < delta:
+                                total += delta - d_mid[j]
+                    else:
+                        q_mid[0, 0] = q_end
+                        d_mid[:] = d_end
+                    _interval_low(q_prev, q_mid[0, 0], d_prev, d_mid, rho, low)
+                    ends_ok = True
+                    below = False
+                    for j in range(nj):
+                        ends_ok = ends_ok and d_prev[j] >= delta and d_mid[j] >= delta
+                        below = below or low[j] < delta
+                    if ends_ok and below:
+                        s_lo[top] = lo + p * width
+                        s_hi[top] = s_lo[top] + width
+                        s_lev[top] = lev + 1
+                        s_q[top, 0] = q_prev
+                        s_q[top, 1] = q_mid[0, 0]
+                        s_d[top, 0] = d_prev
+                        s_d[top, 1] = d_mid
+                        top += 1
+                    q_prev[:] = q_mid[0, 0]
+                    d_prev[:] = d_mid
+        out[b] = total
