@@ -16,6 +16,7 @@ suffix (``theta2_v1``).  The paper's case (m = 1, n = 3) has nine genes:
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import cached_property
 from typing import NamedTuple
 
 import numpy as np
@@ -74,20 +75,20 @@ class Chromosome:
         times = [f"t{k + 1}" for k in range(m + 1)]
         return (*angles, *vels, *times, "theta_g")
 
-    @property
+    @cached_property
     def lower(self) -> np.ndarray:
-        """Lower gene bounds."""
+        """Lower gene bounds (read-only)."""
         return self._bound(0)
 
-    @property
+    @cached_property
     def upper(self) -> np.ndarray:
-        """Upper gene bounds."""
+        """Upper gene bounds (read-only)."""
         return self._bound(1)
 
     def _bound(self, side: int) -> np.ndarray:
         mn = self.n_via * self.n_joints
         b = self.bounds
-        return np.concatenate(
+        out = np.concatenate(
             [
                 np.full(mn, b.via_angle[side]),
                 np.full(mn, b.via_velocity[side]),
@@ -95,6 +96,8 @@ class Chromosome:
                 [b.final_orientation[side]],
             ]
         )
+        out.setflags(write=False)
+        return out
 
     def random(self, rng: np.random.Generator, count: int) -> np.ndarray:
         """``(count, size)`` genes drawn uniformly within the bounds."""

@@ -1,7 +1,13 @@
-"""Joint torques by Pinocchio's recursive Newton-Euler algorithm (RNEA).
+"""Joint torques: Pinocchio's recursive Newton-Euler algorithm (RNEA), and a planar closed form.
 
-tau = M(q) q'' + C(q, q') q' + G(q)  (paper eq. 10), for whole batches of
-samples at once through ``pinocchio.rneaInParallel`` and a ``ModelPool``.
+tau = M(q) q'' + C(q, q') q' + G(q)  (paper eq. 10).  :class:`Dynamics` gives
+it for whole batches of samples at once through ``pinocchio.rneaInParallel``
+and a ``ModelPool``: every torque the planner reports or checks a plan
+against comes from there.  :class:`PlanarDynamics` is the same physics in
+closed form for planar arms, compiled (:mod:`planner.kernels`), and agrees
+with RNEA to rounding (tests/test_dynamics.py); the search uses it where a
+prediction is enough: gravity torques for the time-scaling repair, and the
+coarse screening of children (:mod:`planner.optimizers.search`).
 """
 
 from __future__ import annotations
@@ -9,10 +15,12 @@ from __future__ import annotations
 import numpy as np
 import pinocchio as pin
 
+from .kernels import planar_gravity_into, planar_torques_into
+from .kinematics import planar_chain
 from .parallel import default_num_threads
 from .robot import Robot
 
-__all__ = ["Dynamics"]
+__all__ = ["Dynamics", "PlanarDynamics"]
 
 
 class Dynamics:
@@ -49,3 +57,56 @@ class Dynamics:
     def gravity(self, q: np.ndarray) -> np.ndarray:
         """Gravity torques G(q) [N·m] of a single configuration."""
         return np.array(pin.computeGeneralizedGravity(self.robot.model, self._data, q))
+
+
+class PlanarDynamics:
+    """Closed-form inverse dynamics of a planar arm, compiled, for whole batches.
+
+    With gravity along the paper's -y and every joint turning about the plane
+    normal, gravity is G_i = g sum_{k >= i} m_k (x_k - x_i) (x_k the
+    paper-plane x of body k's centre of mass, x_i that of joint i: V = g sum
+    m_k y_k and a counter-clockwise turn dq_i moves y_k by (x_k - x_i) dq_i),
+    and the full torques come from a planar Newton-Euler recursion
+    (:func:`planner.kernels.planar_torques_into`).  Masses, centres of mass
+    and the rotational inertias about the plane normal come from the
+    Pinocchio model.
+
+    Args:
+        robot: A planar robot whose model's gravity lies along model -Z.
+
+    Raises:
+        ValueError: The robot is not planar or gravity is not along -Z.
+    """
+
+    def __init__(self, robot: Robot) -> None:
+        g = np.asarray(robot.model.gravity.linear, dtype=float)
+        if not robot.planar or abs(g[0]) > 0 or abs(g[1]) > 0 or not g[2] < 0:
+            raise ValueError("closed-form dynamics needs a planar arm with gravity along -Z")
+        self.robot = robot
+        model = robot.model
+        bodies = range(1, model.njoints)
+        mass = np.array([model.inertias[j].mass for j in bodies])
+        lever_re = np.array([model.inertias[j].lever[0] for j in bodies])
+        lever_im = np.array([model.inertias[j].lever[2] for j in bodies])
+        inertia = np.array([model.inertias[j].inertia[1, 1] for j in bodies])
+        #: ``(mass, lever_re, lever_im, inertia, g)``: what the kernels take
+        self.body = (mass, lever_re, lever_im, inertia, float(-g[2]))
+
+    def gravity(self, q: np.ndarray) -> np.ndarray:
+        """``(..., n)`` gravity torques [N·m] at configurations ``(..., n)`` [rad]."""
+        q = np.asarray(q, dtype=float)
+        flat = np.ascontiguousarray(q.reshape(-1, 1, q.shape[-1]))
+        out = np.empty(flat.shape)
+        planar_gravity_into(flat, planar_chain(self.robot), self.body, out)
+        return out.reshape(q.shape)
+
+    def torques(self, q: np.ndarray, qd: np.ndarray, qdd: np.ndarray) -> np.ndarray:
+        """``(..., n)`` joint torques [N·m] for states of shape ``(..., n)``."""
+        q = np.asarray(q, dtype=float)
+        shape = (-1, 1, q.shape[-1])
+        flat = [
+            np.ascontiguousarray(np.asarray(x, dtype=float).reshape(shape)) for x in (q, qd, qdd)
+        ]
+        out = np.empty(flat[0].shape)
+        planar_torques_into(*flat, planar_chain(self.robot), self.body, out)
+        return out.reshape(q.shape)

@@ -5,23 +5,28 @@ once, as a loop compiled by numba (``cache=True``: compiled on first use, then
 loaded from the cache).  The numpy-facing functions of the package are thin
 wrappers of these kernels, so each formula has one implementation:
 
+* :func:`via_coefficients_into`, :func:`quartic_into`, :func:`quintic_into`:
+  the segment polynomials (:mod:`planner.trajectory`);
+* :func:`ik_3r_into`: inverse kinematics of a planar 3R arm
+  (:func:`planner.kinematics.inverse_kinematics_batch`);
 * :func:`sample_into`: q, q', q'' of piecewise polynomials at uniform local
   times (:meth:`planner.trajectory.Trajectory.sample`);
 * :func:`planar_points_into`: joint origins and end effector of a planar chain
   (:func:`planner.kinematics.point_positions_xy`);
 * :func:`link_clearances_into`: capsule-cylinder clearance of each link to its
   nearest obstacle (:meth:`planner.clearance.PlanarClearance.links`);
-* :func:`planar_gravity_into`: gravity torques of a planar chain in closed form
-  (:class:`planner.optimizers.search.PlanarGravity`);
+* :func:`planar_gravity_into`, :func:`planar_torques_into`: gravity torques
+  and inverse dynamics of a planar chain (:class:`planner.dynamics.PlanarDynamics`);
 * :func:`search_samples`: all of the above for whole trajectories in one pass,
   with the sums the search needs (joint-limit excess, clearance margin,
   contact depth, joint travel, path length) - no (B, N, ...) temporaries;
-* :func:`repair_torques`: the time-scaling repair and its torque sums;
+* :func:`time_scale_bounds_into`, :func:`repair_torques`: the time-scaling
+  repair and its torque sums;
 * :func:`between_samples`: the search's between-sample clearance check.
 
 Conventions are those of the numpy wrappers: the paper plane (x, y), a
 planar chain given as complex joint offsets ``t = t_re + i t_im`` and angle
-offsets ``beta`` (:func:`planner.kinematics._planar_chain`), obstacles as
+offsets ``beta`` (:func:`planner.kinematics.planar_chain`), obstacles as
 centres ``(cx, cy)`` and reaches (obstacle radius plus capsule radius) [m].
 Kernels write into arrays the caller allocates (C-contiguous float64) and
 take no Python objects.  They run on one thread; Pinocchio's OpenMP pool has
@@ -37,12 +42,18 @@ from numba import njit
 
 __all__ = [
     "between_samples",
+    "ik_3r_into",
     "link_clearances_into",
     "planar_gravity_into",
     "planar_points_into",
+    "planar_torques_into",
+    "quartic_into",
+    "quintic_into",
     "repair_torques",
     "sample_into",
     "search_samples",
+    "time_scale_bounds_into",
+    "via_coefficients_into",
 ]
 
 _JIT = {"cache": True, "nogil": True, "error_model": "numpy"}
@@ -62,6 +73,136 @@ def _poly(c: np.ndarray, tau: float) -> tuple[float, float, float]:
     qd = c[1] + tau * (2.0 * c[2] + tau * (3.0 * c[3] + tau * (4.0 * c[4] + tau * 5.0 * c[5])))
     qdd = 2.0 * c[2] + tau * (6.0 * c[3] + tau * (12.0 * c[4] + tau * 20.0 * c[5]))
     return q, qd, qdd
+
+
+@njit(**_JIT)
+def _quartic(
+    q0: float, v0: float, a0: float, q1: float, v1: float, T: float
+) -> tuple[float, float, float, float, float]:
+    """Quartic with q, q', q'' = q0, v0, a0 at 0 and q, q' = q1, v1 at T.
+
+    Derived from the boundary conditions (the paper's eqs 20-21 are wrong).
+    """
+    h = q1 - q0
+    a3 = (4.0 * h - (v1 + 3.0 * v0) * T - a0 * T * T) / (T * T * T)
+    a4 = (-3.0 * h + (v1 + 2.0 * v0) * T + 0.5 * a0 * T * T) / (T * T * T * T)
+    return q0, v0, 0.5 * a0, a3, a4
+
+
+@njit(**_JIT)
+def _quintic(
+    q0: float, v0: float, a0: float, q1: float, v1: float, a1: float, T: float
+) -> tuple[float, float, float, float, float, float]:
+    """Quintic with q, q', q'' given at 0 and at T (derived; the paper's eqs 33-35 are wrong)."""
+    h = q1 - q0
+    T2 = T * T
+    b3 = (20.0 * h - (8.0 * v1 + 12.0 * v0) * T - (3.0 * a0 - a1) * T2) / (2.0 * T2 * T)
+    b4 = (-30.0 * h + (14.0 * v1 + 16.0 * v0) * T + (3.0 * a0 - 2.0 * a1) * T2) / (2.0 * T2 * T2)
+    b5 = (12.0 * h - 6.0 * (v1 + v0) * T - (a0 - a1) * T2) / (2.0 * T2 * T2 * T)
+    return q0, v0, 0.5 * a0, b3, b4, b5
+
+
+@njit(**_JIT)
+def quartic_into(
+    q0: np.ndarray,
+    v0: np.ndarray,
+    a0: np.ndarray,
+    q1: np.ndarray,
+    v1: np.ndarray,
+    T: np.ndarray,
+    out: np.ndarray,
+) -> None:
+    """Quartic coefficients ``(M, 5)`` of ``(M,)`` boundary conditions."""
+    for i in range(q0.shape[0]):
+        c = _quartic(q0[i], v0[i], a0[i], q1[i], v1[i], T[i])
+        for p in range(5):
+            out[i, p] = c[p]
+
+
+@njit(**_JIT)
+def quintic_into(
+    q0: np.ndarray,
+    v0: np.ndarray,
+    a0: np.ndarray,
+    q1: np.ndarray,
+    v1: np.ndarray,
+    a1: np.ndarray,
+    T: np.ndarray,
+    out: np.ndarray,
+) -> None:
+    """Quintic coefficients ``(M, 6)`` of ``(M,)`` boundary conditions."""
+    for i in range(q0.shape[0]):
+        c = _quintic(q0[i], v0[i], a0[i], q1[i], v1[i], a1[i], T[i])
+        for p in range(6):
+            out[i, p] = c[p]
+
+
+@njit(**_JIT)
+def via_coefficients_into(
+    q_start: np.ndarray,
+    q_via: np.ndarray,
+    v_via: np.ndarray,
+    q_goal: np.ndarray,
+    T: np.ndarray,
+    out: np.ndarray,
+) -> None:
+    """Coefficients ``(B, m + 1, n, 6)``: quartics from rest through the vias, a quintic to rest.
+
+    Args:
+        q_start: ``(B, n)``; q_via, v_via ``(B, m, n)``; q_goal ``(B, n)`` [rad, rad/s].
+        T: ``(B, m + 1)`` segment durations [s].
+        out: Output; quartics have a zero fifth coefficient.
+    """
+    nb, m, nj = q_via.shape
+    for b in range(nb):
+        for j in range(nj):
+            q0, v0, a0 = q_start[b, j], 0.0, 0.0
+            for s in range(m):
+                Ts = T[b, s]
+                c = _quartic(q0, v0, a0, q_via[b, s, j], v_via[b, s, j], Ts)
+                for p in range(5):
+                    out[b, s, j, p] = c[p]
+                out[b, s, j, 5] = 0.0
+                q0, v0 = q_via[b, s, j], v_via[b, s, j]
+                a0 = 2.0 * c[2] + 6.0 * c[3] * Ts + 12.0 * c[4] * Ts * Ts  # eq. 22
+            c6 = _quintic(q0, v0, a0, q_goal[b, j], 0.0, 0.0, T[b, m])
+            for p in range(6):
+                out[b, m, j, p] = c6[p]
+
+
+@njit(**_JIT)
+def ik_3r_into(
+    x: np.ndarray,
+    y: np.ndarray,
+    phi: np.ndarray,
+    lengths: tuple[float, float, float],
+    sign: float,
+    q: np.ndarray,
+    reachable: np.ndarray,
+) -> None:
+    """Inverse kinematics of a planar 3R arm (paper eqs 3-9, theta1 by atan2).
+
+    Args:
+        x, y: ``(M,)`` end-effector positions [m]; phi ``(M,)`` last-link angles [rad].
+        lengths: (l1, l2, l3) [m].
+        sign: +1 for elbow up (theta2 >= 0), -1 for elbow down.
+        q: Output ``(M, 3)`` [rad], NaN where unreachable; reachable ``(M,)``.
+    """
+    l1, l2, l3 = lengths
+    two_pi = 2.0 * math.pi
+    for i in range(x.shape[0]):
+        px = x[i] - l3 * math.cos(phi[i])
+        py = y[i] - l3 * math.sin(phi[i])
+        c2 = (px * px + py * py - l1 * l1 - l2 * l2) / (2.0 * l1 * l2)
+        ok = abs(c2) <= 1.0 + 1e-12
+        reachable[i] = ok
+        if not ok:
+            q[i, 0] = q[i, 1] = q[i, 2] = np.nan
+            continue
+        t2 = sign * math.acos(min(max(c2, -1.0), 1.0))
+        t1 = math.atan2(py, px) - math.atan2(l2 * math.sin(t2), l1 + l2 * math.cos(t2))
+        t1 = math.pi - (math.pi - t1) % two_pi  # wrap to (-pi, pi]
+        q[i, 0], q[i, 1], q[i, 2] = t1, t2, phi[i] - t1 - t2
 
 
 @njit(**_JIT)
@@ -154,19 +295,91 @@ def _gravity(
     px: np.ndarray,
     c: np.ndarray,
     s: np.ndarray,
-    body: tuple[np.ndarray, np.ndarray, np.ndarray, float],
+    body: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, float],
     out: np.ndarray,
     b: int,
     r: int,
 ) -> None:
     """``out[b, r, i] = g sum_{k >= i} m_k (x_k - x_i)``, x_k body k's centre-of-mass x."""
-    mass, lever_re, lever_im, g = body
+    mass, lever_re, lever_im, _, g = body
     moment = 0.0
     mass_out = 0.0
     for j in range(out.shape[2] - 1, -1, -1):
         moment += mass[j] * (px[j] + c[j] * lever_re[j] - s[j] * lever_im[j])
         mass_out += mass[j]
         out[b, r, j] = g * (moment - px[j] * mass_out)
+
+
+@njit(**_JIT)
+def _inverse_dynamics(
+    q: np.ndarray,
+    qd: np.ndarray,
+    qdd: np.ndarray,
+    b: int,
+    r: int,
+    px: np.ndarray,
+    py: np.ndarray,
+    c: np.ndarray,
+    s: np.ndarray,
+    body: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, float],
+    scratch: np.ndarray,
+    out: np.ndarray,
+) -> None:
+    """Planar Newton-Euler: ``out[b, r]`` = tau of ``(q, q', q'')[b, r]`` [N·m].
+
+    Forward, with the base accelerating at g upward (gravity): joint j's
+    origin p_j accelerates at a_j = a_{j-1} + alpha_{j-1} k x r - omega_{j-1}^2 r
+    (r = p_j - p_{j-1}), body j's centre of mass at a_j + alpha_j k x c_j -
+    omega_j^2 c_j.  Backward: F_j = m_j a_cj + F_{j+1} and the moment about
+    p_j, tau_j = I_j alpha_j + c_j x m_j a_cj + (p_{j+1} - p_j) x F_{j+1} +
+    tau_{j+1} (I_j about the plane normal through the centre of mass).
+    ``px, py, c, s`` come from :func:`_chain`; ``scratch`` is ``(5, n)``.
+    """
+    mass, lever_re, lever_im, inertia, g = body
+    n = q.shape[2]
+    ax, ay = 0.0, g
+    w = al = 0.0
+    for j in range(n):
+        if j > 0:
+            rx, ry = px[j] - px[j - 1], py[j] - py[j - 1]
+            ax += -al * ry - w * w * rx
+            ay += al * rx - w * w * ry
+        w += qd[b, r, j]
+        al += qdd[b, r, j]
+        cx = c[j] * lever_re[j] - s[j] * lever_im[j]
+        cy = s[j] * lever_re[j] + c[j] * lever_im[j]
+        scratch[0, j], scratch[1, j] = cx, cy
+        scratch[2, j] = mass[j] * (ax - al * cy - w * w * cx)
+        scratch[3, j] = mass[j] * (ay + al * cx - w * w * cy)
+        scratch[4, j] = al
+    fx = fy = moment = 0.0
+    for j in range(n - 1, -1, -1):
+        if j < n - 1:
+            moment += (px[j + 1] - px[j]) * fy - (py[j + 1] - py[j]) * fx
+        mfx, mfy = scratch[2, j], scratch[3, j]
+        moment += inertia[j] * scratch[4, j] + scratch[0, j] * mfy - scratch[1, j] * mfx
+        fx += mfx
+        fy += mfy
+        out[b, r, j] = moment
+
+
+@njit(**_JIT)
+def planar_torques_into(
+    q: np.ndarray,
+    qd: np.ndarray,
+    qdd: np.ndarray,
+    chain: tuple[np.ndarray, np.ndarray, np.ndarray],
+    body: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, float],
+    out: np.ndarray,
+) -> None:
+    """Inverse dynamics ``(B, N, n)`` of planar-arm states ``(B, N, n)`` [N·m]."""
+    n = q.shape[2]
+    c, s, px, py = np.empty(n), np.empty(n), np.empty(n + 1), np.empty(n + 1)
+    scratch = np.empty((5, n))
+    for b in range(q.shape[0]):
+        for r in range(q.shape[1]):
+            _chain(q, b, r, chain, c, s, px, py)
+            _inverse_dynamics(q, qd, qdd, b, r, px, py, c, s, body, scratch, out)
 
 
 @njit(**_JIT)
@@ -199,7 +412,7 @@ def link_clearances_into(
 def planar_gravity_into(
     q: np.ndarray,
     chain: tuple[np.ndarray, np.ndarray, np.ndarray],
-    body: tuple[np.ndarray, np.ndarray, np.ndarray, float],
+    body: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, float],
     out: np.ndarray,
 ) -> None:
     """Gravity torques ``(B, N, n)`` of configurations ``(B, N, n)`` [N·m]."""
@@ -218,7 +431,7 @@ def search_samples(
     k: int,
     chain: tuple[np.ndarray, np.ndarray, np.ndarray],
     obstacles: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray],
-    body: tuple[np.ndarray, np.ndarray, np.ndarray, float],
+    body: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, float],
     lower: np.ndarray,
     upper: np.ndarray,
     delta: float,
@@ -232,6 +445,7 @@ def search_samples(
     link: np.ndarray,
     nearest: np.ndarray,
     sums: np.ndarray,
+    tau: np.ndarray,
 ) -> None:
     """Sample B planar-arm trajectories and reduce what the search needs, in one pass.
 
@@ -241,7 +455,8 @@ def search_samples(
         chain: ``(t_re, t_im, beta)`` of the planar chain.
         obstacles: ``(cx, cy, reach, inv_len2)``: obstacle centres and reaches
             [m], and 1 / link length^2 per link.
-        body: ``(mass, lever_re, lever_im, g)`` for the gravity torques.
+        body: ``(mass, lever_re, lever_im, inertia, g)`` of the bodies
+            (:class:`planner.dynamics.PlanarDynamics`).
         lower, upper: ``(n,)`` joint limits [rad].
         delta: Clearance margin [m].
         band: Samples with ``|nearest| <= band`` are counted as near contact.
@@ -253,10 +468,14 @@ def search_samples(
             sum over touching samples of (contact + sum_links max(0, -d)) [m];
             samples touching (some d < 0); f_theta [rad]; f_traj [m]; samples
             with nearest < -band; samples with |nearest| <= band.
+        tau: Output ``(B, N, n)``: the planar Newton-Euler torques [N·m]
+            (:func:`_inverse_dynamics`), or an empty array for none.
     """
     sample_into(coeffs, durations, k, t, q, qd, qdd)
     nb, nn, nj = q.shape
     c, s, px, py = np.empty(nj), np.empty(nj), np.empty(nj + 1), np.empty(nj + 1)
+    scratch = np.empty((5, nj))
+    dynamics = tau.shape[0] == nb
     for b in range(nb):
         excess = margin = depth_sum = f_theta = f_traj = 0.0
         touching = hit = near = 0
@@ -264,6 +483,8 @@ def search_samples(
         for r in range(nn):
             _chain(q, b, r, chain, c, s, px, py)
             _gravity(px, c, s, body, gravity, b, r)
+            if dynamics:
+                _inverse_dynamics(q, qd, qdd, b, r, px, py, c, s, body, scratch, tau)
             _clearances(px, py, obstacles, link, b, r)
             depth = 0.0
             low = np.inf
@@ -301,6 +522,44 @@ def search_samples(
         sums[b, F_TRAJ] = f_traj
         sums[b, HIT] = hit
         sums[b, NEAR] = near
+
+
+@njit(**_JIT)
+def time_scale_bounds_into(
+    v: np.ndarray,
+    T: np.ndarray,
+    velocity: tuple[float, float],
+    duration: tuple[float, float],
+    lo: np.ndarray,
+    hi: np.ndarray,
+) -> None:
+    """Range ``[lo, hi]`` ``(B,)`` of time scales s keeping T s and v / s in their bounds.
+
+    Args:
+        v: ``(B, mn)`` via velocities [rad/s]; T ``(B, S)`` durations [s].
+        velocity, duration: (lower, upper) gene bounds.
+        lo, hi: Outputs; lo > hi where no scale keeps the genes in bounds.
+    """
+    vlo, vhi = velocity
+    tlo, thi = duration
+    for b in range(v.shape[0]):
+        low, high = 0.0, np.inf
+        for s in range(T.shape[1]):
+            low = max(low, tlo / T[b, s])
+            high = min(high, thi / T[b, s])
+        for i in range(v.shape[1]):
+            x = v[b, i]
+            if x > 0.0:  # x / s <= vhi  ->  s >= x / vhi;  x / s >= vlo > 0  ->  s <= x / vlo
+                low = max(low, x / vhi if vhi > 0.0 else np.inf)
+                if vlo > 0.0:
+                    high = min(high, x / vlo)
+            elif x < 0.0:  # x / s >= vlo  ->  s >= x / vlo;  x / s <= vhi < 0  ->  s <= x / vhi
+                low = max(low, x / vlo if vlo < 0.0 else np.inf)
+                if vhi < 0.0:
+                    high = min(high, x / vhi)
+            elif vlo > 0.0 or vhi < 0.0:  # 0 is out of bounds at every scale
+                low = np.inf
+        lo[b], hi[b] = low, high
 
 
 @njit(**_JIT)

@@ -20,7 +20,7 @@ import numpy as np
 import pinocchio as pin
 
 from .exceptions import ModelError, UnreachableError
-from .kernels import planar_points_into
+from .kernels import ik_3r_into, planar_points_into
 from .robot import Robot, to_plane_point
 
 __all__ = [
@@ -190,22 +190,33 @@ def inverse_kinematics_batch(
     Returns:
         Angles and a reachability mask.
     """
-    l1, l2, l3 = _check_ik_model(robot)
+    lengths = _check_ik_model(robot)
+    if elbow not in ("up", "down"):
+        raise ValueError(f"elbow must be 'up' or 'down', got {elbow!r}")
     phi = np.atleast_1d(np.asarray(orientation, dtype=float))
+    flat_phi = np.ascontiguousarray(phi).reshape(-1)
+    m = flat_phi.size
     e = np.asarray(position, dtype=float)
-    e = np.broadcast_to(e, phi.shape + (2,))
-    px = e[..., 0] - l3 * np.cos(phi)
-    py = e[..., 1] - l3 * np.sin(phi)
-    c2 = (px**2 + py**2 - l1**2 - l2**2) / (2.0 * l1 * l2)
-    reachable = np.abs(c2) <= 1.0 + 1e-12
-    sign = 1.0 if elbow == "up" else -1.0
-    t2 = sign * np.arccos(np.clip(c2, -1.0, 1.0))
-    t1 = np.arctan2(py, px) - np.arctan2(l2 * np.sin(t2), l1 + l2 * np.cos(t2))
-    t1 = np.pi - np.mod(np.pi - t1, 2.0 * np.pi)  # wrap to (-pi, pi]
-    t3 = phi - t1 - t2
-    q = np.stack([t1, t2, t3], axis=-1)
-    q[~reachable] = np.nan
-    return IKSolution(q=q, reachable=reachable)
+    if e.shape == (2,):  # one position for all orientations
+        x, y = np.full(m, e[0]), np.full(m, e[1])
+    else:
+        e = np.broadcast_to(e, phi.shape + (2,))
+        x, y = (
+            np.ascontiguousarray(e[..., 0]).reshape(-1),
+            np.ascontiguousarray(e[..., 1]).reshape(-1),
+        )
+    q = np.empty((m, 3))
+    reachable = np.empty(m, dtype=bool)
+    ik_3r_into(
+        x,
+        y,
+        flat_phi,
+        lengths,
+        1.0 if elbow == "up" else -1.0,
+        q,
+        reachable,
+    )
+    return IKSolution(q=q.reshape(phi.shape + (3,)), reachable=reachable.reshape(phi.shape))
 
 
 def inverse_kinematics(

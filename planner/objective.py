@@ -412,20 +412,25 @@ class CachedEvaluator:
         n = self.computed
         return self._genes[:n], BatchEvaluation(**{k: v[:n] for k, v in self._fields.items()})
 
-    def __call__(self, genes: np.ndarray) -> BatchEvaluation:
-        """Evaluate ``(B, size)`` genes, reusing earlier results."""
+    def evaluate_rows(self, genes: np.ndarray) -> np.ndarray:
+        """Archive rows of ``(B, size)`` genes, evaluating those not seen before."""
         g = self.problem.chromosome.check(genes)
         keys = [row.tobytes() for row in g]
         self.requested += len(keys)
+        index = self._index
         new: dict[bytes, int] = {}
         for i, key in enumerate(keys):
-            if key not in self._index and key not in new:
+            if key not in index and key not in new:
                 new[key] = i
         if new:
             rows = np.fromiter(new.values(), dtype=int, count=len(new))
             base = self.computed
             self._append(g[rows], self._evaluate_new(g[rows]))
             for j, key in enumerate(new):
-                self._index[key] = base + j
-        where = np.fromiter((self._index[k] for k in keys), dtype=int, count=len(keys))
+                index[key] = base + j
+        return np.fromiter((index[k] for k in keys), dtype=int, count=len(keys))
+
+    def __call__(self, genes: np.ndarray) -> BatchEvaluation:
+        """Evaluate ``(B, size)`` genes, reusing earlier results."""
+        where = self.evaluate_rows(genes)
         return BatchEvaluation(**{k: v[where] for k, v in self._fields.items()})

@@ -38,7 +38,7 @@ from typing import NamedTuple
 
 import numpy as np
 
-from .kernels import sample_into
+from .kernels import quartic_into, quintic_into, sample_into, via_coefficients_into
 
 __all__ = [
     "Trajectory",
@@ -50,6 +50,12 @@ __all__ = [
 _DEG = 6  # coefficients stored per segment (quintic); quartics have a5 = 0
 
 
+def _conditions(*arrays: np.ndarray) -> tuple[tuple[int, ...], list[np.ndarray]]:
+    """Broadcast boundary conditions; their common shape and flat contiguous copies."""
+    parts = np.broadcast_arrays(*(np.asarray(a, dtype=float) for a in arrays))
+    return parts[0].shape, [np.ascontiguousarray(p).reshape(-1) for p in parts]
+
+
 def quartic_coefficients(
     q0: np.ndarray,
     v0: np.ndarray,
@@ -59,10 +65,10 @@ def quartic_coefficients(
     T: np.ndarray,
 ) -> np.ndarray:
     """Coefficients ``(..., 5)`` of the quartic with q, q', q'' at 0 and q, q' at T."""
-    h = q1 - q0
-    a3 = (4.0 * h - (v1 + 3.0 * v0) * T - a0 * T**2) / T**3
-    a4 = (-3.0 * h + (v1 + 2.0 * v0) * T + 0.5 * a0 * T**2) / T**4
-    return np.stack([q0, v0, 0.5 * a0, a3, a4], axis=-1)
+    shape, flat = _conditions(q0, v0, a0, q1, v1, T)
+    out = np.empty((flat[0].size, 5))
+    quartic_into(*flat, out)
+    return out.reshape(shape + (5,))
 
 
 def quintic_coefficients(
@@ -75,11 +81,10 @@ def quintic_coefficients(
     T: np.ndarray,
 ) -> np.ndarray:
     """Coefficients ``(..., 6)`` of the quintic with q, q', q'' given at 0 and T."""
-    h = q1 - q0
-    b3 = (20.0 * h - (8.0 * v1 + 12.0 * v0) * T - (3.0 * a0 - a1) * T**2) / (2.0 * T**3)
-    b4 = (-30.0 * h + (14.0 * v1 + 16.0 * v0) * T + (3.0 * a0 - 2.0 * a1) * T**2) / (2.0 * T**4)
-    b5 = (12.0 * h - 6.0 * (v1 + v0) * T - (a0 - a1) * T**2) / (2.0 * T**5)
-    return np.stack([q0, v0, 0.5 * a0, b3, b4, b5], axis=-1)
+    shape, flat = _conditions(q0, v0, a0, q1, v1, a1, T)
+    out = np.empty((flat[0].size, 6))
+    quintic_into(*flat, out)
+    return out.reshape(shape + (6,))
 
 
 class TrajectorySamples(NamedTuple):
@@ -135,19 +140,17 @@ class Trajectory:
         T = np.asarray(durations, dtype=float)
         if T.shape != (b, m + 1):
             raise ValueError(f"durations must have shape {(b, m + 1)}, got {T.shape}")
-        coeffs = np.zeros((b, m + 1, n, _DEG))
-        q0 = np.broadcast_to(np.asarray(q_start, dtype=float), (b, n))
-        v0 = np.zeros((b, n))
-        a0 = np.zeros((b, n))
-        for k in range(m):
-            Tk = T[:, k, None]
-            c = quartic_coefficients(q0, v0, a0, q_via[:, k], v_via[:, k], Tk)
-            coeffs[:, k, :, :5] = c
-            q0, v0 = q_via[:, k], v_via[:, k]
-            a0 = 2.0 * c[..., 2] + 6.0 * c[..., 3] * Tk + 12.0 * c[..., 4] * Tk**2  # eq. 22
-        zero = np.zeros((b, n))
-        coeffs[:, m] = quintic_coefficients(
-            q0, v0, a0, np.asarray(q_goal, dtype=float), zero, zero, T[:, m, None]
+        coeffs = np.empty((b, m + 1, n, _DEG))
+        ends = np.empty((2, b, n))
+        ends[0] = q_start
+        ends[1] = q_goal
+        via_coefficients_into(
+            ends[0],
+            np.ascontiguousarray(q_via),
+            np.ascontiguousarray(v_via),
+            ends[1],
+            np.ascontiguousarray(T),
+            coeffs,
         )
         return cls(coefficients=coeffs, durations=T)
 

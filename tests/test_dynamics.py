@@ -15,8 +15,10 @@ from conftest import (
     ref_torque,
 )
 
-from planner.dynamics import Dynamics
+import planner
+from planner.dynamics import Dynamics, PlanarDynamics
 from planner.kinematics import inverse_kinematics
+from planner.robot import Robot
 
 
 def random_states(rng: np.random.Generator, count: int) -> tuple[np.ndarray, ...]:
@@ -173,3 +175,58 @@ def test_table1_final_torques_from_goal_ik(problem, robot):
 @pytest.mark.parametrize("q", [np.radians([60.0, 60.0, -80.0]), TABLE1_FINAL_Q])
 def test_table1_configurations_against_lagrangian(problem, q):
     np.testing.assert_allclose(problem.dynamics.gravity(q), ref_gravity(q), atol=1e-9)
+
+
+# --- the closed-form planar dynamics the search uses for predictions ---------------------------
+
+
+def _distributed_mass_robot(tmp_path):
+    """The paper arm with centres of mass off the link axes and rotational inertia."""
+    text = planner.load_scenario().urdf_path().read_text()
+    for i, (xyz, iyy) in enumerate(
+        [("0.5 0.03 -0.04", "0.13"), ("0.4 -0.02 0.05", "0.07"), ("0.3 0.01 0.02", "0.02")]
+    ):
+        length = ("1.2", "0.9", "0.7")[i]
+        text = text.replace(
+            f'<origin xyz="{length} 0 0" rpy="0 0 0"/>\n      <mass',
+            f'<origin xyz="{xyz}" rpy="0 0 0"/>\n      <mass',
+            1,
+        )
+        text = text.replace(
+            'ixx="0" ixy="0" ixz="0" iyy="0" iyz="0" izz="0"',
+            f'ixx="0.01" ixy="0.002" ixz="0.001" iyy="{iyy}" iyz="0.003" izz="0.02"',
+            1,
+        )
+    path = tmp_path / "distributed.urdf"
+    path.write_text(text)
+    return Robot.from_urdf(path)
+
+
+def test_planar_dynamics_is_rnea_and_the_lagrangian(robot):
+    rng = np.random.default_rng(21)
+    q, qd, qdd = random_states(rng, 400)
+    planar = PlanarDynamics(robot).torques(q, qd, qdd)
+    np.testing.assert_allclose(planar, Dynamics(robot).torques(q, qd, qdd), atol=1e-10)
+    ref = np.array([ref_torque(*x) for x in zip(q[:20], qd[:20], qdd[:20], strict=True)])
+    np.testing.assert_allclose(planar[:20], ref, atol=1e-9)
+
+
+def test_planar_dynamics_handles_offset_centres_of_mass_and_inertia(tmp_path):
+    robot = _distributed_mass_robot(tmp_path)
+    inertias = [robot.model.inertias[j] for j in range(1, 4)]
+    assert all(abs(i.lever[1]) > 0 and i.inertia[1, 1] > 0 for i in inertias)  # really off-axis
+    rng = np.random.default_rng(22)
+    q, qd, qdd = random_states(rng, 300)
+    q, qd, qdd = (x.reshape(30, 10, 3) for x in (q, qd, qdd))  # any batch shape
+    planar = PlanarDynamics(robot)
+    rnea = Dynamics(robot, num_threads=1)
+    np.testing.assert_allclose(planar.torques(q, qd, qdd), rnea.torques(q, qd, qdd), atol=1e-10)
+    zero = np.zeros_like(q)
+    np.testing.assert_allclose(planar.gravity(q), rnea.torques(q, zero, zero), atol=1e-10)
+
+
+def test_planar_dynamics_needs_gravity_along_minus_z(tmp_path):
+    robot = _distributed_mass_robot(tmp_path)  # a fresh model of its own
+    robot.model.gravity.linear = np.array([0.0, -9.81, 0.0])
+    with pytest.raises(ValueError, match="gravity along -Z"):
+        PlanarDynamics(robot)

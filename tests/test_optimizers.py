@@ -23,6 +23,7 @@ from conftest import PAPER_TORQUE_LIMITS, reduced, ref_clearances
 import planner
 from planner.certification import certify
 from planner.collision import CollisionModel
+from planner.dynamics import PlanarDynamics
 from planner.kinematics import point_positions_xy
 from planner.objective import CachedEvaluator, evaluate_batch
 from planner.optimizer import GenerationStats, OptimizerResult, PaperGA
@@ -36,7 +37,6 @@ from planner.optimizers import (
     make_optimizer,
 )
 from planner.optimizers.search import (
-    PlanarGravity,
     polish,
     repair_scale,
     scale_genes,
@@ -235,7 +235,7 @@ def test_analytic_clearance_agrees_with_coal_and_the_reference(problem, paper_sc
 
 def test_planar_gravity_is_rnea_at_rest(problem):
     q = np.random.default_rng(5).uniform(-6, 6, (40, 7, 3))
-    g = PlanarGravity(problem.robot)(q)
+    g = PlanarDynamics(problem.robot).gravity(q)
     np.testing.assert_allclose(g, problem.dynamics.torques(q, 0 * q, 0 * q), atol=1e-10)
 
 
@@ -376,7 +376,7 @@ def test_polish_passes_the_dense_torque_check(problem):
 def count_requests(monkeypatch) -> dict[str, int]:
     """Count every chromosome any optimizer asks any evaluator for."""
     counts = {"n": 0}
-    original_call = CachedEvaluator.__call__
+    original_call = CachedEvaluator.evaluate_rows
     original_screen = SearchEvaluator.screen
 
     def call(self, genes):
@@ -387,7 +387,7 @@ def count_requests(monkeypatch) -> dict[str, int]:
         counts["n"] += len(genes)
         return original_screen(self, genes)
 
-    monkeypatch.setattr(CachedEvaluator, "__call__", call)
+    monkeypatch.setattr(CachedEvaluator, "evaluate_rows", call)
     monkeypatch.setattr(SearchEvaluator, "screen", screen)
     return counts
 

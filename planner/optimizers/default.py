@@ -42,6 +42,7 @@ from collections.abc import Callable
 
 import numpy as np
 
+from ..objective import BatchEvaluation
 from ..problem import Problem
 from ..scenario import GASpec
 from .base import (
@@ -233,15 +234,15 @@ class FeasibilityFirstDE:
 
         Each holds the best so far and the current population (every island).
         """
+        if (len(track.history) + 1) * per_entry > used:
+            return
         rows = np.concatenate([isl.rows for isl in islands])
         violation = np.concatenate([isl.violation for isl in islands])
+        fitness = np.where(violation == 0, ev.repaired_fitness(rows), 0.0)
+        entry = best.entry(ev)
         while (len(track.history) + 1) * per_entry <= used:
-            entry = ev.repaired_evaluation(np.array([best.row]))
-            if best.violation > 0:  # not feasible for the search: reported as infeasible
-                entry = as_infeasible(entry)
-            fitness = ev.repaired_evaluation(rows).fitness
             n = (len(track.history) + 1) * per_entry
-            track.record(n, entry, np.where(violation == 0, fitness, 0.0))
+            track.record(n, entry, fitness)
 
 
 class _Best:
@@ -251,12 +252,22 @@ class _Best:
         self.row = -1
         self.violation = np.inf
         self.penalty = np.inf
+        self._entry: tuple[int, BatchEvaluation] | None = None
 
     def update(self, pop: _Island) -> None:
-        b = int(feasibility_first_order(pop.violation, pop.penalty)[0])
+        b = pop.best_index()
         v, p = pop.violation[b : b + 1], pop.penalty[b : b + 1]
         if self.row < 0 or beats(v, p, np.array([self.violation]), np.array([self.penalty]))[0]:
             self.row, self.violation, self.penalty = int(pop.rows[b]), float(v[0]), float(p[0])
+
+    def entry(self, ev: SearchEvaluator) -> BatchEvaluation:
+        """The best's evaluation for the history (infeasible for the search: F_fit 0)."""
+        if self._entry is None or self._entry[0] != self.row:
+            entry = ev.repaired_evaluation(np.array([self.row]))
+            if self.violation > 0:  # not feasible for the search: reported as infeasible
+                entry = as_infeasible(entry)
+            self._entry = (self.row, entry)
+        return self._entry[1]
 
 
 class _Tabu:
@@ -274,7 +285,7 @@ class _Tabu:
         self.centers = np.empty((0, len(lower)))
 
     def add(self, pop: _Island) -> None:
-        b = int(feasibility_first_order(pop.violation, pop.penalty)[0])
+        b = pop.best_index()
         if pop.violation[b] == 0 and self.radius > 0:
             self.centers = np.vstack([self.centers, (pop.x[b] - self.lower) / self.span])
 
@@ -309,6 +320,7 @@ class _Island:
         assert first.rows is not None
         self.x, self.rows, self.penalty = first.genes, first.rows, first.penalty
         self.violation = ev.refine(first.rows) + tabu.violation(self.x)
+        self._order: np.ndarray | None = None
         self.coarse = ev.screen(self.x) if opt.screen else None
         self.mu_f, self.mu_cr = opt.initial_f, opt.initial_cr
         self.n_top = max(2, round(opt.p_best * self.size))
@@ -317,14 +329,24 @@ class _Island:
         self._f = self._cr = np.empty(0)
         self.win = np.zeros(self.size, dtype=bool)
 
+    def order(self) -> np.ndarray:
+        """Members best first (Deb's rules); recomputed after each selection."""
+        if self._order is None:
+            self._order = feasibility_first_order(self.violation, self.penalty)
+        return self._order
+
+    def best_index(self) -> int:
+        """Index of this island's best member."""
+        return int(self.order()[0])
+
     def best_key(self) -> tuple[float, float]:
         """(violation, penalty) of this island's best."""
-        b = int(feasibility_first_order(self.violation, self.penalty)[0])
+        b = self.best_index()
         return float(self.violation[b]), float(self.penalty[b])
 
     def best_genes(self) -> np.ndarray:
         """Genes of this island's best."""
-        return self.x[int(feasibility_first_order(self.violation, self.penalty)[0])]
+        return self.x[self.best_index()]
 
     def stall_action(self, r: int, rounds: int) -> str:
         """``"go"``, ``"restart"`` or ``"stop"`` (see ``stall_generations``)."""
@@ -349,7 +371,7 @@ class _Island:
         self._f = f = _cauchy_scale(rng, self.mu_f, m)
         self._cr = cr = np.clip(rng.normal(self.mu_cr, 0.1, m), 0.0, 1.0)
         r1, r2 = _two_others(rng, m)
-        top = feasibility_first_order(self.violation, self.penalty)[: self.n_top]
+        top = self.order()[: self.n_top]
         guide = x[top[rng.integers(0, len(top), m)]]
         mutant = x + f[:, None] * (guide - x) + f[:, None] * (x[r1] - x[r2])
         cross = rng.random(x.shape) < cr[:, None]
@@ -418,6 +440,7 @@ def _offer(ev: SearchEvaluator, islands: list[_Island], trials: list[np.ndarray]
             isl.coarse.violation[s] = tc.violation[j]  # type: ignore[union-attr]
             isl.coarse.penalty[s] = tc.penalty[j]  # type: ignore[union-attr]
         isl.win[s] = True
+        isl._order = None
 
 
 def _cauchy_scale(rng: np.random.Generator, mu: float, n: int) -> np.ndarray:

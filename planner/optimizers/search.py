@@ -16,7 +16,7 @@ same path points, so collisions, f_theta and f_traj do not change, t_total
 becomes s t_total and every torque becomes tau(s) = D / s^2 + G, with G the
 gravity torque and D = tau - G the inertial part.  The smallest s with
 |tau_i(s)| <= tau_i,max at every sample follows in closed form from one RNEA
-pass and the gravity torques (:class:`PlanarGravity`, or a second RNEA pass
+pass and the gravity torques (:class:`~planner.dynamics.PlanarDynamics`, or a second RNEA pass
 for other arms): plans that are too fast are slowed just enough,
 plans with torque to spare are sped up until a joint reaches its limit (within
 the gene bounds).  The optimizer writes the repaired genes back (Lamarckian).
@@ -59,7 +59,7 @@ import numpy as np
 
 from .. import kernels
 from ..certification import chain_reach
-from ..kernels import planar_gravity_into
+from ..dynamics import PlanarDynamics
 from ..kinematics import planar_chain, point_positions_xy
 from ..objective import (
     CONTACT_VIOLATION,
@@ -164,22 +164,16 @@ def time_scale_bounds(problem: Problem, genes: np.ndarray) -> tuple[np.ndarray, 
     """
     ch = problem.chromosome
     mn = ch.n_via * ch.n_joints
-    b = ch.bounds
-    v = genes[:, mn : 2 * mn]
-    T = genes[:, 2 * mn : 2 * mn + ch.n_via + 1]
-    lo = (b.segment_time[0] / T).max(axis=1)
-    hi = (b.segment_time[1] / T).min(axis=1)
-    vlo, vhi = b.via_velocity
-    with np.errstate(divide="ignore", invalid="ignore"):
-        pos, neg = v > 0, v < 0
-        # v > 0: v / s <= vhi  ->  s >= v / vhi;   v / s >= vlo (vlo > 0)  ->  s <= v / vlo
-        lo = np.maximum(lo, np.where(pos, np.where(vhi > 0, v / vhi, np.inf), 0.0).max(axis=1))
-        hi = np.minimum(hi, np.where(pos & (vlo > 0), v / vlo, np.inf).min(axis=1))
-        # v < 0: v / s >= vlo  ->  s >= v / vlo;   v / s <= vhi (vhi < 0)  ->  s <= v / vhi
-        lo = np.maximum(lo, np.where(neg, np.where(vlo < 0, v / vlo, np.inf), 0.0).max(axis=1))
-        hi = np.minimum(hi, np.where(neg & (vhi < 0), v / vhi, np.inf).min(axis=1))
-        zero = (v == 0) & ((vlo > 0) | (vhi < 0))
-    lo = np.where(zero.any(axis=1), np.inf, lo)
+    g = np.asarray(genes, dtype=float)
+    lo, hi = np.empty(len(g)), np.empty(len(g))
+    kernels.time_scale_bounds_into(
+        np.ascontiguousarray(g[:, mn : 2 * mn]),
+        np.ascontiguousarray(g[:, 2 * mn : 2 * mn + ch.n_via + 1]),
+        tuple(map(float, ch.bounds.via_velocity)),
+        tuple(map(float, ch.bounds.segment_time)),
+        lo,
+        hi,
+    )
     return lo, hi
 
 
@@ -224,46 +218,6 @@ def scale_genes(problem: Problem, genes: np.ndarray, s: np.ndarray) -> np.ndarra
     return out
 
 
-class PlanarGravity:
-    """Gravity torques G(q) of a planar arm in closed form, for whole batches.
-
-    With gravity along the paper's -y and every joint turning about the plane
-    normal, G_i = g sum_{k >= i} m_k (x_k - x_i): x_k the paper-plane x of
-    body k's centre of mass, x_i that of joint i (V = g sum m_k y_k and a
-    counter-clockwise turn dq_i moves y_k by (x_k - x_i) dq_i).  Masses and
-    centres of mass come from the Pinocchio model; tests check it against
-    RNEA.  Used by the repair instead of a second RNEA pass.
-
-    Args:
-        robot: A planar robot whose model's gravity lies along model -Z.
-
-    Raises:
-        ValueError: The robot is not planar or gravity is not along -Z.
-    """
-
-    def __init__(self, robot: Robot) -> None:
-        g = np.asarray(robot.model.gravity.linear, dtype=float)
-        if not robot.planar or abs(g[0]) > 0 or abs(g[1]) > 0 or not g[2] < 0:
-            raise ValueError("closed-form gravity needs a planar arm with gravity along -Z")
-        self.g = float(-g[2])
-        self.robot = robot
-        model = robot.model
-        bodies = range(1, model.njoints)
-        self.mass = np.array([model.inertias[j].mass for j in bodies])
-        lever_re = np.array([model.inertias[j].lever[0] for j in bodies])
-        lever_im = np.array([model.inertias[j].lever[2] for j in bodies])
-        #: ``(mass, lever_re, lever_im, g)``: what the kernels take
-        self.body = (self.mass, lever_re, lever_im, self.g)
-
-    def __call__(self, q: np.ndarray) -> np.ndarray:
-        """``(..., n)`` gravity torques [N·m] at configurations ``(..., n)`` [rad]."""
-        q = np.asarray(q, dtype=float)
-        flat = np.ascontiguousarray(q.reshape(-1, 1, q.shape[-1]))
-        out = np.empty(flat.shape)
-        planar_gravity_into(flat, planar_chain(self.robot), self.body, out)
-        return out.reshape(q.shape)
-
-
 class SearchEvaluator(CachedEvaluator):
     """Exact evaluations plus search values (module docstring), with memory.
 
@@ -296,11 +250,12 @@ class SearchEvaluator(CachedEvaluator):
         self._target = robot.torque_limits * (1.0 - self.settings.torque_margin)
         self._rho = chain_reach(problem.collision.robot.segments)
         try:
-            self._gravity: PlanarGravity | None = PlanarGravity(robot)
+            self._planar: PlanarDynamics | None = PlanarDynamics(robot)
         except ValueError:
-            self._gravity = None
+            self._planar = None
         zero = np.zeros(robot.nq)
-        self._body = self._gravity.body if self._gravity is not None else (zero, zero, zero, 0.0)
+        self._body = self._planar.body if self._planar else (zero, zero, zero, zero, 0.0)
+        self._no_tau = np.empty((0, 0, robot.nq))
         #: the last batch's trajectories, samples and link clearances, for :meth:`refine`
         self._stash: tuple[int, Trajectory, np.ndarray, np.ndarray] | None = None
         k = problem.scenario.trajectory.samples_per_segment
@@ -350,12 +305,11 @@ class SearchEvaluator(CachedEvaluator):
 
     def search(self, genes: np.ndarray) -> SearchBatch:
         """Search values of ``(B, size)`` chromosomes (evaluated if new)."""
-        self(genes)
-        rows = self.rows(genes)
+        rows = self.evaluate_rows(genes)
         return SearchBatch(
-            genes=self._x_genes[rows].copy(),
-            violation=self._x_violation[rows].copy(),
-            penalty=self._x_penalty[rows].copy(),
+            genes=self._x_genes[rows],
+            violation=self._x_violation[rows],
+            penalty=self._x_penalty[rows],
             rows=rows,
         )
 
@@ -366,6 +320,10 @@ class SearchEvaluator(CachedEvaluator):
         points): t_total and the torques rescaled, the rest unchanged.
         """
         return BatchEvaluation(**{k: v[rows] for k, v in self._x_ev.items()})
+
+    def repaired_fitness(self, rows: np.ndarray) -> np.ndarray:
+        """F_fit of the repaired chromosomes of archive ``rows``."""
+        return self._x_ev["fitness"][rows]
 
     def search_archive(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """Repaired genes, search violation, penalty and refined flag of every row."""
@@ -379,11 +337,12 @@ class SearchEvaluator(CachedEvaluator):
 
     # -- evaluation ------------------------------------------------------------------------
 
-    def _pass(self, genes: np.ndarray, k: int, exact: bool) -> _Pass:
+    def _pass(self, genes: np.ndarray, k: int, exact: bool, dynamics: bool = False) -> _Pass:
         """Sample, check and reduce ``(B, size)`` chromosomes at k intervals per segment.
 
         Planar arms take one :func:`planner.kernels.search_samples` pass (Coal
-        decides the samples within ``coal_band`` of contact when ``exact``);
+        decides the samples within ``coal_band`` of contact when ``exact``;
+        with ``dynamics`` the closed-form planar torques come along);
         other arms, or ``analytic=False``, go through numpy and Coal.
         """
         problem = self.problem
@@ -399,7 +358,7 @@ class SearchEvaluator(CachedEvaluator):
             f_theta, f_traj = path_indices(s.q, points[..., -1, :])
             count = per_sample.sum(axis=1)
             contact = UNKNOWN_DEPTH_VIOLATION * count
-            gravity = self._gravity(s.q) if self._gravity is not None else None
+            gravity = self._planar.gravity(s.q) if self._planar is not None else None
             return _Pass(
                 traj,
                 s,
@@ -419,6 +378,8 @@ class SearchEvaluator(CachedEvaluator):
         nearest = np.empty(shape[:2])
         sums = np.empty((b, kernels.ROW_SUMS))
         band = self.settings.coal_band if exact else 0.0
+        dynamics = dynamics and self._planar is not None
+        tau = np.empty(shape) if dynamics else self._no_tau
         kernels.search_samples(
             traj.coefficients,
             durations,
@@ -439,6 +400,7 @@ class SearchEvaluator(CachedEvaluator):
             link,
             nearest,
             sums,
+            tau,
         )
         count = sums[:, kernels.HIT].astype(int)
         if exact and sums[:, kernels.NEAR].any():  # near contact: Coal decides
@@ -460,8 +422,9 @@ class SearchEvaluator(CachedEvaluator):
             count,
             search,
             excess + contact,
-            gravity if self._gravity is not None else None,
+            gravity if self._planar is not None else None,
             link,
+            tau if dynamics else None,
         )
 
     def _repair(self, genes: np.ndarray, p: _Pass, need: np.ndarray) -> np.ndarray:
@@ -473,8 +436,11 @@ class SearchEvaluator(CachedEvaluator):
         """
         dyn = self.problem.dynamics
         s = p.samples
-        q, qd, qdd = s.q[need], s.qd[need], s.qdd[need]
-        tau = np.ascontiguousarray(dyn.torques(q, qd, qdd))
+        q = s.q[need]
+        if p.tau is not None:  # the screen: closed-form planar torques
+            tau = np.ascontiguousarray(p.tau[need])
+        else:
+            tau = np.ascontiguousarray(dyn.torques(q, s.qd[need], s.qdd[need]))
         if p.gravity is not None:
             gravity = np.ascontiguousarray(p.gravity[need])
         else:
@@ -569,7 +535,7 @@ class SearchEvaluator(CachedEvaluator):
         """
         g = np.asarray(genes, dtype=float)
         self.screened += len(g)
-        p = self._pass(g, self.coarse_samples_per_segment, exact=False)
+        p = self._pass(g, self.coarse_samples_per_segment, exact=False, dynamics=True)
         violation = np.where(p.reachable, p.search, np.inf)
         need = violation == 0
         penalty = np.full(len(g), np.inf)
@@ -664,6 +630,7 @@ class _Pass:
         fit: :attr:`BatchEvaluation.violation` (for reachable rows).
         gravity: ``(B, N, n)`` gravity torques, or None (RNEA computes them).
         link: ``(B, N, n)`` link clearances [m], or None (no analytic clearance).
+        tau: ``(B, N, n)`` closed-form planar torques [N·m], or None (RNEA).
         max_abs, max_abs_repaired: Set by :meth:`SearchEvaluator._repair`.
     """
 
@@ -678,6 +645,7 @@ class _Pass:
     fit: np.ndarray
     gravity: np.ndarray | None
     link: np.ndarray | None
+    tau: np.ndarray | None = None
     max_abs: np.ndarray | None = None
     max_abs_repaired: np.ndarray | None = None
 
