@@ -57,6 +57,8 @@ __all__ = [
 ]
 
 _JIT = {"cache": True, "nogil": True, "error_model": "numpy"}
+#: Inner per-sample helpers: inlined into their callers (no call overhead per sample).
+_INNER = {**_JIT, "inline": "always"}
 
 #: Columns of the row sums written by :func:`search_samples`.
 EXCESS, MARGIN, DEPTH, TOUCHING, F_THETA, F_TRAJ, HIT, NEAR = range(8)
@@ -66,7 +68,7 @@ SCALE, F_TORQUE, F_TORQUE_REPAIRED, TORQUE_VIOLATION = range(4)
 REPAIR_SUMS = 4
 
 
-@njit(**_JIT)
+@njit(**_INNER)
 def _poly(c: np.ndarray, tau: float) -> tuple[float, float, float]:
     """q, q', q'' of the polynomial sum_p c_p tau^p (degree 5), by Horner."""
     q = c[0] + tau * (c[1] + tau * (c[2] + tau * (c[3] + tau * (c[4] + tau * c[5]))))
@@ -75,7 +77,7 @@ def _poly(c: np.ndarray, tau: float) -> tuple[float, float, float]:
     return q, qd, qdd
 
 
-@njit(**_JIT)
+@njit(**_INNER)
 def _quartic(
     q0: float, v0: float, a0: float, q1: float, v1: float, T: float
 ) -> tuple[float, float, float, float, float]:
@@ -89,7 +91,7 @@ def _quartic(
     return q0, v0, 0.5 * a0, a3, a4
 
 
-@njit(**_JIT)
+@njit(**_INNER)
 def _quintic(
     q0: float, v0: float, a0: float, q1: float, v1: float, a1: float, T: float
 ) -> tuple[float, float, float, float, float, float]:
@@ -235,7 +237,7 @@ def sample_into(
             start += T
 
 
-@njit(**_JIT)
+@njit(**_INNER)
 def _chain(
     q: np.ndarray,
     b: int,
@@ -245,27 +247,28 @@ def _chain(
     s: np.ndarray,
     px: np.ndarray,
     py: np.ndarray,
+    i: int,
 ) -> None:
-    """Planar forward kinematics of configuration ``q[b, r]``.
+    """Planar forward kinematics of configuration ``q[b, r]`` into row i of the buffers.
 
     p_0 = t_0, p_{j+1} = p_j + e^{i theta_j} t_{j+1}, theta_j = sum_{i <= j}
-    (q_i + beta_i): points into ``px, py`` ``(n + 1,)``, cos and sin of the
-    theta_j into ``c, s`` ``(n,)``.
+    (q_i + beta_i): points into ``px[i], py[i]`` ``(n + 1,)``, cos and sin of
+    the theta_j into ``c[i], s[i]`` ``(n,)``.
     """
     t_re, t_im, beta = chain
     x, y = t_re[0], t_im[0]
-    px[0], py[0] = x, y
+    px[i, 0], py[i, 0] = x, y
     theta = 0.0
     for j in range(q.shape[2]):
         theta += q[b, r, j] + beta[j]
         cj, sj = math.cos(theta), math.sin(theta)
-        c[j], s[j] = cj, sj
+        c[i, j], s[i, j] = cj, sj
         x += cj * t_re[j + 1] - sj * t_im[j + 1]
         y += sj * t_re[j + 1] + cj * t_im[j + 1]
-        px[j + 1], py[j + 1] = x, y
+        px[i, j + 1], py[i, j + 1] = x, y
 
 
-@njit(**_JIT)
+@njit(**_INNER)
 def _clearances(
     px: np.ndarray,
     py: np.ndarray,
@@ -273,12 +276,16 @@ def _clearances(
     out: np.ndarray,
     b: int,
     r: int,
+    i: int,
 ) -> None:
-    """``out[b, r, j]``: clearance of link j (segment p_j -> p_{j+1}) to its nearest obstacle."""
+    """``out[b, r, j]``: clearance of link j to its nearest obstacle.
+
+    Link j is the segment p_j -> p_{j+1} (row i of ``px, py``).
+    """
     cx, cy, reach, inv_len2 = obstacles
     for j in range(out.shape[2]):
-        ax, ay = px[j], py[j]
-        ux, uy = px[j + 1] - ax, py[j + 1] - ay
+        ax, ay = px[i, j], py[i, j]
+        ux, uy = px[i, j + 1] - ax, py[i, j + 1] - ay
         best = np.inf
         for o in range(cx.shape[0]):
             dx, dy = cx[o] - ax, cy[o] - ay
@@ -290,7 +297,7 @@ def _clearances(
         out[b, r, j] = best
 
 
-@njit(**_JIT)
+@njit(**_INNER)
 def _gravity(
     px: np.ndarray,
     c: np.ndarray,
@@ -299,18 +306,22 @@ def _gravity(
     out: np.ndarray,
     b: int,
     r: int,
+    i: int,
 ) -> None:
-    """``out[b, r, i] = g sum_{k >= i} m_k (x_k - x_i)``, x_k body k's centre-of-mass x."""
+    """``out[b, r, j] = g sum_{k >= j} m_k (x_k - x_j)``, x_k body k's centre-of-mass x.
+
+    Kinematics from row i of the :func:`_chain` buffers.
+    """
     mass, lever_re, lever_im, _, g = body
     moment = 0.0
     mass_out = 0.0
     for j in range(out.shape[2] - 1, -1, -1):
-        moment += mass[j] * (px[j] + c[j] * lever_re[j] - s[j] * lever_im[j])
+        moment += mass[j] * (px[i, j] + c[i, j] * lever_re[j] - s[i, j] * lever_im[j])
         mass_out += mass[j]
-        out[b, r, j] = g * (moment - px[j] * mass_out)
+        out[b, r, j] = g * (moment - px[i, j] * mass_out)
 
 
-@njit(**_JIT)
+@njit(**_INNER)
 def _inverse_dynamics(
     q: np.ndarray,
     qd: np.ndarray,
@@ -324,6 +335,7 @@ def _inverse_dynamics(
     body: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, float],
     scratch: np.ndarray,
     out: np.ndarray,
+    i: int,
 ) -> None:
     """Planar Newton-Euler: ``out[b, r]`` = tau of ``(q, q', q'')[b, r]`` [N·m].
 
@@ -333,7 +345,7 @@ def _inverse_dynamics(
     omega_j^2 c_j.  Backward: F_j = m_j a_cj + F_{j+1} and the moment about
     p_j, tau_j = I_j alpha_j + c_j x m_j a_cj + (p_{j+1} - p_j) x F_{j+1} +
     tau_{j+1} (I_j about the plane normal through the centre of mass).
-    ``px, py, c, s`` come from :func:`_chain`; ``scratch`` is ``(5, n)``.
+    ``px, py, c, s`` (row i) come from :func:`_chain`; ``scratch`` is ``(5, n)``.
     """
     mass, lever_re, lever_im, inertia, g = body
     n = q.shape[2]
@@ -341,13 +353,13 @@ def _inverse_dynamics(
     w = al = 0.0
     for j in range(n):
         if j > 0:
-            rx, ry = px[j] - px[j - 1], py[j] - py[j - 1]
+            rx, ry = px[i, j] - px[i, j - 1], py[i, j] - py[i, j - 1]
             ax += -al * ry - w * w * rx
             ay += al * rx - w * w * ry
         w += qd[b, r, j]
         al += qdd[b, r, j]
-        cx = c[j] * lever_re[j] - s[j] * lever_im[j]
-        cy = s[j] * lever_re[j] + c[j] * lever_im[j]
+        cx = c[i, j] * lever_re[j] - s[i, j] * lever_im[j]
+        cy = s[i, j] * lever_re[j] + c[i, j] * lever_im[j]
         scratch[0, j], scratch[1, j] = cx, cy
         scratch[2, j] = mass[j] * (ax - al * cy - w * w * cx)
         scratch[3, j] = mass[j] * (ay + al * cx - w * w * cy)
@@ -355,7 +367,7 @@ def _inverse_dynamics(
     fx = fy = moment = 0.0
     for j in range(n - 1, -1, -1):
         if j < n - 1:
-            moment += (px[j + 1] - px[j]) * fy - (py[j + 1] - py[j]) * fx
+            moment += (px[i, j + 1] - px[i, j]) * fy - (py[i, j + 1] - py[i, j]) * fx
         mfx, mfy = scratch[2, j], scratch[3, j]
         moment += inertia[j] * scratch[4, j] + scratch[0, j] * mfy - scratch[1, j] * mfx
         fx += mfx
@@ -374,12 +386,12 @@ def planar_torques_into(
 ) -> None:
     """Inverse dynamics ``(B, N, n)`` of planar-arm states ``(B, N, n)`` [N·m]."""
     n = q.shape[2]
-    c, s, px, py = np.empty(n), np.empty(n), np.empty(n + 1), np.empty(n + 1)
+    c, s, px, py = np.empty((1, n)), np.empty((1, n)), np.empty((1, n + 1)), np.empty((1, n + 1))
     scratch = np.empty((5, n))
     for b in range(q.shape[0]):
         for r in range(q.shape[1]):
-            _chain(q, b, r, chain, c, s, px, py)
-            _inverse_dynamics(q, qd, qdd, b, r, px, py, c, s, body, scratch, out)
+            _chain(q, b, r, chain, c, s, px, py, 0)
+            _inverse_dynamics(q, qd, qdd, b, r, px, py, c, s, body, scratch, out, 0)
 
 
 @njit(**_JIT)
@@ -388,12 +400,12 @@ def planar_points_into(
 ) -> None:
     """Points ``(B, N, n + 1, 2)`` of configurations ``(B, N, n)``."""
     n = q.shape[2]
-    c, s, px, py = np.empty(n), np.empty(n), np.empty(n + 1), np.empty(n + 1)
+    c, s, px, py = np.empty((1, n)), np.empty((1, n)), np.empty((1, n + 1)), np.empty((1, n + 1))
     for b in range(q.shape[0]):
         for r in range(q.shape[1]):
-            _chain(q, b, r, chain, c, s, px, py)
+            _chain(q, b, r, chain, c, s, px, py, 0)
             for j in range(n + 1):
-                pts[b, r, j, 0], pts[b, r, j, 1] = px[j], py[j]
+                pts[b, r, j, 0], pts[b, r, j, 1] = px[0, j], py[0, j]
 
 
 @njit(**_JIT)
@@ -403,9 +415,13 @@ def link_clearances_into(
     out: np.ndarray,
 ) -> None:
     """Clearances ``(B, N, n)`` of points ``(B, N, n + 1, 2)``."""
+    n = out.shape[2]
+    px, py = np.empty((1, n + 1)), np.empty((1, n + 1))
     for b in range(pts.shape[0]):
         for r in range(pts.shape[1]):
-            _clearances(pts[b, r, :, 0], pts[b, r, :, 1], obstacles, out, b, r)
+            for j in range(n + 1):
+                px[0, j], py[0, j] = pts[b, r, j, 0], pts[b, r, j, 1]
+            _clearances(px, py, obstacles, out, b, r, 0)
 
 
 @njit(**_JIT)
@@ -417,11 +433,11 @@ def planar_gravity_into(
 ) -> None:
     """Gravity torques ``(B, N, n)`` of configurations ``(B, N, n)`` [N·m]."""
     n = q.shape[2]
-    c, s, px, py = np.empty(n), np.empty(n), np.empty(n + 1), np.empty(n + 1)
+    c, s, px, py = np.empty((1, n)), np.empty((1, n)), np.empty((1, n + 1)), np.empty((1, n + 1))
     for b in range(q.shape[0]):
         for r in range(q.shape[1]):
-            _chain(q, b, r, chain, c, s, px, py)
-            _gravity(px, c, s, body, out, b, r)
+            _chain(q, b, r, chain, c, s, px, py, 0)
+            _gravity(px, c, s, body, out, b, r, 0)
 
 
 @njit(**_JIT)
@@ -469,23 +485,26 @@ def search_samples(
             samples touching (some d < 0); f_theta [rad]; f_traj [m]; samples
             with nearest < -band; samples with |nearest| <= band.
         tau: Output ``(B, N, n)``: the planar Newton-Euler torques [N·m]
-            (:func:`_inverse_dynamics`), or an empty array for none.
+            (:func:`_inverse_dynamics`) of the rows within the joint limits,
+            clearance margin and contact free (NaN for the others), or an
+            empty array for none.
     """
     sample_into(coeffs, durations, k, t, q, qd, qdd)
     nb, nn, nj = q.shape
-    c, s, px, py = np.empty(nj), np.empty(nj), np.empty(nj + 1), np.empty(nj + 1)
-    scratch = np.empty((5, nj))
     dynamics = tau.shape[0] == nb
+    rows = nn if dynamics else 1  # the row's kinematics, kept for its torques
+    c, s = np.empty((rows, nj)), np.empty((rows, nj))
+    px, py = np.empty((rows, nj + 1)), np.empty((rows, nj + 1))
+    scratch = np.empty((5, nj))
     for b in range(nb):
         excess = margin = depth_sum = f_theta = f_traj = 0.0
         touching = hit = near = 0
         ee_x = ee_y = 0.0
         for r in range(nn):
-            _chain(q, b, r, chain, c, s, px, py)
-            _gravity(px, c, s, body, gravity, b, r)
-            if dynamics:
-                _inverse_dynamics(q, qd, qdd, b, r, px, py, c, s, body, scratch, tau)
-            _clearances(px, py, obstacles, link, b, r)
+            i = r if dynamics else 0
+            _chain(q, b, r, chain, c, s, px, py, i)
+            _gravity(px, c, s, body, gravity, b, r, i)
+            _clearances(px, py, obstacles, link, b, r, i)
             depth = 0.0
             low = np.inf
             for j in range(nj):
@@ -510,10 +529,16 @@ def search_samples(
                 hit += 1
             elif low <= band:
                 near += 1
-            x, y = px[nj], py[nj]
+            x, y = px[i, nj], py[i, nj]
             if r > 0:
                 f_traj += math.sqrt((x - ee_x) * (x - ee_x) + (y - ee_y) * (y - ee_y))
             ee_x, ee_y = x, y
+        if dynamics:
+            if excess == 0.0 and margin == 0.0 and hit == 0:
+                for r in range(nn):
+                    _inverse_dynamics(q, qd, qdd, b, r, px, py, c, s, body, scratch, tau, r)
+            else:
+                tau[b] = np.nan
         sums[b, EXCESS] = excess
         sums[b, MARGIN] = margin
         sums[b, DEPTH] = depth_sum
@@ -637,7 +662,7 @@ def repair_torques(
         out[b, TORQUE_VIOLATION] = viol
 
 
-@njit(**_JIT)
+@njit(**_INNER)
 def _interval_low(
     qa: np.ndarray,
     qb: np.ndarray,
@@ -709,7 +734,8 @@ def between_samples(
     q_mid = np.empty((1, 1, nj))
     d_mid3 = np.empty((1, 1, nj))
     d_mid = d_mid3[0, 0]
-    c, s, px, py = np.empty(nj), np.empty(nj), np.empty(nj + 1), np.empty(nj + 1)
+    c, s = np.empty((1, nj)), np.empty((1, nj))
+    px, py = np.empty((1, nj + 1)), np.empty((1, nj + 1))
     q_prev = np.empty(nj)
     d_prev = np.empty(nj)
     q_end = np.empty(nj)
@@ -753,8 +779,8 @@ def between_samples(
                         tau = lo + (hi - lo) * ((p + 1) / m)
                         for j in range(nj):
                             q_mid[0, 0, j] = _poly(coeffs[b, seg, j], tau)[0]
-                        _chain(q_mid, 0, 0, chain, c, s, px, py)
-                        _clearances(px, py, obstacles, d_mid3, 0, 0)
+                        _chain(q_mid, 0, 0, chain, c, s, px, py, 0)
+                        _clearances(px, py, obstacles, d_mid3, 0, 0, 0)
                         for j in range(nj):
                             if d_mid[j] < delta:
                                 total += delta - d_mid[j]
