@@ -7,6 +7,8 @@ wrappers of these kernels, so each formula has one implementation:
 
 * :func:`via_coefficients_into`, :func:`quartic_into`, :func:`quintic_into`:
   the segment polynomials (:mod:`planner.trajectory`);
+* :func:`genes_trajectory_into`: chromosomes to trajectories (goal inverse
+  kinematics and segment polynomials; :func:`planner.objective.genes_trajectory`);
 * :func:`ik_3r_into`: inverse kinematics of a planar 3R arm
   (:func:`planner.kinematics.inverse_kinematics_batch`);
 * :func:`sample_into`: q, q', q'' of piecewise polynomials at uniform local
@@ -38,10 +40,11 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from numba import njit
+from numba import njit, prange
 
 __all__ = [
     "between_samples",
+    "genes_trajectory_into",
     "ik_3r_into",
     "link_clearances_into",
     "planar_gravity_into",
@@ -57,6 +60,8 @@ __all__ = [
 ]
 
 _JIT = {"cache": True, "nogil": True, "error_model": "numpy"}
+#: Loops over independent trajectories, spread over numba's threads.
+_PAR = {**_JIT, "parallel": True}
 #: Inner per-sample helpers: inlined into their callers (no call overhead per sample).
 _INNER = {**_JIT, "inline": "always"}
 
@@ -139,6 +144,38 @@ def quintic_into(
             out[i, p] = c[p]
 
 
+@njit(**_INNER)
+def _via_row(
+    q0: np.ndarray,
+    qv: np.ndarray,
+    vv: np.ndarray,
+    qg: np.ndarray,
+    T: np.ndarray,
+    m: int,
+    out: np.ndarray,
+) -> None:
+    """Coefficients ``(m + 1, n, 6)`` of one trajectory.
+
+    Quartics from rest at ``q0`` through the m vias (angles ``qv``, velocities
+    ``vv``, flat ``(m n)`` via-major; the acceleration carried over, eq. 22),
+    then a quintic to rest at ``qg``; durations ``T`` ``(m + 1,)``.
+    """
+    nj = q0.shape[0]
+    for j in range(nj):
+        a_q, a_v, a_a = q0[j], 0.0, 0.0
+        for s in range(m):
+            Ts = T[s]
+            c = _quartic(a_q, a_v, a_a, qv[s * nj + j], vv[s * nj + j], Ts)
+            for p in range(5):
+                out[s, j, p] = c[p]
+            out[s, j, 5] = 0.0
+            a_q, a_v = qv[s * nj + j], vv[s * nj + j]
+            a_a = 2.0 * c[2] + 6.0 * c[3] * Ts + 12.0 * c[4] * Ts * Ts  # eq. 22
+        c6 = _quintic(a_q, a_v, a_a, qg[j], 0.0, 0.0, T[m])
+        for p in range(6):
+            out[m, j, p] = c6[p]
+
+
 @njit(**_JIT)
 def via_coefficients_into(
     q_start: np.ndarray,
@@ -151,25 +188,36 @@ def via_coefficients_into(
     """Coefficients ``(B, m + 1, n, 6)``: quartics from rest through the vias, a quintic to rest.
 
     Args:
-        q_start: ``(B, n)``; q_via, v_via ``(B, m, n)``; q_goal ``(B, n)`` [rad, rad/s].
+        q_start: ``(B, n)``; q_via, v_via ``(B, m n)`` via-major; q_goal ``(B, n)``
+            [rad, rad/s].
         T: ``(B, m + 1)`` segment durations [s].
         out: Output; quartics have a zero fifth coefficient.
     """
-    nb, m, nj = q_via.shape
-    for b in range(nb):
-        for j in range(nj):
-            q0, v0, a0 = q_start[b, j], 0.0, 0.0
-            for s in range(m):
-                Ts = T[b, s]
-                c = _quartic(q0, v0, a0, q_via[b, s, j], v_via[b, s, j], Ts)
-                for p in range(5):
-                    out[b, s, j, p] = c[p]
-                out[b, s, j, 5] = 0.0
-                q0, v0 = q_via[b, s, j], v_via[b, s, j]
-                a0 = 2.0 * c[2] + 6.0 * c[3] * Ts + 12.0 * c[4] * Ts * Ts  # eq. 22
-            c6 = _quintic(q0, v0, a0, q_goal[b, j], 0.0, 0.0, T[b, m])
-            for p in range(6):
-                out[b, m, j, p] = c6[p]
+    m = T.shape[1] - 1
+    for b in range(q_start.shape[0]):
+        _via_row(q_start[b], q_via[b], v_via[b], q_goal[b], T[b], m, out[b])
+
+
+@njit(**_INNER)
+def _ik_3r(
+    x: float, y: float, phi: float, lengths: tuple[float, float, float], sign: float
+) -> tuple[bool, float, float, float]:
+    """Inverse kinematics of a planar 3R arm (paper eqs 3-9, theta1 by atan2).
+
+    Returns:
+        Reachable, and theta1 in (-pi, pi], theta2 (sign +1: >= 0, elbow up),
+        theta3 = phi - theta1 - theta2 [rad] (NaN where unreachable).
+    """
+    l1, l2, l3 = lengths
+    px = x - l3 * math.cos(phi)
+    py = y - l3 * math.sin(phi)
+    c2 = (px * px + py * py - l1 * l1 - l2 * l2) / (2.0 * l1 * l2)
+    if not abs(c2) <= 1.0 + 1e-12:
+        return False, np.nan, np.nan, np.nan
+    t2 = sign * math.acos(min(max(c2, -1.0), 1.0))
+    t1 = math.atan2(py, px) - math.atan2(l2 * math.sin(t2), l1 + l2 * math.cos(t2))
+    t1 = math.pi - (math.pi - t1) % (2.0 * math.pi)  # wrap to (-pi, pi]
+    return True, t1, t2, phi - t1 - t2
 
 
 @njit(**_JIT)
@@ -182,29 +230,80 @@ def ik_3r_into(
     q: np.ndarray,
     reachable: np.ndarray,
 ) -> None:
-    """Inverse kinematics of a planar 3R arm (paper eqs 3-9, theta1 by atan2).
+    """Inverse kinematics (:func:`_ik_3r`) of ``(M,)`` poses into ``q`` ``(M, 3)``, ``reachable``.
 
     Args:
         x, y: ``(M,)`` end-effector positions [m]; phi ``(M,)`` last-link angles [rad].
         lengths: (l1, l2, l3) [m].
         sign: +1 for elbow up (theta2 >= 0), -1 for elbow down.
-        q: Output ``(M, 3)`` [rad], NaN where unreachable; reachable ``(M,)``.
     """
-    l1, l2, l3 = lengths
-    two_pi = 2.0 * math.pi
     for i in range(x.shape[0]):
-        px = x[i] - l3 * math.cos(phi[i])
-        py = y[i] - l3 * math.sin(phi[i])
-        c2 = (px * px + py * py - l1 * l1 - l2 * l2) / (2.0 * l1 * l2)
-        ok = abs(c2) <= 1.0 + 1e-12
-        reachable[i] = ok
-        if not ok:
-            q[i, 0] = q[i, 1] = q[i, 2] = np.nan
-            continue
-        t2 = sign * math.acos(min(max(c2, -1.0), 1.0))
-        t1 = math.atan2(py, px) - math.atan2(l2 * math.sin(t2), l1 + l2 * math.cos(t2))
-        t1 = math.pi - (math.pi - t1) % two_pi  # wrap to (-pi, pi]
-        q[i, 0], q[i, 1], q[i, 2] = t1, t2, phi[i] - t1 - t2
+        reachable[i], q[i, 0], q[i, 1], q[i, 2] = _ik_3r(x[i], y[i], phi[i], lengths, sign)
+
+
+@njit(**_JIT)
+def genes_trajectory_into(
+    genes: np.ndarray,
+    m: int,
+    q_start: np.ndarray,
+    goal: np.ndarray,
+    lengths: tuple[float, float, float],
+    sign: float,
+    coeffs: np.ndarray,
+    durations: np.ndarray,
+    reachable: np.ndarray,
+) -> None:
+    """Trajectories of planar-3R chromosomes ``(B, 2 m n + m + 2)``, in one pass.
+
+    Gene layout of :class:`planner.chromosome.Chromosome`: via angles and via
+    velocities (via-major, m n each), the m + 1 durations, theta_g.  The goal
+    configuration is the inverse kinematics of ``goal`` ``(2,)`` at theta_g;
+    where it is unreachable, the start ``q_start`` ``(n,)`` stands in.
+
+    Args:
+        coeffs: Output ``(B, m + 1, n, 6)``; durations ``(B, m + 1)``;
+            reachable ``(B,)``.
+    """
+    nj = q_start.shape[0]
+    mn = m * nj
+    qg = np.empty(nj)
+    for b in range(genes.shape[0]):
+        g = genes[b]
+        ok, t1, t2, t3 = _ik_3r(goal[0], goal[1], g[2 * mn + m + 1], lengths, sign)
+        reachable[b] = ok
+        if ok:
+            qg[0], qg[1], qg[2] = t1, t2, t3
+        else:
+            qg[:] = q_start
+        for s in range(m + 1):
+            durations[b, s] = g[2 * mn + s]
+        _via_row(q_start, g[:mn], g[mn : 2 * mn], qg, durations[b], m, coeffs[b])
+
+
+@njit(**_INNER)
+def _sample_row(
+    coeffs: np.ndarray,
+    durations: np.ndarray,
+    k: int,
+    b: int,
+    t: np.ndarray,
+    q: np.ndarray,
+    qd: np.ndarray,
+    qdd: np.ndarray,
+) -> None:
+    """Sample trajectory b (see :func:`sample_into`)."""
+    ns, nj = coeffs.shape[1], coeffs.shape[2]
+    start = 0.0
+    for s in range(ns):
+        T = durations[b, s]
+        count = k + 1 if s == ns - 1 else k
+        for i in range(count):
+            tau = T * (i / k)
+            r = s * k + i
+            t[b, r] = start + tau
+            for j in range(nj):
+                q[b, r, j], qd[b, r, j], qdd[b, r, j] = _poly(coeffs[b, s, j], tau)
+        start += T
 
 
 @njit(**_JIT)
@@ -222,19 +321,8 @@ def sample_into(
     Segment s is sampled at local times T_s i / k, i = 0..k-1 (and i = k for
     the last segment); its start time is the sum of the earlier durations.
     """
-    nb, ns, nj, _ = coeffs.shape
-    for b in range(nb):
-        start = 0.0
-        for s in range(ns):
-            T = durations[b, s]
-            count = k + 1 if s == ns - 1 else k
-            for i in range(count):
-                tau = T * (i / k)
-                r = s * k + i
-                t[b, r] = start + tau
-                for j in range(nj):
-                    q[b, r, j], qd[b, r, j], qdd[b, r, j] = _poly(coeffs[b, s, j], tau)
-            start += T
+    for b in range(coeffs.shape[0]):
+        _sample_row(coeffs, durations, k, b, t, q, qd, qdd)
 
 
 @njit(**_INNER)
@@ -440,7 +528,7 @@ def planar_gravity_into(
             _gravity(px, c, s, body, out, b, r, 0)
 
 
-@njit(**_JIT)
+@njit(**_PAR)
 def search_samples(
     coeffs: np.ndarray,
     durations: np.ndarray,
@@ -489,14 +577,14 @@ def search_samples(
             clearance margin and contact free (NaN for the others), or an
             empty array for none.
     """
-    sample_into(coeffs, durations, k, t, q, qd, qdd)
     nb, nn, nj = q.shape
     dynamics = tau.shape[0] == nb
     rows = nn if dynamics else 1  # the row's kinematics, kept for its torques
-    c, s = np.empty((rows, nj)), np.empty((rows, nj))
-    px, py = np.empty((rows, nj + 1)), np.empty((rows, nj + 1))
-    scratch = np.empty((5, nj))
-    for b in range(nb):
+    for b in prange(nb):  # trajectories are independent
+        _sample_row(coeffs, durations, k, b, t, q, qd, qdd)
+        c, s = np.empty((rows, nj)), np.empty((rows, nj))
+        px, py = np.empty((rows, nj + 1)), np.empty((rows, nj + 1))
+        scratch = np.empty((5, nj))
         excess = margin = depth_sum = f_theta = f_traj = 0.0
         touching = hit = near = 0
         ee_x = ee_y = 0.0
@@ -549,6 +637,36 @@ def search_samples(
         sums[b, NEAR] = near
 
 
+@njit(**_INNER)
+def _scale_bounds(
+    v: np.ndarray,
+    T: np.ndarray,
+    b: int,
+    velocity: tuple[float, float],
+    duration: tuple[float, float],
+) -> tuple[float, float]:
+    """Time scales s in ``[lo, hi]`` keep row b's T s and v / s within their bounds."""
+    vlo, vhi = velocity
+    tlo, thi = duration
+    low, high = 0.0, np.inf
+    for s in range(T.shape[1]):
+        low = max(low, tlo / T[b, s])
+        high = min(high, thi / T[b, s])
+    for i in range(v.shape[1]):
+        x = v[b, i]
+        if x > 0.0:  # x / s <= vhi  ->  s >= x / vhi;  x / s >= vlo > 0  ->  s <= x / vlo
+            low = max(low, x / vhi if vhi > 0.0 else np.inf)
+            if vlo > 0.0:
+                high = min(high, x / vlo)
+        elif x < 0.0:  # x / s >= vlo  ->  s >= x / vlo;  x / s <= vhi < 0  ->  s <= x / vhi
+            low = max(low, x / vlo if vlo < 0.0 else np.inf)
+            if vhi < 0.0:
+                high = min(high, x / vhi)
+        elif vlo > 0.0 or vhi < 0.0:  # 0 is out of bounds at every scale
+            low = np.inf
+    return low, high
+
+
 @njit(**_JIT)
 def time_scale_bounds_into(
     v: np.ndarray,
@@ -565,72 +683,63 @@ def time_scale_bounds_into(
         velocity, duration: (lower, upper) gene bounds.
         lo, hi: Outputs; lo > hi where no scale keeps the genes in bounds.
     """
-    vlo, vhi = velocity
-    tlo, thi = duration
     for b in range(v.shape[0]):
-        low, high = 0.0, np.inf
-        for s in range(T.shape[1]):
-            low = max(low, tlo / T[b, s])
-            high = min(high, thi / T[b, s])
-        for i in range(v.shape[1]):
-            x = v[b, i]
-            if x > 0.0:  # x / s <= vhi  ->  s >= x / vhi;  x / s >= vlo > 0  ->  s <= x / vlo
-                low = max(low, x / vhi if vhi > 0.0 else np.inf)
-                if vlo > 0.0:
-                    high = min(high, x / vlo)
-            elif x < 0.0:  # x / s >= vlo  ->  s >= x / vlo;  x / s <= vhi < 0  ->  s <= x / vhi
-                low = max(low, x / vlo if vlo < 0.0 else np.inf)
-                if vhi < 0.0:
-                    high = min(high, x / vhi)
-            elif vlo > 0.0 or vhi < 0.0:  # 0 is out of bounds at every scale
-                low = np.inf
-        lo[b], hi[b] = low, high
+        lo[b], hi[b] = _scale_bounds(v, T, b, velocity, duration)
 
 
 @njit(**_JIT)
 def repair_torques(
     tau: np.ndarray,
+    tau_rows: np.ndarray,
     gravity: np.ndarray,
+    rows: np.ndarray,
+    v: np.ndarray,
+    T: np.ndarray,
+    bounds: tuple[tuple[float, float], tuple[float, float]],
     limits: np.ndarray,
     target: np.ndarray,
     rounding: float,
-    lo: np.ndarray,
-    hi: np.ndarray,
     repair: bool,
     max_abs: np.ndarray,
     max_abs_repaired: np.ndarray,
     out: np.ndarray,
 ) -> None:
-    """Time-scaling repair of B sampled trajectories (see :func:`~.search.repair_scale`).
+    """Time-scaling repair of sampled trajectories (see :func:`~.search.repair_scale`).
 
     With D = tau - G, the smallest s with |D / s^2 + G| <= target everywhere
     is 1 / sqrt(min u), u = (target - sign(D) G) / |D| over samples with D != 0;
-    s is clipped to [lo, hi] (1 where lo > hi, or without ``repair``).
+    s is clipped to the range that keeps the genes in bounds (1 where that is
+    empty, or without ``repair``).
 
     Args:
-        tau, gravity: ``(B, N, n)`` torques at s = 1 and gravity torques [N·m].
+        tau: ``(., N, n)`` torques at s = 1 [N·m]; trajectory i's are
+            ``tau[tau_rows[i]]``.
+        gravity: ``(B, N, n)`` gravity torques [N·m]; trajectory i's are
+            ``gravity[rows[i]]``, as are its genes' via velocities ``v[rows[i]]``
+            and durations ``T[rows[i]]``.
+        bounds: (velocity, duration) gene bounds, each (lower, upper).
         limits, target: ``(n,)`` torque limits and the repair's target [N·m].
         rounding: Relative tolerance of the repaired torques against the target.
-        lo, hi: ``(B,)`` admissible range of s.
         repair: Apply the repair (else s = 1).
-        max_abs, max_abs_repaired: Outputs ``(B, n)``: peak |tau| at s = 1 and
+        max_abs, max_abs_repaired: Outputs ``(M, n)``: peak |tau| at s = 1 and
             after the repair [N·m].
-        out: Output ``(B, REPAIR_SUMS)``: s; f_torque at s = 1 and after the
+        out: Output ``(M, REPAIR_SUMS)``: s; f_torque at s = 1 and after the
             repair [N·m]; sum of (|tau| - target (1 + rounding))^+ / limit
             after the repair.
     """
-    nb, nn, nj = tau.shape
-    for b in range(nb):
+    nn, nj = tau.shape[1], tau.shape[2]
+    for i in range(rows.shape[0]):
+        b, tb = rows[i], tau_rows[i]
         u_min = np.inf
         f1 = 0.0
         for j in range(nj):
-            max_abs[b, j] = 0.0
+            max_abs[i, j] = 0.0
         for r in range(nn):
             for j in range(nj):
-                x = tau[b, r, j]
+                x = tau[tb, r, j]
                 a = abs(x)
-                if a > max_abs[b, j]:
-                    max_abs[b, j] = a
+                if a > max_abs[i, j]:
+                    max_abs[i, j] = a
                 if a > limits[j]:
                     f1 += a - limits[j]
                 d = x - gravity[b, r, j]
@@ -638,28 +747,32 @@ def repair_torques(
                     sign = 1.0 if d > 0.0 else -1.0
                     u_min = min(u_min, (target[j] - sign * gravity[b, r, j]) / abs(d))
         s = 1.0
-        if repair and lo[b] <= hi[b]:
+        lo, hi = _scale_bounds(v, T, b, bounds[0], bounds[1])
+        if repair and lo <= hi:
             s = 1.0 / math.sqrt(u_min) if u_min > 0.0 else np.inf
-            s = min(max(s, lo[b]), hi[b])
+            s = min(max(s, lo), hi)
         inv = 1.0 / (s * s)
         f2 = viol = 0.0
         for j in range(nj):
-            max_abs_repaired[b, j] = 0.0
+            max_abs_repaired[i, j] = 0.0
         for r in range(nn):
             for j in range(nj):
-                g = gravity[b, r, j]
-                a = abs((tau[b, r, j] - g) * inv + g)
-                if a > max_abs_repaired[b, j]:
-                    max_abs_repaired[b, j] = a
+                x = tau[tb, r, j]
+                if inv != 1.0:
+                    g = gravity[b, r, j]
+                    x = (x - g) * inv + g
+                a = abs(x)
+                if a > max_abs_repaired[i, j]:
+                    max_abs_repaired[i, j] = a
                 if a > limits[j]:
                     f2 += a - limits[j]
                 e = a - target[j] * (1.0 + rounding)
                 if e > 0.0:
                     viol += e / limits[j]
-        out[b, SCALE] = s
-        out[b, F_TORQUE] = f1
-        out[b, F_TORQUE_REPAIRED] = f2
-        out[b, TORQUE_VIOLATION] = viol
+        out[i, SCALE] = s
+        out[i, F_TORQUE] = f1
+        out[i, F_TORQUE_REPAIRED] = f2
+        out[i, TORQUE_VIOLATION] = viol
 
 
 @njit(**_INNER)
@@ -684,7 +797,7 @@ def _interval_low(
         out[link] = min(min(da[link], db[link]), 0.5 * (da[link] + db[link] - travel))
 
 
-@njit(**_JIT)
+@njit(**_PAR)
 def between_samples(
     coeffs: np.ndarray,
     durations: np.ndarray,
@@ -724,23 +837,23 @@ def between_samples(
     cap = 1
     for m in levels:
         cap += m
-    # a depth-first stack of intervals: times, level, end samples and clearances
-    s_lo = np.empty(cap)
-    s_hi = np.empty(cap)
-    s_lev = np.empty(cap, dtype=np.int64)
-    s_q = np.empty((cap, 2, nj))
-    s_d = np.empty((cap, 2, nj))
-    low = np.empty(nj)
-    q_mid = np.empty((1, 1, nj))
-    d_mid3 = np.empty((1, 1, nj))
-    d_mid = d_mid3[0, 0]
-    c, s = np.empty((1, nj)), np.empty((1, nj))
-    px, py = np.empty((1, nj + 1)), np.empty((1, nj + 1))
-    q_prev = np.empty(nj)
-    d_prev = np.empty(nj)
-    q_end = np.empty(nj)
-    d_end = np.empty(nj)
-    for b in range(nb):
+    for b in prange(nb):  # trajectories are independent
+        # a depth-first stack of intervals: times, level, end samples and clearances
+        s_lo = np.empty(cap)
+        s_hi = np.empty(cap)
+        s_lev = np.empty(cap, dtype=np.int64)
+        s_q = np.empty((cap, 2, nj))
+        s_d = np.empty((cap, 2, nj))
+        low = np.empty(nj)
+        q_mid = np.empty((1, 1, nj))
+        d_mid3 = np.empty((1, 1, nj))
+        d_mid = d_mid3[0, 0]
+        c, s = np.empty((1, nj)), np.empty((1, nj))
+        px, py = np.empty((1, nj + 1)), np.empty((1, nj + 1))
+        q_prev = np.empty(nj)
+        d_prev = np.empty(nj)
+        q_end = np.empty(nj)
+        d_end = np.empty(nj)
         total = 0.0
         for r in range(nn - 1):
             _interval_low(q[b, r], q[b, r + 1], link[b, r], link[b, r + 1], rho, low)

@@ -28,6 +28,7 @@ __all__ = [
     "PlanarChain",
     "end_effector_xy",
     "forward_kinematics",
+    "ik_lengths",
     "inverse_kinematics",
     "inverse_kinematics_batch",
     "planar_chain",
@@ -150,7 +151,13 @@ class IKSolution(NamedTuple):
 
 
 @lru_cache(maxsize=32)
-def _check_ik_model(robot: Robot) -> tuple[float, float, float]:
+def ik_lengths(robot: Robot) -> tuple[float, float, float]:
+    """Link lengths (l1, l2, l3) [m] of a robot the geometric inverse kinematics can solve.
+
+    Raises:
+        ModelError: The robot is not a planar 3R arm whose links lie along
+            each joint's +X axis.
+    """
     ok = robot.planar and robot.nq == 3
     if ok:
         for j in range(1, robot.model.njoints):
@@ -190,7 +197,7 @@ def inverse_kinematics_batch(
     Returns:
         Angles and a reachability mask.
     """
-    lengths = _check_ik_model(robot)
+    lengths = ik_lengths(robot)
     if elbow not in ("up", "down"):
         raise ValueError(f"elbow must be 'up' or 'down', got {elbow!r}")
     phi = np.atleast_1d(np.asarray(orientation, dtype=float))

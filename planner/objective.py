@@ -32,7 +32,8 @@ from functools import lru_cache
 import numpy as np
 
 from .clearance import PlanarClearance
-from .kinematics import end_effector_xy, point_positions_xy
+from .kernels import genes_trajectory_into
+from .kinematics import end_effector_xy, ik_lengths, point_positions_xy
 from .problem import Problem, build_problem
 from .scenario import Scenario
 from .trajectory import Trajectory, TrajectorySamples
@@ -232,14 +233,29 @@ def _violation(
 def genes_trajectory(problem: Problem, genes: np.ndarray) -> tuple[Trajectory, np.ndarray]:
     """The trajectories of checked genes, and goal reachability ``(B,)``.
 
-    Unreachable goals are replaced by the start configuration so that the
-    trajectories stay finite; such individuals must be masked by the caller.
+    The goal configuration is :meth:`Problem.goal_configurations` of theta_g
+    and the segments are :meth:`Trajectory.through_vias`, in one compiled pass
+    (:func:`planner.kernels.genes_trajectory_into`).  Unreachable goals are
+    replaced by the start configuration so that the trajectories stay finite;
+    such individuals must be masked by the caller.
     """
-    d = problem.chromosome.decode(genes)
-    q_goal, reachable = problem.goal_configurations(d.theta_g)
-    q_goal = np.where(reachable[:, None], q_goal, problem.q_start)
-    traj = Trajectory.through_vias(problem.q_start, d.q_via, d.v_via, q_goal, d.durations)
-    return traj, reachable
+    ch = problem.chromosome
+    g = np.ascontiguousarray(genes, dtype=float)
+    b, m, n = len(g), ch.n_via, ch.n_joints
+    coeffs, durations = np.empty((b, m + 1, n, 6)), np.empty((b, m + 1))
+    reachable = np.empty(b, dtype=bool)
+    genes_trajectory_into(
+        g,
+        m,
+        problem.q_start,
+        problem.goal,
+        ik_lengths(problem.robot),
+        1.0 if problem.elbow == "up" else -1.0,
+        coeffs,
+        durations,
+        reachable,
+    )
+    return Trajectory(coefficients=coeffs, durations=durations), reachable
 
 
 def sample_genes(

@@ -146,8 +146,8 @@ class Trajectory:
         ends[1] = q_goal
         via_coefficients_into(
             ends[0],
-            np.ascontiguousarray(q_via),
-            np.ascontiguousarray(v_via),
+            np.ascontiguousarray(q_via).reshape(b, m * n),
+            np.ascontiguousarray(v_via).reshape(b, m * n),
             ends[1],
             np.ascontiguousarray(T),
             coeffs,

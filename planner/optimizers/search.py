@@ -256,6 +256,15 @@ class SearchEvaluator(CachedEvaluator):
         zero = np.zeros(robot.nq)
         self._body = self._planar.body if self._planar else (zero, zero, zero, zero, 0.0)
         self._no_tau = np.empty((0, 0, robot.nq))
+        ch = problem.chromosome
+        mn = ch.n_via * ch.n_joints
+        self._velocities = slice(mn, 2 * mn)
+        self._durations = slice(2 * mn, 2 * mn + ch.n_via + 1)
+        b = ch.bounds
+        self._gene_bounds = (
+            (float(b.via_velocity[0]), float(b.via_velocity[1])),
+            (float(b.segment_time[0]), float(b.segment_time[1])),
+        )
         #: the last batch's trajectories, samples and link clearances, for :meth:`refine`
         self._stash: tuple[int, Trajectory, np.ndarray, np.ndarray] | None = None
         k = problem.scenario.trajectory.samples_per_segment
@@ -436,28 +445,36 @@ class SearchEvaluator(CachedEvaluator):
         """
         dyn = self.problem.dynamics
         s = p.samples
-        q = s.q[need]
-        if p.tau is not None:  # the screen: closed-form planar torques
-            tau = np.ascontiguousarray(p.tau[need])
+        rows = np.flatnonzero(need)
+        m, n = len(rows), s.q.shape[-1]
+        if p.tau is not None:  # the screen: closed-form planar torques, in place
+            tau, tau_rows = p.tau, rows
         else:
-            tau = np.ascontiguousarray(dyn.torques(q, s.qd[need], s.qdd[need]))
+            q = s.q[rows]
+            tau = np.ascontiguousarray(dyn.torques(q, s.qd[rows], s.qdd[rows]))
+            tau_rows = np.arange(m)
         if p.gravity is not None:
-            gravity = np.ascontiguousarray(p.gravity[need])
+            gravity, g_rows = p.gravity, rows
         else:
-            zero = np.zeros_like(q)
-            gravity = np.ascontiguousarray(dyn.torques(q, zero, zero))
-        lo, hi = time_scale_bounds(self.problem, genes[need])
-        m, n = len(q), q.shape[-1]
+            zero = np.zeros_like(s.q[rows])
+            gravity = np.ascontiguousarray(dyn.torques(s.q[rows], zero, zero))
+            g_rows = np.arange(m)
+        g = np.asarray(genes, dtype=float)
+        if g_rows is not rows:
+            g = g[rows]
         out = np.empty((m, kernels.REPAIR_SUMS))
         p.max_abs, p.max_abs_repaired = np.empty((m, n)), np.empty((m, n))
         kernels.repair_torques(
             tau,
+            tau_rows,
             gravity,
+            g_rows,
+            g[:, self._velocities],
+            g[:, self._durations],
+            self._gene_bounds,
             self._limits,
             self._target,
             _TORQUE_ROUNDING,
-            lo,
-            hi,
             self.settings.repair,
             p.max_abs,
             p.max_abs_repaired,
