@@ -124,6 +124,8 @@ class CollisionModel:
         self._obstacle_circles = (centers[:, 0], centers[:, 1], (radii * (1 + 1e-9)) ** 2)
         self._data = robot.model.createData()
         self._gdata = _configure(pin.GeometryData(gm))
+        # the results live in the GeometryData and are overwritten in place by each query
+        self._distance_results = list(self._gdata.distanceResults)
         self._pool = None
         if obst_ids:
             self._pool = pin.GeometryPool(robot.model, gm, self.num_threads)
@@ -246,8 +248,10 @@ class CollisionModel:
         out = np.empty((flat.shape[0], n * m))
         model, data, gm, gd = self.robot.model, self._data, self.geometry_model, self._gdata
         order = self.pair_index.reshape(-1)
+        results = self._distance_results
+        d = np.empty(len(results))
         for s, qs in enumerate(flat):
             pin.computeDistances(model, data, gm, gd, qs)
-            d = np.fromiter((r.min_distance for r in gd.distanceResults), float, len(order))
+            d[:] = [r.min_distance for r in results]
             out[s] = d[order]
         return out.reshape(q.shape[:-1] + (n, m))

@@ -24,7 +24,8 @@ wrappers of these kernels, so each formula has one implementation:
   contact depth, joint travel, path length) - no (B, N, ...) temporaries;
 * :func:`time_scale_bounds_into`, :func:`repair_torques`: the time-scaling
   repair and its torque sums;
-* :func:`between_samples`: the search's between-sample clearance check.
+* :func:`between_samples`: the search's between-sample clearance check;
+* :func:`de_trials_into`: the default optimizer's trial vectors.
 
 Conventions are those of the numpy wrappers: the paper plane (x, y), a
 planar chain given as complex joint offsets ``t = t_re + i t_im`` and angle
@@ -44,6 +45,7 @@ from numba import njit, prange
 
 __all__ = [
     "between_samples",
+    "de_trials_into",
     "genes_trajectory_into",
     "ik_3r_into",
     "link_clearances_into",
@@ -773,6 +775,47 @@ def repair_torques(
         out[i, F_TORQUE] = f1
         out[i, F_TORQUE_REPAIRED] = f2
         out[i, TORQUE_VIOLATION] = viol
+
+
+@njit(**_JIT)
+def de_trials_into(
+    x: np.ndarray,
+    f: np.ndarray,
+    cr: np.ndarray,
+    r1: np.ndarray,
+    r2: np.ndarray,
+    guide: np.ndarray,
+    u: np.ndarray,
+    forced: np.ndarray,
+    lo: np.ndarray,
+    hi: np.ndarray,
+    out: np.ndarray,
+) -> None:
+    """Differential-evolution trial vectors, current-to-pbest/1/bin with bounce-back.
+
+    v_i = x_i + F_i (x_guide_i - x_i) + F_i (x_r1_i - x_r2_i); gene d of trial
+    i is v_id where ``u[i, d] < cr[i]`` or ``d == forced[i]``, else x_id; a
+    gene beyond a bound is put halfway between the parent's and the bound.
+
+    Args:
+        x: ``(m, D)`` population; f, cr ``(m,)`` scale factors and crossover
+            rates; r1, r2, guide ``(m,)`` member indices; u ``(m, D)`` uniform
+            draws; forced ``(m,)`` gene taken from v in any case.
+        lo, hi: ``(D,)`` gene bounds.
+        out: Output ``(m, D)``.
+    """
+    for i in range(x.shape[0]):
+        a, b, g, fi = r1[i], r2[i], guide[i], f[i]
+        for d in range(x.shape[1]):
+            xi = x[i, d]
+            v = xi
+            if u[i, d] < cr[i] or d == forced[i]:
+                v = xi + fi * (x[g, d] - xi) + fi * (x[a, d] - x[b, d])
+            if v < lo[d]:
+                v = 0.5 * (lo[d] + xi)
+            elif v > hi[d]:
+                v = 0.5 * (hi[d] + xi)
+            out[i, d] = v
 
 
 @njit(**_INNER)

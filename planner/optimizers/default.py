@@ -42,6 +42,7 @@ from collections.abc import Callable
 
 import numpy as np
 
+from ..kernels import de_trials_into
 from ..objective import BatchEvaluation
 from ..problem import Problem
 from ..scenario import GASpec
@@ -372,13 +373,12 @@ class _Island:
         self._cr = cr = np.clip(rng.normal(self.mu_cr, 0.1, m), 0.0, 1.0)
         r1, r2 = _two_others(rng, m)
         top = self.order()[: self.n_top]
-        guide = x[top[rng.integers(0, len(top), m)]]
-        mutant = x + f[:, None] * (guide - x) + f[:, None] * (x[r1] - x[r2])
-        cross = rng.random(x.shape) < cr[:, None]
-        cross[np.arange(m), rng.integers(0, x.shape[1], m)] = True
-        trial = np.where(cross, mutant, x)
-        trial = np.where(trial < lo, 0.5 * (lo + x), trial)
-        return np.where(trial > hi, 0.5 * (hi + x), trial)
+        guide = top[rng.integers(0, len(top), m)]
+        u = rng.random(x.shape)
+        forced = rng.integers(0, x.shape[1], m)
+        trial = np.empty_like(x)
+        de_trials_into(x, f, cr, r1, r2, guide, u, forced, lo, hi, trial)
+        return trial
 
     def adapt(self) -> None:
         """JADE: mu_F to the Lehmer mean of successful F, mu_CR to their mean CR."""
