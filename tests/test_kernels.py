@@ -1,0 +1,247 @@
+"""The compiled kernels against independent numpy and Pinocchio computations."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from conftest import PAPER_LENGTHS, ref_clearances, ref_points
+
+import planner
+from planner import kernels
+from planner.certification import chain_reach
+from planner.dynamics import PlanarDynamics
+from planner.kinematics import planar_chain
+from planner.objective import CONTACT_VIOLATION, genes_trajectory
+from planner.optimizers.search import SearchEvaluator, repair_scale, time_scale_bounds
+from planner.trajectory import Trajectory
+
+# a near-optimal plan of the paper scenario: it passes within millimetres of obstacles
+NEAR_OPTIMAL = np.array([0.717, 2.54, -1.397, 0.899, 2.977, 0.01, 0.628, 1.164, 3.1415])
+
+
+def plans(problem: planner.Problem, rng: np.random.Generator, n: int) -> np.ndarray:
+    """Random chromosomes and perturbations of the near-optimal one, within bounds."""
+    ch = problem.chromosome
+    near = NEAR_OPTIMAL + 0.01 * (ch.upper - ch.lower) * rng.standard_normal((n, ch.size))
+    return np.concatenate([ch.random(rng, n), np.clip(near, ch.lower, ch.upper)])
+
+
+def run_search_samples(problem, traj, k, delta=1e-3, band=1e-4, dynamics=True):
+    b, s = traj.durations.shape
+    shape = (b, s * k + 1, problem.robot.nq)
+    out = {name: np.empty(shape) for name in ("q", "qd", "qdd", "gravity", "link")}
+    out["t"], out["nearest"] = np.empty(shape[:2]), np.empty(shape[:2])
+    out["sums"] = np.empty((b, kernels.ROW_SUMS))
+    out["tau"] = np.empty(shape) if dynamics else np.empty((0, 0, shape[2]))
+    clearance = SearchEvaluator(problem).clearance
+    kernels.search_samples(
+        traj.coefficients,
+        traj.durations,
+        k,
+        planar_chain(problem.robot),
+        clearance.arrays,
+        PlanarDynamics(problem.robot).body,
+        problem.robot.lower_limits,
+        problem.robot.upper_limits,
+        delta,
+        band,
+        CONTACT_VIOLATION,
+        out["t"],
+        out["q"],
+        out["qd"],
+        out["qdd"],
+        out["gravity"],
+        out["link"],
+        out["nearest"],
+        out["sums"],
+        out["tau"],
+    )
+    return out
+
+
+@pytest.mark.parametrize("k", [5, 50])
+def test_search_samples_against_numpy_and_pinocchio(problem, paper_scenario, k):
+    rng = np.random.default_rng(31)
+    genes = plans(problem, rng, 40)
+    traj, reachable = genes_trajectory(problem, genes)
+    delta, band = 2e-2, 1e-4
+    out = run_search_samples(problem, traj, k, delta, band)
+    # samples: the polynomials evaluated at global times by the generic path
+    at = traj.at(out["t"])
+    for name in ("q", "qd", "qdd"):
+        np.testing.assert_allclose(out[name], getattr(at, name), rtol=1e-12, atol=1e-9)
+    np.testing.assert_allclose(out["t"][:, -1], traj.total_time, rtol=1e-14)
+    q = out["q"]
+    # clearances: the tests' own geometry
+    ref = ref_clearances(q, paper_scenario.obstacles, paper_scenario.robot.link_radius)
+    link = ref.min(axis=-1)
+    np.testing.assert_allclose(out["link"], link, atol=1e-12)
+    np.testing.assert_allclose(out["nearest"], link.min(axis=-1), atol=1e-12)
+    # torques: Pinocchio's RNEA
+    zero = np.zeros_like(q)
+    dyn = problem.dynamics
+    np.testing.assert_allclose(out["gravity"], dyn.torques(q, zero, zero), atol=1e-9)
+    clean = out["sums"][:, kernels.MARGIN] == 0
+    clean &= out["sums"][:, kernels.EXCESS] == 0
+    assert clean.any() and not clean.all()
+    rnea = dyn.torques(q[clean], out["qd"][clean], out["qdd"][clean])
+    np.testing.assert_allclose(out["tau"][clean], rnea, atol=1e-9)
+    assert np.isnan(out["tau"][~clean]).all()
+    # the sums
+    sums = out["sums"]
+    lo, hi = problem.robot.lower_limits, problem.robot.upper_limits
+    excess = (np.maximum(lo - q, 0) + np.maximum(q - hi, 0)).sum(axis=(1, 2))
+    depth = np.maximum(-link, 0).sum(axis=-1)
+    touching = depth > 0
+    ee = ref_points(q, PAPER_LENGTHS)[..., -1, :]
+    expected = {
+        kernels.EXCESS: excess,
+        kernels.MARGIN: np.maximum(delta - link, 0).sum(axis=(1, 2)),
+        kernels.DEPTH: (touching * (CONTACT_VIOLATION + depth)).sum(axis=1),
+        kernels.TOUCHING: touching.sum(axis=1),
+        kernels.F_THETA: np.abs(np.diff(q, axis=1)).sum(axis=(1, 2)),
+        kernels.F_TRAJ: np.linalg.norm(np.diff(ee, axis=1), axis=-1).sum(axis=1),
+        kernels.HIT: (link.min(axis=-1) < -band).sum(axis=1),
+        kernels.NEAR: (np.abs(link.min(axis=-1)) <= band).sum(axis=1),
+    }
+    for column, want in expected.items():
+        np.testing.assert_allclose(sums[:, column], want, rtol=1e-12, atol=1e-12, err_msg=column)
+    assert (sums[:, kernels.HIT] > 0).any() and (sums[:, kernels.MARGIN] > 0).any()
+    assert reachable.any()
+
+
+def test_repair_torques_against_numpy(problem):
+    rng = np.random.default_rng(32)
+    genes = plans(problem, rng, 30)
+    traj, _ = genes_trajectory(problem, genes)
+    s = traj.sample(10)
+    tau = problem.dynamics.torques(s.q, s.qd, s.qdd)
+    gravity = PlanarDynamics(problem.robot).gravity(s.q)
+    limits = problem.robot.torque_limits
+    target = limits * (1 - 1e-6)
+    rows = np.arange(0, len(genes), 2)  # every other trajectory, in place
+    m = len(rows)
+    out, max_abs, max_r = np.empty((m, kernels.REPAIR_SUMS)), np.empty((m, 3)), np.empty((m, 3))
+    ch = problem.chromosome
+    bounds = (tuple(ch.bounds.via_velocity), tuple(ch.bounds.segment_time))
+    kernels.repair_torques(
+        tau, rows, gravity, rows, genes[:, 3:6], genes[:, 6:8], bounds,
+        limits, target, 1e-9, True, max_abs, max_r, out,
+    )  # fmt: skip
+    scale = repair_scale(problem, genes[rows], tau[rows] - gravity[rows], gravity[rows], target)
+    np.testing.assert_allclose(out[:, kernels.SCALE], scale, rtol=1e-13)
+    s2 = scale[:, None, None] ** 2
+    repaired = (tau[rows] - gravity[rows]) / s2 + gravity[rows]
+    np.testing.assert_allclose(max_abs, np.abs(tau[rows]).max(axis=1), rtol=1e-14)
+    np.testing.assert_allclose(max_r, np.abs(repaired).max(axis=1), rtol=1e-12)
+    f1 = np.maximum(np.abs(tau[rows]) - limits, 0).sum(axis=(1, 2))
+    f2 = np.maximum(np.abs(repaired) - limits, 0).sum(axis=(1, 2))
+    np.testing.assert_allclose(out[:, kernels.F_TORQUE], f1, rtol=1e-12, atol=1e-12)
+    np.testing.assert_allclose(out[:, kernels.F_TORQUE_REPAIRED], f2, rtol=1e-9, atol=1e-9)
+    lo, hi = time_scale_bounds(problem, genes[rows])
+    inside = (scale > lo) & (scale < hi)
+    assert inside.any() and (out[inside, kernels.TORQUE_VIOLATION] == 0).all()
+    assert (f1 > 0).any()  # some plans were too fast before the repair
+
+
+def _ref_between(problem, traj, k, q, link, delta, levels):
+    """The between-sample check's specification, recursively, in numpy."""
+    sc = problem.scenario
+    rho = chain_reach(problem.collision.robot.segments)
+
+    def bound(qa, qb, da, db):
+        return np.minimum(np.minimum(da, db), 0.5 * (da + db - np.abs(qb - qa) @ rho))
+
+    def clearance(qs):
+        return ref_clearances(qs, sc.obstacles, sc.robot.link_radius).min(axis=-1)
+
+    def split(c, lo, hi, qa, qb, da, db, level):
+        if level == len(levels):
+            return np.maximum(delta - bound(qa, qb, da, db), 0).sum()
+        m = levels[level]
+        ts = lo + (hi - lo) * np.arange(1, m) / m
+        q_in = np.stack([np.polynomial.polynomial.polyval(ts, cj) for cj in c], axis=-1)
+        d_in = clearance(q_in)
+        total = np.maximum(delta - d_in, 0).sum()
+        qs, ds = [qa, *q_in, qb], [da, *d_in, db]
+        w = (hi - lo) / m
+        for p in range(m):
+            ends_ok = (ds[p] >= delta).all() and (ds[p + 1] >= delta).all()
+            if ends_ok and (bound(qs[p], qs[p + 1], ds[p], ds[p + 1]) < delta).any():
+                a = lo + p * w
+                total += split(c, a, a + w, qs[p], qs[p + 1], ds[p], ds[p + 1], level + 1)
+        return total
+
+    out = np.zeros(len(q))
+    for b in range(len(q)):
+        for r in range(q.shape[1] - 1):
+            if (bound(q[b, r], q[b, r + 1], link[b, r], link[b, r + 1]) < delta).any():
+                seg, h = r // k, traj.durations[b, r // k] / k
+                c = traj.coefficients[b, seg]
+                lo = (r % k) * h
+                out[b] += split(c, lo, lo + h, q[b, r], q[b, r + 1], link[b, r], link[b, r + 1], 0)
+    return out
+
+
+@pytest.mark.parametrize("levels", [(8, 4), (8,), (4, 2, 2)])
+def test_between_samples_follows_its_specification(problem, levels):
+    rng = np.random.default_rng(33)
+    ch = problem.chromosome
+    near = NEAR_OPTIMAL + 0.003 * (ch.upper - ch.lower) * rng.standard_normal((12, ch.size))
+    genes = np.clip(near, ch.lower, ch.upper)
+    genes[:4, 6:8] *= 1.5  # slower: fewer intervals flagged
+    traj, _ = genes_trajectory(problem, genes)
+    k, delta = 50, 1e-3
+    out = run_search_samples(problem, traj, k, delta, dynamics=False)
+    got = np.zeros(len(genes))
+    kernels.between_samples(
+        traj.coefficients,
+        traj.durations,
+        k,
+        out["q"],
+        out["link"],
+        chain_reach(problem.collision.robot.segments),
+        planar_chain(problem.robot),
+        SearchEvaluator(problem).clearance.arrays,
+        delta,
+        np.array(levels, dtype=np.int64),
+        got,
+    )
+    want = _ref_between(problem, traj, k, out["q"], out["link"], delta, levels)
+    np.testing.assert_allclose(got, want, rtol=1e-9, atol=1e-15)
+    assert (want > 0).any() and (want == 0).any(), want
+
+
+def test_de_trials_follow_current_to_pbest_with_bounce_back(problem):
+    rng = np.random.default_rng(34)
+    ch = problem.chromosome
+    m, d = 20, ch.size
+    x = ch.random(rng, m)
+    f, cr = rng.uniform(0.1, 1.0, m), rng.uniform(0, 1, m)
+    r1, r2, guide = (rng.integers(0, m, m) for _ in range(3))
+    u, forced = rng.random((m, d)), rng.integers(0, d, m)
+    out = np.empty_like(x)
+    kernels.de_trials_into(x, f, cr, r1, r2, guide, u, forced, ch.lower, ch.upper, out)
+    mutant = x + f[:, None] * (x[guide] - x) + f[:, None] * (x[r1] - x[r2])
+    cross = (u < cr[:, None]) | (np.arange(d) == forced[:, None])
+    want = np.where(cross, mutant, x)
+    want = np.where(want < ch.lower, 0.5 * (ch.lower + x), want)
+    want = np.where(want > ch.upper, 0.5 * (ch.upper + x), want)
+    np.testing.assert_array_equal(out, want)
+    assert ((out >= ch.lower) & (out <= ch.upper)).all()
+    assert (mutant < ch.lower).any() or (mutant > ch.upper).any()  # the bounce was exercised
+
+
+def test_genes_trajectory_is_decode_ik_and_through_vias(problem):
+    rng = np.random.default_rng(35)
+    genes = plans(problem, rng, 50)
+    genes[:5, -1] = np.pi / 2  # the wrist point out of reach: the start stands in
+    traj, reachable = genes_trajectory(problem, genes)
+    d = problem.chromosome.decode(genes)
+    q_goal, ok = problem.goal_configurations(d.theta_g)
+    np.testing.assert_array_equal(reachable, ok)
+    assert not ok[:5].any() and ok[5:].any()
+    q_goal = np.where(ok[:, None], q_goal, problem.q_start)
+    ref = Trajectory.through_vias(problem.q_start, d.q_via, d.v_via, q_goal, d.durations)
+    np.testing.assert_array_equal(traj.coefficients, ref.coefficients)
+    np.testing.assert_array_equal(traj.durations, d.durations)
