@@ -104,9 +104,9 @@ class PlanarDynamics:
         """``(..., n)`` joint torques [N·m] for states of shape ``(..., n)``."""
         q = np.asarray(q, dtype=float)
         shape = (-1, 1, q.shape[-1])
-        flat = [
+        Q, V, A = (
             np.ascontiguousarray(np.asarray(x, dtype=float).reshape(shape)) for x in (q, qd, qdd)
-        ]
-        out = np.empty(flat[0].shape)
-        planar_torques_into(*flat, planar_chain(self.robot), self.body, out)
+        )
+        out = np.empty(Q.shape)
+        planar_torques_into(Q, V, A, planar_chain(self.robot), self.body, out)
         return out.reshape(q.shape)

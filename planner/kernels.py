@@ -61,11 +61,11 @@ __all__ = [
     "via_coefficients_into",
 ]
 
-_JIT = {"cache": True, "nogil": True, "error_model": "numpy"}
+_jit = njit(cache=True, nogil=True, error_model="numpy")
 #: Loops over independent trajectories, spread over numba's threads.
-_PAR = {**_JIT, "parallel": True}
+_par = njit(cache=True, nogil=True, error_model="numpy", parallel=True)
 #: Inner per-sample helpers: inlined into their callers (no call overhead per sample).
-_INNER = {**_JIT, "inline": "always"}
+_inner = njit(cache=True, nogil=True, error_model="numpy", inline="always")
 
 #: Columns of the row sums written by :func:`search_samples`.
 EXCESS, MARGIN, DEPTH, TOUCHING, F_THETA, F_TRAJ, HIT, NEAR = range(8)
@@ -75,7 +75,7 @@ SCALE, F_TORQUE, F_TORQUE_REPAIRED, TORQUE_VIOLATION = range(4)
 REPAIR_SUMS = 4
 
 
-@njit(**_INNER)
+@_inner
 def _poly(c: np.ndarray, tau: float) -> tuple[float, float, float]:
     """q, q', q'' of the polynomial sum_p c_p tau^p (degree 5), by Horner."""
     q = c[0] + tau * (c[1] + tau * (c[2] + tau * (c[3] + tau * (c[4] + tau * c[5]))))
@@ -84,7 +84,7 @@ def _poly(c: np.ndarray, tau: float) -> tuple[float, float, float]:
     return q, qd, qdd
 
 
-@njit(**_INNER)
+@_inner
 def _quartic(
     q0: float, v0: float, a0: float, q1: float, v1: float, T: float
 ) -> tuple[float, float, float, float, float]:
@@ -98,7 +98,7 @@ def _quartic(
     return q0, v0, 0.5 * a0, a3, a4
 
 
-@njit(**_INNER)
+@_inner
 def _quintic(
     q0: float, v0: float, a0: float, q1: float, v1: float, a1: float, T: float
 ) -> tuple[float, float, float, float, float, float]:
@@ -111,7 +111,7 @@ def _quintic(
     return q0, v0, 0.5 * a0, b3, b4, b5
 
 
-@njit(**_JIT)
+@_jit
 def quartic_into(
     q0: np.ndarray,
     v0: np.ndarray,
@@ -128,7 +128,7 @@ def quartic_into(
             out[i, p] = c[p]
 
 
-@njit(**_JIT)
+@_jit
 def quintic_into(
     q0: np.ndarray,
     v0: np.ndarray,
@@ -146,7 +146,7 @@ def quintic_into(
             out[i, p] = c[p]
 
 
-@njit(**_INNER)
+@_inner
 def _via_row(
     q0: np.ndarray,
     qv: np.ndarray,
@@ -178,7 +178,7 @@ def _via_row(
             out[m, j, p] = c6[p]
 
 
-@njit(**_JIT)
+@_jit
 def via_coefficients_into(
     q_start: np.ndarray,
     q_via: np.ndarray,
@@ -200,7 +200,7 @@ def via_coefficients_into(
         _via_row(q_start[b], q_via[b], v_via[b], q_goal[b], T[b], m, out[b])
 
 
-@njit(**_INNER)
+@_inner
 def _ik_3r(
     x: float, y: float, phi: float, lengths: tuple[float, float, float], sign: float
 ) -> tuple[bool, float, float, float]:
@@ -222,7 +222,7 @@ def _ik_3r(
     return True, t1, t2, phi - t1 - t2
 
 
-@njit(**_JIT)
+@_jit
 def ik_3r_into(
     x: np.ndarray,
     y: np.ndarray,
@@ -243,7 +243,7 @@ def ik_3r_into(
         reachable[i], q[i, 0], q[i, 1], q[i, 2] = _ik_3r(x[i], y[i], phi[i], lengths, sign)
 
 
-@njit(**_JIT)
+@_jit
 def genes_trajectory_into(
     genes: np.ndarray,
     m: int,
@@ -282,7 +282,7 @@ def genes_trajectory_into(
         _via_row(q_start, g[:mn], g[mn : 2 * mn], qg, durations[b], m, coeffs[b])
 
 
-@njit(**_INNER)
+@_inner
 def _sample_row(
     coeffs: np.ndarray,
     durations: np.ndarray,
@@ -308,7 +308,7 @@ def _sample_row(
         start += T
 
 
-@njit(**_JIT)
+@_jit
 def sample_into(
     coeffs: np.ndarray,
     durations: np.ndarray,
@@ -327,7 +327,7 @@ def sample_into(
         _sample_row(coeffs, durations, k, b, t, q, qd, qdd)
 
 
-@njit(**_INNER)
+@_inner
 def _chain(
     q: np.ndarray,
     b: int,
@@ -358,7 +358,7 @@ def _chain(
         px[i, j + 1], py[i, j + 1] = x, y
 
 
-@njit(**_INNER)
+@_inner
 def _clearances(
     px: np.ndarray,
     py: np.ndarray,
@@ -387,7 +387,7 @@ def _clearances(
         out[b, r, j] = best
 
 
-@njit(**_INNER)
+@_inner
 def _gravity(
     px: np.ndarray,
     c: np.ndarray,
@@ -411,7 +411,7 @@ def _gravity(
         out[b, r, j] = g * (moment - px[i, j] * mass_out)
 
 
-@njit(**_INNER)
+@_inner
 def _inverse_dynamics(
     q: np.ndarray,
     qd: np.ndarray,
@@ -465,7 +465,7 @@ def _inverse_dynamics(
         out[b, r, j] = moment
 
 
-@njit(**_JIT)
+@_jit
 def planar_torques_into(
     q: np.ndarray,
     qd: np.ndarray,
@@ -484,7 +484,7 @@ def planar_torques_into(
             _inverse_dynamics(q, qd, qdd, b, r, px, py, c, s, body, scratch, out, 0)
 
 
-@njit(**_JIT)
+@_jit
 def planar_points_into(
     q: np.ndarray, chain: tuple[np.ndarray, np.ndarray, np.ndarray], pts: np.ndarray
 ) -> None:
@@ -498,7 +498,7 @@ def planar_points_into(
                 pts[b, r, j, 0], pts[b, r, j, 1] = px[0, j], py[0, j]
 
 
-@njit(**_JIT)
+@_jit
 def link_clearances_into(
     pts: np.ndarray,
     obstacles: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray],
@@ -514,7 +514,7 @@ def link_clearances_into(
             _clearances(px, py, obstacles, out, b, r, 0)
 
 
-@njit(**_JIT)
+@_jit
 def planar_gravity_into(
     q: np.ndarray,
     chain: tuple[np.ndarray, np.ndarray, np.ndarray],
@@ -530,7 +530,7 @@ def planar_gravity_into(
             _gravity(px, c, s, body, out, b, r, 0)
 
 
-@njit(**_PAR)
+@_par
 def search_samples(
     coeffs: np.ndarray,
     durations: np.ndarray,
@@ -639,7 +639,7 @@ def search_samples(
         sums[b, NEAR] = near
 
 
-@njit(**_INNER)
+@_inner
 def _scale_bounds(
     v: np.ndarray,
     T: np.ndarray,
@@ -669,7 +669,7 @@ def _scale_bounds(
     return low, high
 
 
-@njit(**_JIT)
+@_jit
 def time_scale_bounds_into(
     v: np.ndarray,
     T: np.ndarray,
@@ -689,7 +689,7 @@ def time_scale_bounds_into(
         lo[b], hi[b] = _scale_bounds(v, T, b, velocity, duration)
 
 
-@njit(**_JIT)
+@_jit
 def repair_torques(
     tau: np.ndarray,
     tau_rows: np.ndarray,
@@ -777,7 +777,7 @@ def repair_torques(
         out[i, TORQUE_VIOLATION] = viol
 
 
-@njit(**_JIT)
+@_jit
 def de_trials_into(
     x: np.ndarray,
     f: np.ndarray,
@@ -818,7 +818,7 @@ def de_trials_into(
             out[i, d] = v
 
 
-@njit(**_INNER)
+@_inner
 def _interval_low(
     qa: np.ndarray,
     qb: np.ndarray,
@@ -840,7 +840,7 @@ def _interval_low(
         out[link] = min(min(da[link], db[link]), 0.5 * (da[link] + db[link] - travel))
 
 
-@njit(**_PAR)
+@_par
 def between_samples(
     coeffs: np.ndarray,
     durations: np.ndarray,

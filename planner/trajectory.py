@@ -67,7 +67,7 @@ def quartic_coefficients(
     """Coefficients ``(..., 5)`` of the quartic with q, q', q'' at 0 and q, q' at T."""
     shape, flat = _conditions(q0, v0, a0, q1, v1, T)
     out = np.empty((flat[0].size, 5))
-    quartic_into(*flat, out)
+    quartic_into(flat[0], flat[1], flat[2], flat[3], flat[4], flat[5], out)
     return out.reshape(shape + (5,))
 
 
@@ -83,7 +83,7 @@ def quintic_coefficients(
     """Coefficients ``(..., 6)`` of the quintic with q, q', q'' given at 0 and T."""
     shape, flat = _conditions(q0, v0, a0, q1, v1, a1, T)
     out = np.empty((flat[0].size, 6))
-    quintic_into(*flat, out)
+    quintic_into(flat[0], flat[1], flat[2], flat[3], flat[4], flat[5], flat[6], out)
     return out.reshape(shape + (6,))
 
 

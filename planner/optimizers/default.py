@@ -195,7 +195,7 @@ class FeasibilityFirstDE:
                     best.update(isl)
                 elif action == "stop" and r >= rounds // 2:
                     isl.active = False
-            active = []
+            active: list[_Island] = []
             for isl in islands:  # the islands whose children fit in the budget
                 if isl.active and used + sum(a.size for a in active) + isl.size <= budget:
                     active.append(isl)
@@ -437,8 +437,8 @@ def _offer(ev: SearchEvaluator, islands: list[_Island], trials: list[np.ndarray]
         isl.x[s], isl.rows[s] = child.genes[t], child.rows[t]
         isl.violation[s], isl.penalty[s] = cv[t], child.penalty[t]
         if screened:
-            isl.coarse.violation[s] = tc.violation[j]  # type: ignore[union-attr]
-            isl.coarse.penalty[s] = tc.penalty[j]  # type: ignore[union-attr]
+            isl.coarse.violation[s] = tc.violation[j]
+            isl.coarse.penalty[s] = tc.penalty[j]
         isl.win[s] = True
         isl._order = None
 

@@ -169,8 +169,8 @@ def time_scale_bounds(problem: Problem, genes: np.ndarray) -> tuple[np.ndarray, 
     kernels.time_scale_bounds_into(
         np.ascontiguousarray(g[:, mn : 2 * mn]),
         np.ascontiguousarray(g[:, 2 * mn : 2 * mn + ch.n_via + 1]),
-        tuple(map(float, ch.bounds.via_velocity)),
-        tuple(map(float, ch.bounds.segment_time)),
+        (float(ch.bounds.via_velocity[0]), float(ch.bounds.via_velocity[1])),
+        (float(ch.bounds.segment_time[0]), float(ch.bounds.segment_time[1])),
         lo,
         hi,
     )
