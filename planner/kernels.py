@@ -76,6 +76,13 @@ REPAIR_SUMS = 4
 
 
 @_inner
+def _copy(dst: np.ndarray, src: np.ndarray) -> None:
+    """dst[:] = src for 1-D arrays (a loop: no shape-check error path to compile)."""
+    for j in range(src.shape[0]):
+        dst[j] = src[j]
+
+
+@_inner
 def _poly(c: np.ndarray, tau: float) -> tuple[float, float, float]:
     """q, q', q'' of the polynomial sum_p c_p tau^p (degree 5), by Horner."""
     q = c[0] + tau * (c[1] + tau * (c[2] + tau * (c[3] + tau * (c[4] + tau * c[5]))))
@@ -276,7 +283,7 @@ def genes_trajectory_into(
         if ok:
             qg[0], qg[1], qg[2] = t1, t2, t3
         else:
-            qg[:] = q_start
+            _copy(qg, q_start)
         for s in range(m + 1):
             durations[b, s] = g[2 * mn + s]
         _via_row(q_start, g[:mn], g[mn : 2 * mn], qg, durations[b], m, coeffs[b])
@@ -628,7 +635,9 @@ def search_samples(
                 for r in range(nn):
                     _inverse_dynamics(q, qd, qdd, b, r, px, py, c, s, body, scratch, tau, r)
             else:
-                tau[b] = np.nan
+                for r in range(nn):
+                    for j in range(nj):
+                        tau[b, r, j] = np.nan
         sums[b, EXCESS] = excess
         sums[b, MARGIN] = margin
         sums[b, DEPTH] = depth_sum
@@ -840,7 +849,7 @@ def _interval_low(
         out[link] = min(min(da[link], db[link]), 0.5 * (da[link] + db[link] - travel))
 
 
-@_par
+@_jit
 def between_samples(
     coeffs: np.ndarray,
     durations: np.ndarray,
@@ -880,23 +889,23 @@ def between_samples(
     cap = 1
     for m in levels:
         cap += m
-    for b in prange(nb):  # trajectories are independent
-        # a depth-first stack of intervals: times, level, end samples and clearances
-        s_lo = np.empty(cap)
-        s_hi = np.empty(cap)
-        s_lev = np.empty(cap, dtype=np.int64)
-        s_q = np.empty((cap, 2, nj))
-        s_d = np.empty((cap, 2, nj))
-        low = np.empty(nj)
-        q_mid = np.empty((1, 1, nj))
-        d_mid3 = np.empty((1, 1, nj))
-        d_mid = d_mid3[0, 0]
-        c, s = np.empty((1, nj)), np.empty((1, nj))
-        px, py = np.empty((1, nj + 1)), np.empty((1, nj + 1))
-        q_prev = np.empty(nj)
-        d_prev = np.empty(nj)
-        q_end = np.empty(nj)
-        d_end = np.empty(nj)
+    # a depth-first stack of intervals: times, level, end samples and clearances
+    s_lo = np.empty(cap)
+    s_hi = np.empty(cap)
+    s_lev = np.empty(cap, dtype=np.int64)
+    s_q = np.empty((cap, 2, nj))
+    s_d = np.empty((cap, 2, nj))
+    low = np.empty(nj)
+    q_mid = np.empty((1, 1, nj))
+    d_mid3 = np.empty((1, 1, nj))
+    d_mid = d_mid3[0, 0]
+    c, s = np.empty((1, nj)), np.empty((1, nj))
+    px, py = np.empty((1, nj + 1)), np.empty((1, nj + 1))
+    q_prev = np.empty(nj)
+    d_prev = np.empty(nj)
+    q_end = np.empty(nj)
+    d_end = np.empty(nj)
+    for b in range(nb):
         total = 0.0
         for r in range(nn - 1):
             _interval_low(q[b, r], q[b, r + 1], link[b, r], link[b, r + 1], rho, low)
@@ -910,10 +919,10 @@ def between_samples(
             s_lo[0] = (r % k) * h
             s_hi[0] = s_lo[0] + h
             s_lev[0] = 0
-            s_q[0, 0] = q[b, r]
-            s_q[0, 1] = q[b, r + 1]
-            s_d[0, 0] = link[b, r]
-            s_d[0, 1] = link[b, r + 1]
+            _copy(s_q[0, 0], q[b, r])
+            _copy(s_q[0, 1], q[b, r + 1])
+            _copy(s_d[0, 0], link[b, r])
+            _copy(s_d[0, 1], link[b, r + 1])
             top = 1
             while top > 0:
                 top -= 1
@@ -926,10 +935,10 @@ def between_samples(
                     continue
                 m = levels[lev]
                 width = (hi - lo) / m
-                q_prev[:] = s_q[top, 0]
-                d_prev[:] = s_d[top, 0]
-                q_end[:] = s_q[top, 1]
-                d_end[:] = s_d[top, 1]
+                _copy(q_prev, s_q[top, 0])
+                _copy(d_prev, s_d[top, 0])
+                _copy(q_end, s_q[top, 1])
+                _copy(d_end, s_d[top, 1])
                 for p in range(m):
                     if p < m - 1:
                         tau = lo + (hi - lo) * ((p + 1) / m)
@@ -941,8 +950,8 @@ def between_samples(
                             if d_mid[j] < delta:
                                 total += delta - d_mid[j]
                     else:
-                        q_mid[0, 0] = q_end
-                        d_mid[:] = d_end
+                        _copy(q_mid[0, 0], q_end)
+                        _copy(d_mid, d_end)
                     _interval_low(q_prev, q_mid[0, 0], d_prev, d_mid, rho, low)
                     ends_ok = True
                     below = False
@@ -953,11 +962,11 @@ def between_samples(
                         s_lo[top] = lo + p * width
                         s_hi[top] = s_lo[top] + width
                         s_lev[top] = lev + 1
-                        s_q[top, 0] = q_prev
-                        s_q[top, 1] = q_mid[0, 0]
-                        s_d[top, 0] = d_prev
-                        s_d[top, 1] = d_mid
+                        _copy(s_q[top, 0], q_prev)
+                        _copy(s_q[top, 1], q_mid[0, 0])
+                        _copy(s_d[top, 0], d_prev)
+                        _copy(s_d[top, 1], d_mid)
                         top += 1
-                    q_prev[:] = q_mid[0, 0]
-                    d_prev[:] = d_mid
+                    _copy(q_prev, q_mid[0, 0])
+                    _copy(d_prev, d_mid)
         out[b] = total
