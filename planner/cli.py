@@ -137,6 +137,7 @@ def build_parser() -> argparse.ArgumentParser:
 def _cmd_plan(args: argparse.Namespace) -> int:
     from tqdm import tqdm
 
+    from .kernels import cached as kernels_cached
     from .optimizer import GenerationStats
     from .planning import plan
     from .report import format_tables
@@ -153,6 +154,11 @@ def _cmd_plan(args: argparse.Namespace) -> int:
         overrides["optimizer"] = args.optimizer
     if overrides:
         scenario = scenario.replace(ga=dataclasses.replace(scenario.ga, **overrides))
+    if not args.quiet and not kernels_cached():
+        print(
+            "planner: compiling the kernels for this machine (once, about 10 s) ...",
+            file=sys.stderr,
+        )
     bar = tqdm(
         total=scenario.ga.generations,
         desc="GA",

@@ -9,6 +9,7 @@ plane normal (model Y): the paper's circle, extruded across the plane by
 
 from __future__ import annotations
 
+import os
 import warnings
 from collections.abc import Sequence
 
@@ -17,7 +18,7 @@ import numpy as np
 import pinocchio as pin
 
 from .exceptions import ScenarioError
-from .parallel import default_num_threads
+from .parallel import default_num_threads, threads_here
 from .robot import Robot, to_model_point
 from .scenario import Obstacle
 
@@ -129,6 +130,7 @@ class CollisionModel:
         self._pool = None
         if obst_ids:
             self._pool = pin.GeometryPool(robot.model, gm, self.num_threads)
+            self._owner = os.getpid()
             for i in range(self._pool.size()):
                 _configure(self._pool.getGeometryData(i))
 
@@ -167,7 +169,8 @@ class CollisionModel:
             near = np.ones(flat.shape[0], dtype=bool)
         if near.any():
             Q = np.ascontiguousarray(flat[near].T)
-            res = pin.computeCollisionsInParallel(self.num_threads, self._pool, Q, True)
+            threads = threads_here(self.num_threads, self._owner)
+            res = pin.computeCollisionsInParallel(threads, self._pool, Q, True)
             out[near] = np.asarray(res, dtype=bool)
         return out.reshape(shape)
 

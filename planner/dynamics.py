@@ -12,12 +12,14 @@ coarse screening of children (:mod:`planner.optimizers.search`).
 
 from __future__ import annotations
 
+import os
+
 import numpy as np
 import pinocchio as pin
 
 from .kernels import planar_gravity_into, planar_torques_into
 from .kinematics import planar_chain
-from .parallel import default_num_threads
+from .parallel import default_num_threads, threads_here
 from .robot import Robot
 
 __all__ = ["Dynamics", "PlanarDynamics"]
@@ -35,6 +37,7 @@ class Dynamics:
         self.robot = robot
         self.num_threads = num_threads or default_num_threads()
         self._pool = pin.ModelPool(robot.model, self.num_threads)
+        self._owner = os.getpid()
         self._data = robot.model.createData()
 
     def torques(self, q: np.ndarray, qd: np.ndarray, qdd: np.ndarray) -> np.ndarray:
@@ -47,7 +50,7 @@ class Dynamics:
         A = np.ascontiguousarray(np.asarray(qdd, dtype=float).reshape(-1, n).T)
         if Q.shape[1] == 0:
             return np.zeros(shape)
-        tau = pin.rneaInParallel(self.num_threads, self._pool, Q, V, A)
+        tau = pin.rneaInParallel(threads_here(self.num_threads, self._owner), self._pool, Q, V, A)
         return np.asarray(tau).T.reshape(shape)
 
     def torque(self, q: np.ndarray, qd: np.ndarray, qdd: np.ndarray) -> np.ndarray:

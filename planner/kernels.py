@@ -32,19 +32,22 @@ planar chain given as complex joint offsets ``t = t_re + i t_im`` and angle
 offsets ``beta`` (:func:`planner.kinematics.planar_chain`), obstacles as
 centres ``(cx, cy)`` and reaches (obstacle radius plus capsule radius) [m].
 Kernels write into arrays the caller allocates (C-contiguous float64) and
-take no Python objects.  They run on one thread; Pinocchio's OpenMP pool has
-the cores.
+take no Python objects.  They run on the calling thread: numba's parallel
+threading layers are not fork-safe next to Pinocchio's GNU OpenMP (a worker
+forked after a plan is killed), and Pinocchio's OpenMP pool has the cores.
 """
 
 from __future__ import annotations
 
 import math
+from typing import Any
 
 import numpy as np
-from numba import njit, prange
+from numba import njit
 
 __all__ = [
     "between_samples",
+    "cached",
     "de_trials_into",
     "genes_trajectory_into",
     "ik_3r_into",
@@ -62,8 +65,6 @@ __all__ = [
 ]
 
 _jit = njit(cache=True, nogil=True, error_model="numpy")
-#: Loops over independent trajectories, spread over numba's threads.
-_par = njit(cache=True, nogil=True, error_model="numpy", parallel=True)
 #: Inner per-sample helpers: inlined into their callers (no call overhead per sample).
 _inner = njit(cache=True, nogil=True, error_model="numpy", inline="always")
 
@@ -537,7 +538,7 @@ def planar_gravity_into(
             _gravity(px, c, s, body, out, b, r, 0)
 
 
-@_par
+@_jit
 def search_samples(
     coeffs: np.ndarray,
     durations: np.ndarray,
@@ -589,11 +590,11 @@ def search_samples(
     nb, nn, nj = q.shape
     dynamics = tau.shape[0] == nb
     rows = nn if dynamics else 1  # the row's kinematics, kept for its torques
-    for b in prange(nb):  # trajectories are independent
+    c, s = np.empty((rows, nj)), np.empty((rows, nj))
+    px, py = np.empty((rows, nj + 1)), np.empty((rows, nj + 1))
+    scratch = np.empty((5, nj))
+    for b in range(nb):
         _sample_row(coeffs, durations, k, b, t, q, qd, qdd)
-        c, s = np.empty((rows, nj)), np.empty((rows, nj))
-        px, py = np.empty((rows, nj + 1)), np.empty((rows, nj + 1))
-        scratch = np.empty((5, nj))
         excess = margin = depth_sum = f_theta = f_traj = 0.0
         touching = hit = near = 0
         ee_x = ee_y = 0.0
@@ -970,3 +971,18 @@ def between_samples(
                     _copy(q_prev, q_mid[0, 0])
                     _copy(d_prev, d_mid)
         out[b] = total
+
+
+def cached() -> bool:
+    """Whether numba's cache holds the kernels a plan runs (False: the next plan compiles them).
+
+    Looks for each kernel's cache index; True when that cannot be told.
+    """
+    import os
+
+    kernels: list[Any] = [search_samples, between_samples, genes_trajectory_into, repair_torques]
+    kernels += [de_trials_into, sample_into, time_scale_bounds_into, planar_points_into]
+    try:
+        return all(os.path.exists(k._cache._cache_file._index_path) for k in kernels)
+    except AttributeError:  # pragma: no cover - another numba's private layout
+        return True

@@ -290,3 +290,20 @@ def test_ga_size_limits(field, value):
     with pytest.raises(planner.ScenarioError) as err:
         dataclasses.replace(sc.ga, **{field: value})
     assert err.value.key == f"ga.{field}"
+
+
+def _small_plan_penalty(seed: int) -> float:
+    sc = planner.load_scenario()
+    sc = sc.replace(ga=dataclasses.replace(sc.ga, population=10, generations=4))
+    return float(planner.plan(sc, seed=seed).evaluation.penalty)
+
+
+def test_plans_in_forked_workers_after_a_plan_in_the_parent():
+    """Sweeps fork workers after planning in the parent: the OpenMP and compiled parts
+    must survive fork (numba's OpenMP threading layer, for one, kills such a child)."""
+    import multiprocessing
+
+    here = _small_plan_penalty(3)
+    with multiprocessing.get_context("fork").Pool(2) as pool:
+        there = pool.map(_small_plan_penalty, [3, 3])
+    assert there == [here, here]

@@ -71,7 +71,6 @@ from ..objective import (
     planar_clearance,
     sample_genes,
 )
-from ..parallel import kernel_threads
 from ..problem import Problem
 from ..robot import Robot
 from ..scenario import GASpec
@@ -389,7 +388,6 @@ class SearchEvaluator(CachedEvaluator):
         sums = np.empty((b, kernels.ROW_SUMS))
         band = self.settings.coal_band if exact else 0.0
         dynamics = dynamics and self._planar is not None
-        kernel_threads(problem.dynamics.num_threads)
         tau = np.empty(shape) if dynamics else self._no_tau
         kernels.search_samples(
             traj.coefficients,
