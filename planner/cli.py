@@ -284,7 +284,12 @@ def _cmd_scenario(args: argparse.Namespace) -> int:
     return EXIT_OK
 
 
+#: Set once Ctrl-C or SIGTERM arrived: an error raised while unwinding is still an interrupt.
+_INTERRUPTED: list[int] = []
+
+
 def _sigterm(signum: int, frame: object) -> None:
+    _INTERRUPTED.append(signum)
     raise KeyboardInterrupt
 
 
@@ -295,7 +300,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
     commands = {"plan": _cmd_plan, "replay": _cmd_replay, "scenario": _cmd_scenario}
-    previous = signal.signal(signal.SIGTERM, _sigterm)  # SIGTERM ends a run like Ctrl-C
+    _INTERRUPTED.clear()
+    # SIGTERM ends a run like Ctrl-C; both are noted, so that an error raised while
+    # unwinding an interrupt (numba cut off while compiling, say) still counts as one
+    previous = {sig: signal.signal(sig, _sigterm) for sig in (signal.SIGTERM, signal.SIGINT)}
     try:
         return commands[args.command](args)
     except PlannerError as exc:
@@ -306,8 +314,14 @@ def main(argv: Sequence[str] | None = None) -> int:
     except KeyboardInterrupt:
         print("\nplanner: interrupted; nothing was written", file=sys.stderr)
         return EXIT_INTERRUPTED
+    except Exception:
+        if not _INTERRUPTED or args.debug:
+            raise
+        print("\nplanner: interrupted; nothing was written", file=sys.stderr)
+        return EXIT_INTERRUPTED
     finally:
-        signal.signal(signal.SIGTERM, previous)
+        for sig, handler in previous.items():
+            signal.signal(sig, handler)
 
 
 if __name__ == "__main__":  # pragma: no cover
