@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import os
 import signal
@@ -12,6 +13,7 @@ from pathlib import Path
 
 import pytest
 
+import planner
 from planner import report
 from planner.cli import main
 
@@ -140,6 +142,9 @@ def test_sigterm_leaves_previous_files_whole(tmp_path):
     out.mkdir()
     previous = b'{"previous": true}\n'
     (out / "result.json").write_bytes(previous)
+    # the kernels compiled and cached first: the signal should land in the search
+    sc = planner.load_scenario()
+    planner.plan(sc.replace(ga=dataclasses.replace(sc.ga, population=6, generations=2)), seed=0)
     proc = subprocess.Popen(
         [
             sys.executable,
@@ -159,7 +164,7 @@ def test_sigterm_leaves_previous_files_whole(tmp_path):
     time.sleep(3.0)
     proc.send_signal(signal.SIGTERM)
     _, err = proc.communicate(timeout=60)
-    assert proc.returncode == 130
+    assert proc.returncode == 130, err
     assert "interrupted" in err and "Traceback" not in err
     assert (out / "result.json").read_bytes() == previous
     assert sorted(p.name for p in out.iterdir()) == ["result.json"]  # no temporary left
