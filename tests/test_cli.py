@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import dataclasses
 import json
 import os
 import signal
@@ -142,9 +141,9 @@ def test_sigterm_leaves_previous_files_whole(tmp_path):
     out.mkdir()
     previous = b'{"previous": true}\n'
     (out / "result.json").write_bytes(previous)
-    # the kernels compiled and cached first: the signal should land in the search
-    sc = planner.load_scenario()
-    planner.plan(sc.replace(ga=dataclasses.replace(sc.ga, population=6, generations=2)), seed=0)
+    # the kernels compiled and cached first (a whole default run, every code path): the
+    # signal should land in the search, not in numba's compiler
+    planner.plan(planner.load_scenario(), seed=0)
     proc = subprocess.Popen(
         [
             sys.executable,
