@@ -2,12 +2,17 @@
 """Benchmark the default planning run against two baselines, side by side.
 
 (a) ``planner.plan`` on the default scenario at the paper's budget (50 x 200
-    = 10,000 chromosome evaluations), as shipped (the default optimizer), and
-    the same with the paper's GA (``ga.optimizer = "paper"``): broad phase,
-    pruning, evaluation memory, batched Pinocchio.
-(b) The paper GA's 10,000 chromosome evaluations, in its order, by a
-    straightforward per-sample Python loop: ``pinocchio.rnea`` and ``pinocchio.computeCollisions``
-    one configuration at a time.
+    = 10,000 chromosome evaluations), as shipped: the default optimizer (coarse
+    screening of every child, full evaluation of the promising ones with
+    Pinocchio's ``rneaInParallel`` at every search sample, the between-sample
+    clearance check for the children that enter the population, compiled
+    kernels for sampling, kinematics and clearances), then the final plan's
+    dense (10x) and certified verification; and (a') the same with the
+    paper's GA (``ga.optimizer = "paper"``: broad phase, pruning, evaluation
+    memory, batched Pinocchio).
+(b) The paper GA's 10,000 requested chromosome evaluations, in its order, by a
+    straightforward per-sample Python loop: ``pinocchio.rnea`` and
+    ``pinocchio.computeCollisions`` one configuration at a time.
 (c) The same evaluations by brute-force batching: every sample of every
     requested chromosome through one ``rneaInParallel`` and one
     ``computeCollisionsInParallel`` call per generation, no broad phase, no
@@ -15,9 +20,10 @@
 
 All three give the same collision answer at every search sample (checked);
 the planner's final plan is moreover certified between samples.  Reports the
-median of ``--runs`` runs each, the ratios, evaluations per second and the
-peak memory (RSS) of the default run in a fresh process, plus the wall time
-of the whole ``planner plan`` command (figures included), and writes JSON.
+median of ``--runs`` runs each, the ratios, evaluations per second, the
+default optimizer's work counts, the peak memory (RSS) of the default run in
+a fresh process and the wall time of the whole ``planner plan`` command
+(figures included), and writes JSON.
 
 Usage:
     python scripts/bench.py [--runs 5] [--json docs/bench.json] [--quick]
@@ -71,6 +77,26 @@ def record_batches(problem: Problem, seed: int) -> tuple[float, list[np.ndarray]
     finally:
         CachedEvaluator.__call__ = original  # type: ignore[method-assign]
     return elapsed, batches
+
+
+def default_work(problem: Problem, seed: int) -> dict[str, int]:
+    """One default run; what its optimizer did (chromosomes requested, screened, ...)."""
+    from planner.optimizers.default import FeasibilityFirstDE
+
+    seen: dict[str, int] = {}
+    original = FeasibilityFirstDE.run
+
+    def run(self: FeasibilityFirstDE, *a, **k):  # type: ignore[no-untyped-def]
+        out = original(self, *a, **k)
+        seen.update(self.counters)
+        return out
+
+    FeasibilityFirstDE.run = run  # type: ignore[method-assign]
+    try:
+        planner.plan(problem, seed=seed)
+    finally:
+        FeasibilityFirstDE.run = original  # type: ignore[method-assign]
+    return seen
 
 
 def brute_force(problem: Problem, genes: np.ndarray) -> BatchEvaluation:
@@ -178,7 +204,8 @@ def main(argv: list[str] | None = None) -> int:
             ga=dataclasses.replace(scenario.ga, population=10, generations=10)
         )
     default = planner.build_problem(scenario)
-    planner.plan(default, seed=args.seed)  # warm-up (imports, caches, thread pools)
+    work = default_work(default, args.seed)  # also the warm-up (imports, caches, threads)
+    default_scenario = scenario
     import dataclasses as _dc
 
     scenario = scenario.replace(ga=_dc.replace(scenario.ga, optimizer="paper"))
@@ -205,8 +232,8 @@ def main(argv: list[str] | None = None) -> int:
         assert np.array_equal(ef.collision_free, el.collision_free)
         # equal up to rounding: batch shapes change numpy's summation order
         assert np.allclose(ef.fitness, eb.fitness, rtol=1e-12, atol=0.0)
-    # the same run on one thread, side by side (results do not depend on it)
-    single = planner.build_problem(scenario, num_threads=1)
+    # the default run on one thread, side by side (results do not depend on it)
+    single = planner.build_problem(default_scenario, num_threads=1)
     planner.plan(single, seed=args.seed)
     one_thread = []
     for _ in range(args.runs):
@@ -248,6 +275,7 @@ def main(argv: list[str] | None = None) -> int:
             "per_sample_loop": loop_times,
             "brute_force_batched": brute_times,
             "planner_plan_command": cmd,
+            "plan_one_thread": one_thread,
         },
         "median_seconds": {
             "plan": med["plan"],
@@ -255,6 +283,7 @@ def main(argv: list[str] | None = None) -> int:
             "per_sample_loop": med["loop"],
             "brute_force_batched": med["brute"],
             "planner_plan_command": statistics.median(cmd) if cmd else None,
+            "plan_one_thread": statistics.median(one_thread),
         },
         "ratio": {
             "per_sample_loop_over_plan": med["loop"] / med["plan"],
@@ -265,6 +294,7 @@ def main(argv: list[str] | None = None) -> int:
             "per_sample_loop": evaluations / med["loop"],
             "brute_force_batched": evaluations / med["brute"],
         },
+        "default_optimizer_work": work,
         "peak_rss_mb_default_run": rss,
         "peak_rss_mb_this_process": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024,
         "targets": TARGETS,
@@ -294,10 +324,11 @@ def main(argv: list[str] | None = None) -> int:
             f"{label:32}{med[key]:12.3f}{evaluations / med[key]:12.0f}"
             f"{med[key] / med['plan']:9.1f}"
         )
-    label = "(a') paper GA on 1 thread"
+    label = "(a) on 1 thread"
     print(f"{label:32}{statistics.median(one_thread):12.3f}")
     if cmd:
         print(f"{'planner plan command (figures)':32}{statistics.median(cmd):12.3f}")
+    print("default optimizer: " + ", ".join(f"{k.replace('_', ' ')} {v}" for k, v in work.items()))
     print(f"peak RSS of the default run: {rss:.0f} MB")
     print("targets: " + ", ".join(f"{k} {'met' if v else 'MISSED'}" for k, v in checks.items()))
     if args.json:

@@ -39,15 +39,20 @@ the samples:
   inf for an unreachable goal.
 
 Search penalty: F_penalty of the repaired chromosome (inf where torques were
-not computed).  Contacts are decided exactly as by Coal: for planar arms the
-analytic clearances decide samples farther than ``coal_band`` from contact
-(they agree with Coal to ~1e-6 m) and Coal decides the others; other arms go
-to Coal with the bounding-box broad phase.
+not computed), with the torques of Pinocchio's RNEA at every sample.
+Contacts are decided exactly as by Coal: for planar arms the analytic
+clearances decide samples farther than ``coal_band`` from contact (they agree
+with Coal to ~1e-6 m) and Coal decides the others; other arms go to Coal with
+the bounding-box broad phase.  For planar arms one compiled pass
+(:func:`planner.kernels.search_samples`) samples a batch and computes its
+kinematics, clearances, gravity torques and sums.
 
 Coarse screening (:meth:`SearchEvaluator.screen`) evaluates the same values on
 a sub-grid (every ``samples_per_segment / coarse_samples_per_segment``-th
-sample, no Coal, no refinement, not cached): a cheap predictor that lets the
-optimizer skip the full evaluation of children that cannot win.
+sample, no Coal, no refinement, not cached, torques from the closed-form
+:class:`~planner.dynamics.PlanarDynamics` where the arm is planar): a cheap
+predictor that lets the optimizer skip the full evaluation of children that
+cannot win.
 """
 
 from __future__ import annotations
