@@ -549,3 +549,15 @@ def test_quantile_keeps_infeasible_runs_last():
     assert cmp.quantile([1.0, 2.0, 3.0, inf], 0.5) == 2.5
     assert cmp.quantile([1.0, inf, inf, inf], 0.5) == inf
     assert cmp.quantile([3.0, 1.0, 2.0], 0.25) == 1.5
+
+
+def test_default_with_islands_respects_the_budget_and_is_deterministic(easy_scenario):
+    sc = reduced(easy_scenario, 16, 12)
+    problem = build_problem(sc)
+    runs = [
+        FeasibilityFirstDE(problem, sc.ga, islands=4).run(np.random.default_rng(9)) for _ in (0, 1)
+    ]
+    a, b = runs
+    assert a.evaluations <= 16 * 12 and a.feasible
+    np.testing.assert_array_equal(a.genes, b.genes)
+    assert FeasibilityFirstDE(problem, sc.ga, islands=4).island_sizes() == [8, 8, 8, 8]

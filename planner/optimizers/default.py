@@ -431,12 +431,16 @@ def _offer(ev: SearchEvaluator, islands: list[_Island], trials: list[np.ndarray]
     if w.any():  # the between-sample check, for the children that could enter
         cv[w] = ev.refine(child.rows[w]) + tabu.violation(child.genes[w])
         w &= beats(cv, child.penalty, parent_v[i], parent_p[i], ties=True)
-    for t in np.flatnonzero(w):
+    won = np.flatnonzero(w)
+    for k, isl in enumerate(islands):  # the winners replace their parents, island by island
+        t = won[owner[i[won]] == k]
+        if t.size == 0:
+            continue
         j = i[t]
-        isl, s = islands[owner[j]], slot[j]
+        s = slot[j]
         isl.x[s], isl.rows[s] = child.genes[t], child.rows[t]
         isl.violation[s], isl.penalty[s] = cv[t], child.penalty[t]
-        if screened:
+        if isl.coarse is not None:
             isl.coarse.violation[s] = tc.violation[j]
             isl.coarse.penalty[s] = tc.penalty[j]
         isl.win[s] = True
