@@ -24,6 +24,7 @@ wrappers of these kernels, so each formula has one implementation:
   contact depth, joint travel, path length) - no (B, N, ...) temporaries;
 * :func:`time_scale_bounds_into`, :func:`repair_torques`: the time-scaling
   repair and its torque sums;
+* :func:`screen_into`: the coarse screening, both of the above in one pass;
 * :func:`between_samples`: the search's between-sample clearance check;
 * :func:`de_trials_into`: the default optimizer's trial vectors.
 
@@ -59,6 +60,7 @@ __all__ = [
     "quintic_into",
     "repair_torques",
     "sample_into",
+    "screen_into",
     "search_samples",
     "time_scale_bounds_into",
     "via_coefficients_into",
@@ -296,12 +298,13 @@ def _sample_row(
     durations: np.ndarray,
     k: int,
     b: int,
+    o: int,
     t: np.ndarray,
     q: np.ndarray,
     qd: np.ndarray,
     qdd: np.ndarray,
 ) -> None:
-    """Sample trajectory b (see :func:`sample_into`)."""
+    """Sample trajectory b into row o of the outputs (see :func:`sample_into`)."""
     ns, nj = coeffs.shape[1], coeffs.shape[2]
     start = 0.0
     for s in range(ns):
@@ -310,9 +313,9 @@ def _sample_row(
         for i in range(count):
             tau = T * (i / k)
             r = s * k + i
-            t[b, r] = start + tau
+            t[o, r] = start + tau
             for j in range(nj):
-                q[b, r, j], qd[b, r, j], qdd[b, r, j] = _poly(coeffs[b, s, j], tau)
+                q[o, r, j], qd[o, r, j], qdd[o, r, j] = _poly(coeffs[b, s, j], tau)
         start += T
 
 
@@ -332,7 +335,7 @@ def sample_into(
     the last segment); its start time is the sum of the earlier durations.
     """
     for b in range(coeffs.shape[0]):
-        _sample_row(coeffs, durations, k, b, t, q, qd, qdd)
+        _sample_row(coeffs, durations, k, b, b, t, q, qd, qdd)
 
 
 @_inner
@@ -594,59 +597,103 @@ def search_samples(
     px, py = np.empty((rows, nj + 1)), np.empty((rows, nj + 1))
     scratch = np.empty((5, nj))
     for b in range(nb):
-        _sample_row(coeffs, durations, k, b, t, q, qd, qdd)
-        excess = margin = depth_sum = f_theta = f_traj = 0.0
-        touching = hit = near = 0
-        ee_x = ee_y = 0.0
-        for r in range(nn):
-            i = r if dynamics else 0
-            _chain(q, b, r, chain, c, s, px, py, i)
-            _gravity(px, c, s, body, gravity, b, r, i)
-            _clearances(px, py, obstacles, link, b, r, i)
-            depth = 0.0
-            low = np.inf
-            for j in range(nj):
-                d = link[b, r, j]
-                low = min(low, d)
-                if d < 0.0:
-                    depth -= d
-                if d < delta:
-                    margin += delta - d
-                x = q[b, r, j]
-                if x < lower[j]:
-                    excess += lower[j] - x
-                if x > upper[j]:
-                    excess += x - upper[j]
-                if r > 0:
-                    f_theta += abs(x - q[b, r - 1, j])
-            nearest[b, r] = low
-            if depth > 0.0:
-                touching += 1
-                depth_sum += contact + depth
-            if low < -band:
-                hit += 1
-            elif low <= band:
-                near += 1
-            x, y = px[i, nj], py[i, nj]
+        _row_pass(
+            coeffs, durations, k, b, b, chain, obstacles, body, lower, upper, delta, band,
+            contact, t, q, qd, qdd, gravity, link, nearest, sums, tau, dynamics,
+            c, s, px, py, scratch,
+        )  # fmt: skip
+
+
+@_inner
+def _row_pass(
+    coeffs: np.ndarray,
+    durations: np.ndarray,
+    k: int,
+    b: int,
+    o: int,
+    chain: tuple[np.ndarray, np.ndarray, np.ndarray],
+    obstacles: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray],
+    body: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, float],
+    lower: np.ndarray,
+    upper: np.ndarray,
+    delta: float,
+    band: float,
+    contact: float,
+    t: np.ndarray,
+    q: np.ndarray,
+    qd: np.ndarray,
+    qdd: np.ndarray,
+    gravity: np.ndarray,
+    link: np.ndarray,
+    nearest: np.ndarray,
+    sums: np.ndarray,
+    tau: np.ndarray,
+    dynamics: bool,
+    c: np.ndarray,
+    s: np.ndarray,
+    px: np.ndarray,
+    py: np.ndarray,
+    scratch: np.ndarray,
+) -> None:
+    """Trajectory b of :func:`search_samples` into row o of its outputs.
+
+    ``c, s, px, py`` hold the kinematics of every sample (``(N, .)``) when
+    ``dynamics``, else of one (``(1, .)``).
+    """
+    nn, nj = q.shape[1], q.shape[2]
+    _sample_row(coeffs, durations, k, b, o, t, q, qd, qdd)
+    excess = margin = depth_sum = f_theta = f_traj = 0.0
+    touching = hit = near = 0
+    ee_x = ee_y = 0.0
+    for r in range(nn):
+        i = r if dynamics else 0
+        _chain(q, o, r, chain, c, s, px, py, i)
+        _gravity(px, c, s, body, gravity, o, r, i)
+        _clearances(px, py, obstacles, link, o, r, i)
+        depth = 0.0
+        low = np.inf
+        for j in range(nj):
+            d = link[o, r, j]
+            low = min(low, d)
+            if d < 0.0:
+                depth -= d
+            if d < delta:
+                margin += delta - d
+            x = q[o, r, j]
+            if x < lower[j]:
+                excess += lower[j] - x
+            if x > upper[j]:
+                excess += x - upper[j]
             if r > 0:
-                f_traj += math.sqrt((x - ee_x) * (x - ee_x) + (y - ee_y) * (y - ee_y))
-            ee_x, ee_y = x, y
-        if dynamics:
-            if excess == 0.0 and margin == 0.0 and hit == 0:
-                for r in range(nn):
-                    _inverse_dynamics(q, qd, qdd, b, r, px, py, c, s, body, scratch, tau, r)
-            else:
-                for r in range(nn):
-                    for j in range(nj):
-                        tau[b, r, j] = np.nan
-        sums[b, EXCESS] = excess
-        sums[b, MARGIN] = margin
-        sums[b, DEPTH] = depth_sum
-        sums[b, TOUCHING] = touching
-        sums[b, F_THETA] = f_theta
-        sums[b, F_TRAJ] = f_traj
-        sums[b, HIT] = hit
-        sums[b, NEAR] = near
+                f_theta += abs(x - q[o, r - 1, j])
+        nearest[o, r] = low
+        if depth > 0.0:
+            touching += 1
+            depth_sum += contact + depth
+        if low < -band:
+            hit += 1
+        elif low <= band:
+            near += 1
+        x, y = px[i, nj], py[i, nj]
+        if r > 0:
+            f_traj += math.sqrt((x - ee_x) * (x - ee_x) + (y - ee_y) * (y - ee_y))
+        ee_x, ee_y = x, y
+    if dynamics:
+        if excess == 0.0 and margin == 0.0 and hit == 0:
+            for r in range(nn):
+                _inverse_dynamics(q, qd, qdd, o, r, px, py, c, s, body, scratch, tau, r)
+        else:
+            for r in range(nn):
+                for j in range(nj):
+                    tau[o, r, j] = np.nan
+    sums[o, EXCESS] = excess
+    sums[o, MARGIN] = margin
+    sums[o, DEPTH] = depth_sum
+    sums[o, TOUCHING] = touching
+    sums[o, F_THETA] = f_theta
+    sums[o, F_TRAJ] = f_traj
+    sums[o, HIT] = hit
+    sums[o, NEAR] = near
 
 
 @_inner
@@ -739,52 +786,156 @@ def repair_torques(
             repair [N·m]; sum of (|tau| - target (1 + rounding))^+ / limit
             after the repair.
     """
-    nn, nj = tau.shape[1], tau.shape[2]
     for i in range(rows.shape[0]):
-        b, tb = rows[i], tau_rows[i]
-        u_min = np.inf
-        f1 = 0.0
+        _repair_row(
+            tau, tau_rows[i], gravity, rows[i], v, T, rows[i], bounds, limits, target, rounding,
+            repair, max_abs, max_abs_repaired, out, i,
+        )  # fmt: skip
+
+
+@_inner
+def _repair_row(
+    tau: np.ndarray,
+    tb: int,
+    gravity: np.ndarray,
+    b: int,
+    v: np.ndarray,
+    T: np.ndarray,
+    vb: int,
+    bounds: tuple[tuple[float, float], tuple[float, float]],
+    limits: np.ndarray,
+    target: np.ndarray,
+    rounding: float,
+    repair: bool,
+    max_abs: np.ndarray,
+    max_abs_repaired: np.ndarray,
+    out: np.ndarray,
+    i: int,
+) -> None:
+    """One trajectory of :func:`repair_torques`.
+
+    Its torques are ``tau[tb]``, its gravity torques ``gravity[b]`` and its
+    genes row vb of ``v, T``; the results go to row i of the outputs.
+    """
+    nn, nj = tau.shape[1], tau.shape[2]
+    u_min = np.inf
+    f1 = 0.0
+    for j in range(nj):
+        max_abs[i, j] = 0.0
+    for r in range(nn):
         for j in range(nj):
-            max_abs[i, j] = 0.0
-        for r in range(nn):
-            for j in range(nj):
-                x = tau[tb, r, j]
-                a = abs(x)
-                if a > max_abs[i, j]:
-                    max_abs[i, j] = a
-                if a > limits[j]:
-                    f1 += a - limits[j]
-                d = x - gravity[b, r, j]
-                if d != 0.0:
-                    sign = 1.0 if d > 0.0 else -1.0
-                    u_min = min(u_min, (target[j] - sign * gravity[b, r, j]) / abs(d))
-        s = 1.0
-        lo, hi = _scale_bounds(v, T, b, bounds[0], bounds[1])
-        if repair and lo <= hi:
-            s = 1.0 / math.sqrt(u_min) if u_min > 0.0 else np.inf
-            s = min(max(s, lo), hi)
-        inv = 1.0 / (s * s)
-        f2 = viol = 0.0
+            x = tau[tb, r, j]
+            a = abs(x)
+            if a > max_abs[i, j]:
+                max_abs[i, j] = a
+            if a > limits[j]:
+                f1 += a - limits[j]
+            d = x - gravity[b, r, j]
+            if d != 0.0:
+                sign = 1.0 if d > 0.0 else -1.0
+                u_min = min(u_min, (target[j] - sign * gravity[b, r, j]) / abs(d))
+    s = 1.0
+    lo, hi = _scale_bounds(v, T, vb, bounds[0], bounds[1])
+    if repair and lo <= hi:
+        s = 1.0 / math.sqrt(u_min) if u_min > 0.0 else np.inf
+        s = min(max(s, lo), hi)
+    inv = 1.0 / (s * s)
+    f2 = viol = 0.0
+    for j in range(nj):
+        max_abs_repaired[i, j] = 0.0
+    for r in range(nn):
         for j in range(nj):
-            max_abs_repaired[i, j] = 0.0
-        for r in range(nn):
-            for j in range(nj):
-                x = tau[tb, r, j]
-                if inv != 1.0:
-                    g = gravity[b, r, j]
-                    x = (x - g) * inv + g
-                a = abs(x)
-                if a > max_abs_repaired[i, j]:
-                    max_abs_repaired[i, j] = a
-                if a > limits[j]:
-                    f2 += a - limits[j]
-                e = a - target[j] * (1.0 + rounding)
-                if e > 0.0:
-                    viol += e / limits[j]
-        out[i, SCALE] = s
-        out[i, F_TORQUE] = f1
-        out[i, F_TORQUE_REPAIRED] = f2
-        out[i, TORQUE_VIOLATION] = viol
+            x = tau[tb, r, j]
+            if inv != 1.0:
+                g = gravity[b, r, j]
+                x = (x - g) * inv + g
+            a = abs(x)
+            if a > max_abs_repaired[i, j]:
+                max_abs_repaired[i, j] = a
+            if a > limits[j]:
+                f2 += a - limits[j]
+            e = a - target[j] * (1.0 + rounding)
+            if e > 0.0:
+                viol += e / limits[j]
+    out[i, SCALE] = s
+    out[i, F_TORQUE] = f1
+    out[i, F_TORQUE_REPAIRED] = f2
+    out[i, TORQUE_VIOLATION] = viol
+
+
+@_jit
+def screen_into(
+    coeffs: np.ndarray,
+    durations: np.ndarray,
+    k: int,
+    reachable: np.ndarray,
+    chain: tuple[np.ndarray, np.ndarray, np.ndarray],
+    obstacles: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray],
+    body: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, float],
+    lower: np.ndarray,
+    upper: np.ndarray,
+    delta: float,
+    contact: float,
+    v: np.ndarray,
+    T: np.ndarray,
+    bounds: tuple[tuple[float, float], tuple[float, float]],
+    limits: np.ndarray,
+    target: np.ndarray,
+    rounding: float,
+    repair: bool,
+    weights: tuple[float, float, float, float],
+    violation: np.ndarray,
+    penalty: np.ndarray,
+) -> None:
+    """Coarse search values of B planar-arm trajectories in one pass (the screening).
+
+    For each trajectory: :func:`search_samples`'s pass at k intervals per
+    segment with the closed-form torques (contact where a clearance is < 0),
+    then, for those free of contact, margin and joint-limit excess,
+    :func:`repair_torques`.  ``violation`` gets excess + margin + contact per
+    sample in contact (+ the repaired torque excess), ``penalty`` F_penalty
+    of the repaired plan with ``weights`` (torque, joint distance, path
+    length, time), inf where not computed; both inf where not ``reachable``.
+    """
+    nb, ns, nj = coeffs.shape[0], coeffs.shape[1], coeffs.shape[2]
+    nn = ns * k + 1
+    t = np.empty((1, nn))
+    q, qd, qdd = np.empty((1, nn, nj)), np.empty((1, nn, nj)), np.empty((1, nn, nj))
+    gravity, link, tau = np.empty((1, nn, nj)), np.empty((1, nn, nj)), np.empty((1, nn, nj))
+    nearest, sums = np.empty((1, nn)), np.empty((1, ROW_SUMS))
+    c, s = np.empty((nn, nj)), np.empty((nn, nj))
+    px, py = np.empty((nn, nj + 1)), np.empty((nn, nj + 1))
+    scratch = np.empty((5, nj))
+    max_abs, max_abs_repaired = np.empty((1, nj)), np.empty((1, nj))
+    rep = np.empty((1, REPAIR_SUMS))
+    w_torque, w_joint, w_path, w_time = weights
+    for b in range(nb):
+        violation[b] = penalty[b] = np.inf
+        if not reachable[b]:
+            continue
+        _row_pass(
+            coeffs, durations, k, b, 0, chain, obstacles, body, lower, upper, delta, 0.0,
+            contact, t, q, qd, qdd, gravity, link, nearest, sums, tau, True,
+            c, s, px, py, scratch,
+        )  # fmt: skip
+        found = sums[0, EXCESS] + sums[0, MARGIN] + contact * sums[0, HIT]
+        violation[b] = found
+        if found != 0.0:
+            continue
+        _repair_row(
+            tau, 0, gravity, 0, v, T, b, bounds, limits, target, rounding, repair,
+            max_abs, max_abs_repaired, rep, 0,
+        )  # fmt: skip
+        violation[b] = found + rep[0, TORQUE_VIOLATION]
+        total = 0.0
+        for i in range(ns):
+            total += durations[b, i]
+        penalty[b] = (
+            w_torque * rep[0, F_TORQUE_REPAIRED]
+            + w_joint * sums[0, F_THETA]
+            + w_path * sums[0, F_TRAJ]
+            + w_time * total * rep[0, SCALE]
+        )
 
 
 @_jit
@@ -981,6 +1132,7 @@ def cached() -> bool:
     import os
 
     kernels: list[Any] = [search_samples, between_samples, genes_trajectory_into, repair_torques]
+    kernels += [screen_into]
     kernels += [de_trials_into, sample_into, time_scale_bounds_into, planar_points_into]
     try:
         return all(os.path.exists(k._cache._cache_file._index_path) for k in kernels)

@@ -245,3 +245,17 @@ def test_genes_trajectory_is_decode_ik_and_through_vias(problem):
     ref = Trajectory.through_vias(problem.q_start, d.q_via, d.v_via, q_goal, d.durations)
     np.testing.assert_array_equal(traj.coefficients, ref.coefficients)
     np.testing.assert_array_equal(traj.durations, d.durations)
+
+
+def test_screen_in_one_pass_is_the_composed_screen(problem):
+    """The fused screening kernel gives the values of sampling, checking and repairing
+    step by step (here with Pinocchio's torques instead of the closed form)."""
+    genes = plans(problem, np.random.default_rng(36), 60)
+    ev = SearchEvaluator(problem)
+    fused = ev.screen(genes)
+    ev._planar = None  # the step-by-step path
+    composed = ev.screen(genes)
+    np.testing.assert_array_equal(fused.violation == 0, composed.violation == 0)
+    np.testing.assert_allclose(fused.violation, composed.violation, rtol=1e-9, atol=1e-12)
+    np.testing.assert_allclose(fused.penalty, composed.penalty, rtol=1e-9)
+    assert np.isfinite(fused.penalty).any() and np.isinf(fused.penalty).any()

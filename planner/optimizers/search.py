@@ -266,6 +266,13 @@ class SearchEvaluator(CachedEvaluator):
         self._velocities = slice(mn, 2 * mn)
         self._durations = slice(2 * mn, 2 * mn + ch.n_via + 1)
         b = ch.bounds
+        w = problem.scenario.weights
+        self._weights = (
+            float(w.torque),
+            float(w.joint_distance),
+            float(w.path_length),
+            float(w.time),
+        )
         self._gene_bounds = (
             (float(b.via_velocity[0]), float(b.via_velocity[1])),
             (float(b.segment_time[0]), float(b.segment_time[1])),
@@ -557,6 +564,34 @@ class SearchEvaluator(CachedEvaluator):
         """
         g = np.asarray(genes, dtype=float)
         self.screened += len(g)
+        if self.clearance is not None and self._planar is not None:  # one compiled pass
+            problem, robot = self.problem, self.problem.robot
+            traj, reachable = genes_trajectory(problem, g)
+            violation, penalty = np.empty(len(g)), np.empty(len(g))
+            kernels.screen_into(
+                traj.coefficients,
+                traj.durations,
+                self.coarse_samples_per_segment,
+                reachable,
+                planar_chain(robot),
+                self.clearance.arrays,
+                self._body,
+                robot.lower_limits,
+                robot.upper_limits,
+                self.settings.clearance_margin,
+                CONTACT_VIOLATION,
+                g[:, self._velocities],
+                g[:, self._durations],
+                self._gene_bounds,
+                self._limits,
+                self._target,
+                _TORQUE_ROUNDING,
+                self.settings.repair,
+                self._weights,
+                violation,
+                penalty,
+            )
+            return SearchBatch(genes=g, violation=violation, penalty=penalty)
         p = self._pass(g, self.coarse_samples_per_segment, exact=False, dynamics=True)
         violation = np.where(p.reachable, p.search, np.inf)
         need = violation == 0
