@@ -33,9 +33,13 @@ planar chain given as complex joint offsets ``t = t_re + i t_im`` and angle
 offsets ``beta`` (:func:`planner.kinematics.planar_chain`), obstacles as
 centres ``(cx, cy)`` and reaches (obstacle radius plus capsule radius) [m].
 Kernels write into arrays the caller allocates (C-contiguous float64) and
-take no Python objects.  They run on the calling thread: numba's parallel
-threading layers are not fork-safe next to Pinocchio's GNU OpenMP (a worker
-forked after a plan is killed), and Pinocchio's OpenMP pool has the cores.
+take no Python objects.  They run on the calling thread; the two that carry
+most of the search's full evaluations, :func:`search_samples`, also comes as
+:func:`search_samples_parallel`, which spreads the trajectories over numba's
+threads (the results are the same: each trajectory is computed alone).  Which one
+runs, and on how many threads, is :mod:`planner.parallel`'s choice: numba's
+OpenMP layer kills a child forked after the parent used it, so forked
+children take the serial ones.
 """
 
 from __future__ import annotations
@@ -44,7 +48,7 @@ import math
 from typing import Any
 
 import numpy as np
-from numba import njit
+from numba import njit, prange
 
 __all__ = [
     "between_samples",
@@ -62,11 +66,14 @@ __all__ = [
     "sample_into",
     "screen_into",
     "search_samples",
+    "search_samples_parallel",
     "time_scale_bounds_into",
     "via_coefficients_into",
 ]
 
 _jit = njit(cache=True, nogil=True, error_model="numpy")
+#: The same loops spread over numba's threads, trajectory by trajectory (``*_parallel``).
+_par = njit(cache=True, nogil=True, error_model="numpy", parallel=True)
 #: Inner per-sample helpers: inlined into their callers (no call overhead per sample).
 _inner = njit(cache=True, nogil=True, error_model="numpy", inline="always")
 
@@ -604,6 +611,44 @@ def search_samples(
         )  # fmt: skip
 
 
+@_par
+def search_samples_parallel(
+    coeffs: np.ndarray,
+    durations: np.ndarray,
+    k: int,
+    chain: tuple[np.ndarray, np.ndarray, np.ndarray],
+    obstacles: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray],
+    body: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, float],
+    lower: np.ndarray,
+    upper: np.ndarray,
+    delta: float,
+    band: float,
+    contact: float,
+    t: np.ndarray,
+    q: np.ndarray,
+    qd: np.ndarray,
+    qdd: np.ndarray,
+    gravity: np.ndarray,
+    link: np.ndarray,
+    nearest: np.ndarray,
+    sums: np.ndarray,
+    tau: np.ndarray,
+) -> None:
+    """:func:`search_samples` with the trajectories spread over numba's threads."""
+    nb, nn, nj = q.shape
+    dynamics = tau.shape[0] == nb
+    rows = nn if dynamics else 1
+    for b in prange(nb):
+        c, s = np.empty((rows, nj)), np.empty((rows, nj))
+        px, py = np.empty((rows, nj + 1)), np.empty((rows, nj + 1))
+        scratch = np.empty((5, nj))
+        _row_pass(
+            coeffs, durations, k, b, b, chain, obstacles, body, lower, upper, delta, band,
+            contact, t, q, qd, qdd, gravity, link, nearest, sums, tau, dynamics,
+            c, s, px, py, scratch,
+        )  # fmt: skip
+
+
 @_inner
 def _row_pass(
     coeffs: np.ndarray,
@@ -897,45 +942,13 @@ def screen_into(
     of the repaired plan with ``weights`` (torque, joint distance, path
     length, time), inf where not computed; both inf where not ``reachable``.
     """
-    nb, ns, nj = coeffs.shape[0], coeffs.shape[1], coeffs.shape[2]
-    nn = ns * k + 1
-    t = np.empty((1, nn))
-    q, qd, qdd = np.empty((1, nn, nj)), np.empty((1, nn, nj)), np.empty((1, nn, nj))
-    gravity, link, tau = np.empty((1, nn, nj)), np.empty((1, nn, nj)), np.empty((1, nn, nj))
-    nearest, sums = np.empty((1, nn)), np.empty((1, ROW_SUMS))
-    c, s = np.empty((nn, nj)), np.empty((nn, nj))
-    px, py = np.empty((nn, nj + 1)), np.empty((nn, nj + 1))
-    scratch = np.empty((5, nj))
-    max_abs, max_abs_repaired = np.empty((1, nj)), np.empty((1, nj))
-    rep = np.empty((1, REPAIR_SUMS))
-    w_torque, w_joint, w_path, w_time = weights
-    for b in range(nb):
-        violation[b] = penalty[b] = np.inf
-        if not reachable[b]:
-            continue
-        _row_pass(
-            coeffs, durations, k, b, 0, chain, obstacles, body, lower, upper, delta, 0.0,
-            contact, t, q, qd, qdd, gravity, link, nearest, sums, tau, True,
-            c, s, px, py, scratch,
+    buffers = _screen_buffers(coeffs.shape[1] * k + 1, coeffs.shape[2])
+    for b in range(coeffs.shape[0]):
+        _screen_row(
+            coeffs, durations, k, reachable, chain, obstacles, body, lower, upper, delta,
+            contact, v, T, bounds, limits, target, rounding, repair, weights, violation,
+            penalty, b, buffers,
         )  # fmt: skip
-        found = sums[0, EXCESS] + sums[0, MARGIN] + contact * sums[0, HIT]
-        violation[b] = found
-        if found != 0.0:
-            continue
-        _repair_row(
-            tau, 0, gravity, 0, v, T, b, bounds, limits, target, rounding, repair,
-            max_abs, max_abs_repaired, rep, 0,
-        )  # fmt: skip
-        violation[b] = found + rep[0, TORQUE_VIOLATION]
-        total = 0.0
-        for i in range(ns):
-            total += durations[b, i]
-        penalty[b] = (
-            w_torque * rep[0, F_TORQUE_REPAIRED]
-            + w_joint * sums[0, F_THETA]
-            + w_path * sums[0, F_TRAJ]
-            + w_time * total * rep[0, SCALE]
-        )
 
 
 @_jit
@@ -1124,6 +1137,88 @@ def between_samples(
         out[b] = total
 
 
+@_inner
+def _screen_buffers(nn: int, nj: int) -> tuple[np.ndarray, ...]:
+    """Scratch arrays of one :func:`_screen_row` at a time (N samples, n joints)."""
+    return (
+        np.empty((1, nn)),  # t
+        np.empty((1, nn, nj)),  # q
+        np.empty((1, nn, nj)),  # qd
+        np.empty((1, nn, nj)),  # qdd
+        np.empty((1, nn, nj)),  # gravity
+        np.empty((1, nn, nj)),  # link
+        np.empty((1, nn, nj)),  # tau
+        np.empty((1, nn)),  # nearest
+        np.empty((1, ROW_SUMS)),  # sums
+        np.empty((nn, nj)),  # cos
+        np.empty((nn, nj)),  # sin
+        np.empty((nn, nj + 1)),  # x
+        np.empty((nn, nj + 1)),  # y
+        np.empty((5, nj)),  # Newton-Euler scratch
+        np.empty((1, nj)),  # max |tau|
+        np.empty((1, nj)),  # max |tau| repaired
+        np.empty((1, REPAIR_SUMS)),  # repair values
+    )
+
+
+@_inner
+def _screen_row(
+    coeffs: np.ndarray,
+    durations: np.ndarray,
+    k: int,
+    reachable: np.ndarray,
+    chain: tuple[np.ndarray, np.ndarray, np.ndarray],
+    obstacles: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray],
+    body: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, float],
+    lower: np.ndarray,
+    upper: np.ndarray,
+    delta: float,
+    contact: float,
+    v: np.ndarray,
+    T: np.ndarray,
+    bounds: tuple[tuple[float, float], tuple[float, float]],
+    limits: np.ndarray,
+    target: np.ndarray,
+    rounding: float,
+    repair: bool,
+    weights: tuple[float, float, float, float],
+    violation: np.ndarray,
+    penalty: np.ndarray,
+    b: int,
+    buffers: tuple[np.ndarray, ...],
+) -> None:
+    """Trajectory b of :func:`screen_into`, with the scratch arrays of :func:`_screen_buffers`."""
+    t, q, qd, qdd, gravity, link, tau, nearest, sums = buffers[:9]
+    c, s, px, py, scratch, max_abs, max_abs_repaired, rep = buffers[9:]
+    w_torque, w_joint, w_path, w_time = weights
+    violation[b] = penalty[b] = np.inf
+    if not reachable[b]:
+        return
+    _row_pass(
+        coeffs, durations, k, b, 0, chain, obstacles, body, lower, upper, delta, 0.0,
+        contact, t, q, qd, qdd, gravity, link, nearest, sums, tau, True,
+        c, s, px, py, scratch,
+    )  # fmt: skip
+    found = sums[0, EXCESS] + sums[0, MARGIN] + contact * sums[0, HIT]
+    violation[b] = found
+    if found != 0.0:
+        return
+    _repair_row(
+        tau, 0, gravity, 0, v, T, b, bounds, limits, target, rounding, repair,
+        max_abs, max_abs_repaired, rep, 0,
+    )  # fmt: skip
+    violation[b] = found + rep[0, TORQUE_VIOLATION]
+    total = 0.0
+    for i in range(durations.shape[1]):
+        total += durations[b, i]
+    penalty[b] = (
+        w_torque * rep[0, F_TORQUE_REPAIRED]
+        + w_joint * sums[0, F_THETA]
+        + w_path * sums[0, F_TRAJ]
+        + w_time * total * rep[0, SCALE]
+    )
+
+
 def cached() -> bool:
     """Whether numba's cache holds the kernels a plan runs (False: the next plan compiles them).
 
@@ -1131,10 +1226,12 @@ def cached() -> bool:
     """
     import os
 
-    kernels: list[Any] = [search_samples, between_samples, genes_trajectory_into, repair_torques]
-    kernels += [screen_into]
+    kernels: list[Any] = [between_samples, genes_trajectory_into, repair_torques, screen_into]
     kernels += [de_trials_into, sample_into, time_scale_bounds_into, planar_points_into]
+    either: list[Any] = [search_samples, search_samples_parallel]  # by the thread count
     try:
-        return all(os.path.exists(k._cache._cache_file._index_path) for k in kernels)
+        return all(os.path.exists(k._cache._cache_file._index_path) for k in kernels) and any(
+            os.path.exists(k._cache._cache_file._index_path) for k in either
+        )
     except AttributeError:  # pragma: no cover - another numba's private layout
         return True

@@ -1,27 +1,34 @@
-"""Thread settings of the batched Pinocchio calls.
+"""Thread settings: the batched Pinocchio calls and the compiled kernels.
 
 The batched calls (``rneaInParallel``, ``computeCollisionsInParallel``) take
 an explicit thread count: :func:`default_num_threads`, the
 ``PLANNER_NUM_THREADS`` environment variable when set, else the number of CPUs
 this process may run on (a problem built with ``num_threads`` uses that).
-The compiled kernels (:mod:`planner.kernels`) run on the calling thread.
-Results do not depend on the thread count.  When many plans run at once in
+The search's two main compiled kernels (:mod:`planner.kernels`) use as many of
+numba's threads (:func:`parallel_kernels`), one batch at a time
+(:data:`KERNEL_LOCK`: numba's fallback threading layer, workqueue, must not
+run two at once).  Results do not depend on the thread count.  When many plans run at once in
 separate processes (a sweep over seeds or scenarios), set
 ``PLANNER_NUM_THREADS=1`` in each: processes scale better than threads over
 batches this small (scripts/compare_optimizers.py does so).
 
 Fork: GNU OpenMP's thread pool does not survive ``fork()``; a parallel region
-in a child forked after the parent ran one hangs.  So in a forked child (the
-default ``multiprocessing`` start method on Linux) the default is one thread,
-and problems built before the fork run their batched calls on one thread
-(:func:`threads_here`).
+in a child forked after the parent ran one hangs, and numba's OpenMP layer
+kills such a child.  So in a forked child (the default ``multiprocessing``
+start method on Linux) the default is one thread, problems built before the
+fork run their batched calls on one thread (:func:`threads_here`), and the
+kernels run serially.
 """
 
 from __future__ import annotations
 
 import os
+import threading
 
-__all__ = ["default_num_threads", "threads_here"]
+__all__ = ["KERNEL_LOCK", "default_num_threads", "parallel_kernels", "threads_here"]
+
+#: Held while a parallel kernel runs.
+KERNEL_LOCK = threading.Lock()
 
 #: The process that imported the planner; a different pid means a forked child.
 _PARENT = os.getpid()
@@ -54,3 +61,22 @@ def default_num_threads() -> int:
         return max(1, len(os.sched_getaffinity(0)))
     except AttributeError:  # pragma: no cover - not Linux
         return max(1, os.cpu_count() or 1)
+
+
+def parallel_kernels(num_threads: int) -> bool:
+    """Whether the parallel kernel variants should run, on ``num_threads`` threads.
+
+    False for one thread and in a forked child (see the module docstring);
+    else sets numba's thread count (at most its pool's) for the calling thread.
+    """
+    if num_threads <= 1 or os.getpid() != _PARENT:
+        return False
+    import numba
+
+    pool = int(numba.config.NUMBA_NUM_THREADS)  # type: ignore[attr-defined]
+    n = min(int(num_threads), pool)
+    if n <= 1:
+        return False
+    if numba.get_num_threads() != n:
+        numba.set_num_threads(n)
+    return True

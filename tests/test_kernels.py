@@ -26,7 +26,7 @@ def plans(problem: planner.Problem, rng: np.random.Generator, n: int) -> np.ndar
     return np.concatenate([ch.random(rng, n), np.clip(near, ch.lower, ch.upper)])
 
 
-def run_search_samples(problem, traj, k, delta=1e-3, band=1e-4, dynamics=True):
+def run_search_samples(problem, traj, k, delta=1e-3, band=1e-4, dynamics=True, kernel=None):
     b, s = traj.durations.shape
     shape = (b, s * k + 1, problem.robot.nq)
     out = {name: np.empty(shape) for name in ("q", "qd", "qdd", "gravity", "link")}
@@ -34,7 +34,7 @@ def run_search_samples(problem, traj, k, delta=1e-3, band=1e-4, dynamics=True):
     out["sums"] = np.empty((b, kernels.ROW_SUMS))
     out["tau"] = np.empty(shape) if dynamics else np.empty((0, 0, shape[2]))
     clearance = SearchEvaluator(problem).clearance
-    kernels.search_samples(
+    (kernel or kernels.search_samples)(
         traj.coefficients,
         traj.durations,
         k,
@@ -259,3 +259,15 @@ def test_screen_in_one_pass_is_the_composed_screen(problem):
     np.testing.assert_allclose(fused.violation, composed.violation, rtol=1e-9, atol=1e-12)
     np.testing.assert_allclose(fused.penalty, composed.penalty, rtol=1e-9)
     assert np.isfinite(fused.penalty).any() and np.isinf(fused.penalty).any()
+
+
+@pytest.mark.parametrize("dynamics", [True, False])
+def test_parallel_search_samples_is_the_serial_one(problem, dynamics):
+    genes = plans(problem, np.random.default_rng(37), 30)
+    traj, _ = genes_trajectory(problem, genes)
+    serial = run_search_samples(problem, traj, 50, dynamics=dynamics)
+    parallel = run_search_samples(
+        problem, traj, 50, dynamics=dynamics, kernel=kernels.search_samples_parallel
+    )
+    for name, value in serial.items():
+        np.testing.assert_array_equal(parallel[name], value, err_msg=name)

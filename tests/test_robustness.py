@@ -307,3 +307,13 @@ def test_plans_in_forked_workers_after_a_plan_in_the_parent():
     with multiprocessing.get_context("fork").Pool(2) as pool:
         there = pool.map(_small_plan_penalty, [3, 3])
     assert there == [here, here]
+
+
+def test_plans_in_threads_at_once():
+    """Two plans in two threads at the same time: the same results as one by one."""
+    from concurrent.futures import ThreadPoolExecutor
+
+    alone = [_small_plan_penalty(s) for s in (1, 2)]
+    with ThreadPoolExecutor(2) as pool:
+        together = list(pool.map(_small_plan_penalty, [1, 2]))
+    assert together == alone

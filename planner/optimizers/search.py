@@ -58,6 +58,7 @@ cannot win.
 from __future__ import annotations
 
 import dataclasses
+from contextlib import nullcontext
 from dataclasses import dataclass
 
 import numpy as np
@@ -76,6 +77,7 @@ from ..objective import (
     planar_clearance,
     sample_genes,
 )
+from ..parallel import KERNEL_LOCK, parallel_kernels
 from ..problem import Problem
 from ..robot import Robot
 from ..scenario import GASpec
@@ -401,28 +403,31 @@ class SearchEvaluator(CachedEvaluator):
         band = self.settings.coal_band if exact else 0.0
         dynamics = dynamics and self._planar is not None
         tau = np.empty(shape) if dynamics else self._no_tau
-        kernels.search_samples(
-            traj.coefficients,
-            durations,
-            k,
-            planar_chain(robot),
-            self.clearance.arrays,
-            self._body,
-            robot.lower_limits,
-            robot.upper_limits,
-            self.settings.clearance_margin,
-            band,
-            CONTACT_VIOLATION,
-            t,
-            q,
-            qd,
-            qdd,
-            gravity,
-            link,
-            nearest,
-            sums,
-            tau,
-        )
+        parallel = parallel_kernels(problem.dynamics.num_threads)
+        run = kernels.search_samples_parallel if parallel else kernels.search_samples
+        with KERNEL_LOCK if parallel else nullcontext():
+            run(
+                traj.coefficients,
+                durations,
+                k,
+                planar_chain(robot),
+                self.clearance.arrays,
+                self._body,
+                robot.lower_limits,
+                robot.upper_limits,
+                self.settings.clearance_margin,
+                band,
+                CONTACT_VIOLATION,
+                t,
+                q,
+                qd,
+                qdd,
+                gravity,
+                link,
+                nearest,
+                sums,
+                tau,
+            )
         count = sums[:, kernels.HIT].astype(int)
         if exact and sums[:, kernels.NEAR].any():  # near contact: Coal decides
             rows, cols = np.nonzero(np.abs(nearest) <= band)
