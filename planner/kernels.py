@@ -51,6 +51,7 @@ import numpy as np
 from numba import njit, prange
 
 __all__ = [
+    "beats_into",
     "between_samples",
     "cached",
     "de_trials_into",
@@ -990,6 +991,30 @@ def de_trials_into(
             elif v > hi[d]:
                 v = 0.5 * (hi[d] + xi)
             out[i, d] = v
+
+
+@_jit
+def beats_into(
+    v1: np.ndarray, p1: np.ndarray, v2: np.ndarray, p2: np.ndarray, ties: bool, out: np.ndarray
+) -> None:
+    """Deb's rules elementwise: does individual 1 beat individual 2 (or tie, with ``ties``)?
+
+    The smaller violation wins; between feasible ones (violation 0) the
+    smaller penalty, a NaN penalty counting as +inf; infeasible ones with equal
+    violations tie.
+    """
+    for i in range(out.shape[0]):
+        a, b = v1[i], v2[i]
+        if a != b:
+            out[i] = a < b
+            continue
+        if a == 0.0:
+            x, y = p1[i], p2[i]
+            x = np.inf if x != x else x
+            y = np.inf if y != y else y
+            out[i] = x <= y if ties else x < y
+        else:
+            out[i] = ties
 
 
 @_inner

@@ -20,6 +20,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ..kernels import beats_into
 from ..objective import BatchEvaluation
 
 __all__ = [
@@ -147,11 +148,12 @@ def beats(
         p2: Their penalties.
         ties: Also True where neither beats the other (equal rank).
     """
-    v1, p1 = _key(v1, p1)
-    v2, p2 = _key(v2, p2)
-    if ties:
-        return (v1 < v2) | ((v1 == v2) & (p1 <= p2))
-    return (v1 < v2) | ((v1 == v2) & (p1 < p2))
+    a, b = np.asarray(v1, dtype=float), np.asarray(v2, dtype=float)
+    x, y = np.asarray(p1, dtype=float), np.asarray(p2, dtype=float)
+    a, b, x, y = np.broadcast_arrays(a, b, x, y)
+    out = np.empty(a.shape, dtype=bool)
+    beats_into(a.reshape(-1), x.reshape(-1), b.reshape(-1), y.reshape(-1), ties, out.reshape(-1))
+    return out
 
 
 def as_infeasible(best: BatchEvaluation) -> BatchEvaluation:

@@ -398,17 +398,18 @@ def _offer(ev: SearchEvaluator, islands: list[_Island], trials: list[np.ndarray]
     child that beats its parent at the samples gets the between-sample check
     before it replaces it.  Sets each island's ``win``.
     """
-    trial = np.concatenate(trials)
-    owner = np.concatenate([np.full(isl.size, k) for k, isl in enumerate(islands)])
-    slot = np.concatenate([np.arange(isl.size) for isl in islands])
-    parent_v = np.concatenate([isl.violation for isl in islands])
-    parent_p = np.concatenate([isl.penalty for isl in islands])
+    trial = _joined(trials)
+    owner = _joined([np.full(isl.size, k) for k, isl in enumerate(islands)])
+    slot = _joined([np.arange(isl.size) for isl in islands])
+    # the parents' values (views for one island: they change only at the end)
+    parent_v = _joined([isl.violation for isl in islands])
+    parent_p = _joined([isl.penalty for isl in islands])
     go = np.ones(len(trial), dtype=bool)
     screened = islands[0].coarse is not None
     if screened:
         tc = ev.screen(trial)
-        cv_par = np.concatenate([isl.coarse.violation for isl in islands])  # type: ignore[union-attr]
-        cp_par = np.concatenate([isl.coarse.penalty for isl in islands])  # type: ignore[union-attr]
+        cv_par = _joined([isl.coarse.violation for isl in islands])  # type: ignore[union-attr]
+        cp_par = _joined([isl.coarse.penalty for isl in islands])  # type: ignore[union-attr]
         go = beats(tc.violation, tc.penalty, cv_par, cp_par, ties=True)
         # An infeasible parent: the coarse violation is a sum over a subset of the
         # samples, a lower bound of the full one, so a child whose coarse violation
@@ -445,6 +446,11 @@ def _offer(ev: SearchEvaluator, islands: list[_Island], trials: list[np.ndarray]
             isl.coarse.penalty[s] = tc.penalty[j]
         isl.win[s] = True
         isl._order = None
+
+
+def _joined(parts: list[np.ndarray]) -> np.ndarray:
+    """The islands' arrays end to end (the array itself for one island)."""
+    return parts[0] if len(parts) == 1 else np.concatenate(parts)
 
 
 def _cauchy_scale(rng: np.random.Generator, mu: float, n: int) -> np.ndarray:
