@@ -34,9 +34,9 @@ offsets ``beta`` (:func:`planner.kinematics.planar_chain`), obstacles as
 centres ``(cx, cy)`` and reaches (obstacle radius plus capsule radius) [m].
 Kernels write into arrays the caller allocates (C-contiguous float64) and
 take no Python objects.  They run on the calling thread; the two that carry
-most of the search's full evaluations, :func:`search_samples`, also comes as
-:func:`search_samples_parallel`, which spreads the trajectories over numba's
-threads (the results are the same: each trajectory is computed alone).  Which one
+most of the search, :func:`search_samples` and :func:`screen_into`, also come
+as ``*_parallel`` variants that spread the trajectories over numba's threads
+(the results are the same: each trajectory is computed alone).  Which one
 runs, and on how many threads, is :mod:`planner.parallel`'s choice: numba's
 OpenMP layer kills a child forked after the parent used it, so forked
 children take the serial ones.
@@ -66,6 +66,7 @@ __all__ = [
     "repair_torques",
     "sample_into",
     "screen_into",
+    "screen_into_parallel",
     "search_samples",
     "search_samples_parallel",
     "time_scale_bounds_into",
@@ -1162,6 +1163,81 @@ def between_samples(
         out[b] = total
 
 
+@_par
+def screen_into_parallel(
+    coeffs: np.ndarray,
+    durations: np.ndarray,
+    k: int,
+    reachable: np.ndarray,
+    chain: tuple[np.ndarray, np.ndarray, np.ndarray],
+    obstacles: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray],
+    body: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, float],
+    lower: np.ndarray,
+    upper: np.ndarray,
+    delta: float,
+    contact: float,
+    v: np.ndarray,
+    T: np.ndarray,
+    bounds: tuple[tuple[float, float], tuple[float, float]],
+    limits: np.ndarray,
+    target: np.ndarray,
+    rounding: float,
+    repair: bool,
+    weights: tuple[float, float, float, float],
+    violation: np.ndarray,
+    penalty: np.ndarray,
+    parts: int,
+) -> None:
+    """:func:`screen_into` with the trajectories dealt into ``parts`` parallel parts."""
+    nb = coeffs.shape[0]
+    # scalars into the parallel region: numba cannot pass it tuples of floats
+    (vlo, vhi), (tlo, thi) = bounds
+    w0, w1, w2, w3 = weights
+    for part in prange(parts):  # trajectories part, part + parts, ... on one thread
+        _screen_part(
+            coeffs, durations, k, reachable, chain, obstacles, body, lower, upper, delta,
+            contact, v, T, ((vlo, vhi), (tlo, thi)), limits, target, rounding, repair,
+            (w0, w1, w2, w3), violation, penalty, part, nb, parts,
+        )  # fmt: skip
+
+
+@_jit
+def _screen_part(
+    coeffs: np.ndarray,
+    durations: np.ndarray,
+    k: int,
+    reachable: np.ndarray,
+    chain: tuple[np.ndarray, np.ndarray, np.ndarray],
+    obstacles: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray],
+    body: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, float],
+    lower: np.ndarray,
+    upper: np.ndarray,
+    delta: float,
+    contact: float,
+    v: np.ndarray,
+    T: np.ndarray,
+    bounds: tuple[tuple[float, float], tuple[float, float]],
+    limits: np.ndarray,
+    target: np.ndarray,
+    rounding: float,
+    repair: bool,
+    weights: tuple[float, float, float, float],
+    violation: np.ndarray,
+    penalty: np.ndarray,
+    start: int,
+    stop: int,
+    step: int,
+) -> None:
+    """Trajectories ``start, start + step, ... < stop`` of :func:`screen_into`."""
+    buffers = _screen_buffers(coeffs.shape[1] * k + 1, coeffs.shape[2])
+    for b in range(start, stop, step):
+        _screen_row(
+            coeffs, durations, k, reachable, chain, obstacles, body, lower, upper, delta,
+            contact, v, T, bounds, limits, target, rounding, repair, weights, violation,
+            penalty, b, buffers,
+        )  # fmt: skip
+
+
 @_inner
 def _screen_buffers(nn: int, nj: int) -> tuple[np.ndarray, ...]:
     """Scratch arrays of one :func:`_screen_row` at a time (N samples, n joints)."""
@@ -1251,12 +1327,19 @@ def cached() -> bool:
     """
     import os
 
-    kernels: list[Any] = [between_samples, genes_trajectory_into, repair_torques, screen_into]
+    def there(kernel: Any) -> bool:
+        return os.path.exists(kernel._cache._cache_file._index_path)
+
+    kernels: list[Any] = [between_samples, genes_trajectory_into, repair_torques]
     kernels += [de_trials_into, sample_into, time_scale_bounds_into, planar_points_into]
-    either: list[Any] = [search_samples, search_samples_parallel]  # by the thread count
+    # serial or parallel, by the thread count
+    either: list[Any] = [search_samples, search_samples_parallel]
+    either_screen: list[Any] = [screen_into, screen_into_parallel]
     try:
-        return all(os.path.exists(k._cache._cache_file._index_path) for k in kernels) and any(
-            os.path.exists(k._cache._cache_file._index_path) for k in either
+        return (
+            all(there(k) for k in kernels)
+            and any(map(there, either))
+            and any(map(there, either_screen))
         )
     except AttributeError:  # pragma: no cover - another numba's private layout
         return True

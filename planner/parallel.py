@@ -63,20 +63,18 @@ def default_num_threads() -> int:
         return max(1, os.cpu_count() or 1)
 
 
-def parallel_kernels(num_threads: int) -> bool:
-    """Whether the parallel kernel variants should run, on ``num_threads`` threads.
+def parallel_kernels(num_threads: int) -> int:
+    """Threads for the parallel kernel variants; 1 means: run the serial ones.
 
-    False for one thread and in a forked child (see the module docstring);
-    else sets numba's thread count (at most its pool's) for the calling thread.
+    1 for one thread and in a forked child (see the module docstring); else
+    ``num_threads`` (at most numba's pool), set for the calling thread.
     """
     if num_threads <= 1 or os.getpid() != _PARENT:
-        return False
+        return 1
     import numba
 
     pool = int(numba.config.NUMBA_NUM_THREADS)  # type: ignore[attr-defined]
-    n = min(int(num_threads), pool)
-    if n <= 1:
-        return False
-    if numba.get_num_threads() != n:
+    n = max(1, min(int(num_threads), pool))
+    if n > 1 and numba.get_num_threads() != n:
         numba.set_num_threads(n)
-    return True
+    return n

@@ -271,3 +271,24 @@ def test_parallel_search_samples_is_the_serial_one(problem, dynamics):
     )
     for name, value in serial.items():
         np.testing.assert_array_equal(parallel[name], value, err_msg=name)
+
+
+def test_parallel_screen_is_the_serial_one(problem):
+    genes = plans(problem, np.random.default_rng(38), 40)
+    ev = SearchEvaluator(problem)
+    traj, reachable = genes_trajectory(problem, genes)
+    robot = problem.robot
+    args = (
+        traj.coefficients, traj.durations, 5, reachable, planar_chain(robot),
+        ev.clearance.arrays, ev._body, robot.lower_limits, robot.upper_limits,
+        ev.settings.clearance_margin, CONTACT_VIOLATION, genes[:, 3:6], genes[:, 6:8],
+        ev._gene_bounds, ev._limits, ev._target, 1e-9, True, ev._weights,
+    )  # fmt: skip
+    serial = np.empty(len(genes)), np.empty(len(genes))
+    kernels.screen_into(*args, *serial)
+    for parts in (2, 3):
+        parallel = np.empty(len(genes)), np.empty(len(genes))
+        kernels.screen_into_parallel(*args, *parallel, parts)
+        np.testing.assert_array_equal(parallel[0], serial[0])
+        np.testing.assert_array_equal(parallel[1], serial[1])
+    assert np.isfinite(serial[1]).any() and np.isinf(serial[1]).any()

@@ -403,7 +403,7 @@ class SearchEvaluator(CachedEvaluator):
         band = self.settings.coal_band if exact else 0.0
         dynamics = dynamics and self._planar is not None
         tau = np.empty(shape) if dynamics else self._no_tau
-        parallel = parallel_kernels(problem.dynamics.num_threads)
+        parallel = parallel_kernels(problem.dynamics.num_threads) > 1
         run = kernels.search_samples_parallel if parallel else kernels.search_samples
         with KERNEL_LOCK if parallel else nullcontext():
             run(
@@ -573,7 +573,7 @@ class SearchEvaluator(CachedEvaluator):
             problem, robot = self.problem, self.problem.robot
             traj, reachable = genes_trajectory(problem, g)
             violation, penalty = np.empty(len(g)), np.empty(len(g))
-            kernels.screen_into(
+            args = (
                 traj.coefficients,
                 traj.durations,
                 self.coarse_samples_per_segment,
@@ -596,6 +596,12 @@ class SearchEvaluator(CachedEvaluator):
                 violation,
                 penalty,
             )
+            threads = parallel_kernels(problem.dynamics.num_threads)
+            if threads > 1:
+                with KERNEL_LOCK:
+                    kernels.screen_into_parallel(*args, threads)
+            else:
+                kernels.screen_into(*args)
             return SearchBatch(genes=g, violation=violation, penalty=penalty)
         p = self._pass(g, self.coarse_samples_per_segment, exact=False, dynamics=True)
         violation = np.where(p.reachable, p.search, np.inf)
