@@ -33,13 +33,13 @@ planar chain given as complex joint offsets ``t = t_re + i t_im`` and angle
 offsets ``beta`` (:func:`planner.kinematics.planar_chain`), obstacles as
 centres ``(cx, cy)`` and reaches (obstacle radius plus capsule radius) [m].
 Kernels write into arrays the caller allocates (C-contiguous float64) and
-take no Python objects.  They run on the calling thread; the two that carry
-most of the search, :func:`search_samples` and :func:`screen_into`, also come
-as ``*_parallel`` variants that spread the trajectories over numba's threads
-(the results are the same: each trajectory is computed alone).  Which one
-runs, and on how many threads, is :mod:`planner.parallel`'s choice: numba's
-OpenMP layer kills a child forked after the parent used it, so forked
-children take the serial ones.
+take no Python objects.  They run on the calling thread; the three that carry
+most of the search, :func:`search_samples`, :func:`screen_into` and
+:func:`between_samples`, also come as ``*_parallel`` variants that spread
+the trajectories over numba's threads (the results are the same: each
+trajectory is computed alone).  Which one runs, and on how many threads, is
+:mod:`planner.parallel`'s choice: numba's OpenMP layer kills a child forked
+after the parent used it, so forked children take the serial ones.
 """
 
 from __future__ import annotations
@@ -53,6 +53,7 @@ from numba import njit, prange
 __all__ = [
     "beats_into",
     "between_samples",
+    "between_samples_parallel",
     "cached",
     "de_trials_into",
     "genes_trajectory_into",
@@ -1056,6 +1057,56 @@ def between_samples(
 ) -> None:
     """Violation of the clearance margin between the samples, ``(B,)`` [m].
 
+    See :func:`_between_part`, which does trajectories ``start::step``.
+    """
+    _between_part(
+        coeffs, durations, k, q, link, rho, chain, obstacles, delta, levels, out, 0, q.shape[0], 1
+    )
+
+
+@_par
+def between_samples_parallel(
+    coeffs: np.ndarray,
+    durations: np.ndarray,
+    k: int,
+    q: np.ndarray,
+    link: np.ndarray,
+    rho: np.ndarray,
+    chain: tuple[np.ndarray, np.ndarray, np.ndarray],
+    obstacles: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray],
+    delta: float,
+    levels: np.ndarray,
+    out: np.ndarray,
+    parts: int,
+) -> None:
+    """:func:`between_samples` with the trajectories dealt into ``parts`` parallel parts."""
+    nb = q.shape[0]
+    for part in prange(parts):
+        _between_part(
+            coeffs, durations, k, q, link, rho, chain, obstacles, delta, levels, out,
+            part, nb, parts,
+        )  # fmt: skip
+
+
+@_jit
+def _between_part(
+    coeffs: np.ndarray,
+    durations: np.ndarray,
+    k: int,
+    q: np.ndarray,
+    link: np.ndarray,
+    rho: np.ndarray,
+    chain: tuple[np.ndarray, np.ndarray, np.ndarray],
+    obstacles: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray],
+    delta: float,
+    levels: np.ndarray,
+    out: np.ndarray,
+    start: int,
+    stop: int,
+    step: int,
+) -> None:
+    """Violation of the clearance margin between the samples, ``(B,)`` [m].
+
     A link whose points move at most B over an interval keeps a clearance of
     at least min(d_a, d_b, (d_a + d_b - B) / 2) there, B from the joint
     increments and the chain reach ``rho`` (:func:`planner.certification.chain_reach`).
@@ -1075,7 +1126,7 @@ def between_samples(
         levels: Pieces per cut at each level (each >= 2).
         out: Output ``(B,)``.
     """
-    nb, nn, nj = q.shape
+    nn, nj = q.shape[1], q.shape[2]
     depth = levels.shape[0]
     cap = 1
     for m in levels:
@@ -1096,7 +1147,7 @@ def between_samples(
     d_prev = np.empty(nj)
     q_end = np.empty(nj)
     d_end = np.empty(nj)
-    for b in range(nb):
+    for b in range(start, stop, step):
         total = 0.0
         for r in range(nn - 1):
             _interval_low(q[b, r], q[b, r + 1], link[b, r], link[b, r + 1], rho, low)
@@ -1330,16 +1381,18 @@ def cached() -> bool:
     def there(kernel: Any) -> bool:
         return os.path.exists(kernel._cache._cache_file._index_path)
 
-    kernels: list[Any] = [between_samples, genes_trajectory_into, repair_torques]
+    kernels: list[Any] = [genes_trajectory_into, repair_torques]
     kernels += [de_trials_into, sample_into, time_scale_bounds_into, planar_points_into]
     # serial or parallel, by the thread count
     either: list[Any] = [search_samples, search_samples_parallel]
     either_screen: list[Any] = [screen_into, screen_into_parallel]
+    either_between: list[Any] = [between_samples, between_samples_parallel]
     try:
         return (
             all(there(k) for k in kernels)
             and any(map(there, either))
             and any(map(there, either_screen))
+            and any(map(there, either_between))
         )
     except AttributeError:  # pragma: no cover - another numba's private layout
         return True

@@ -667,7 +667,7 @@ class SearchEvaluator(CachedEvaluator):
         first = min(pieces, 8)
         levels = np.array([m for m in (first, pieces // first) if m >= 2], dtype=np.int64)
         out = np.zeros(len(rows))
-        kernels.between_samples(
+        args = (
             np.ascontiguousarray(coefficients),
             np.ascontiguousarray(durations),
             k,
@@ -680,6 +680,12 @@ class SearchEvaluator(CachedEvaluator):
             levels,
             out,
         )
+        threads = parallel_kernels(self.problem.dynamics.num_threads)
+        if threads > 1 and len(rows) > 1:
+            with KERNEL_LOCK:
+                kernels.between_samples_parallel(*args, min(threads, len(rows)))
+        else:
+            kernels.between_samples(*args)
         return out
 
 
