@@ -33,11 +33,12 @@ planar chain given as complex joint offsets ``t = t_re + i t_im`` and angle
 offsets ``beta`` (:func:`planner.kinematics.planar_chain`), obstacles as
 centres ``(cx, cy)`` and reaches (obstacle radius plus capsule radius) [m].
 Kernels write into arrays the caller allocates (C-contiguous float64) and
-take no Python objects.  They run on the calling thread; the three that carry
-most of the search, :func:`search_samples`, :func:`screen_into` and
-:func:`between_samples`, also come as ``*_parallel`` variants that spread
-the trajectories over numba's threads (the results are the same: each
-trajectory is computed alone).  Which one runs, and on how many threads, is
+take no Python objects.  They run on the calling thread; the two that carry
+most of the search, :func:`search_samples` and :func:`screen_into`, also come
+as ``*_parallel`` variants that spread the trajectories over numba's threads
+(the results are the same: each trajectory is computed alone), as does
+:func:`between_samples` (unused by the planner: its gain does not pay for
+its compile time).  Which one runs, and on how many threads, is
 :mod:`planner.parallel`'s choice: numba's OpenMP layer kills a child forked
 after the parent used it, so forked children take the serial ones.
 """
@@ -1381,18 +1382,16 @@ def cached() -> bool:
     def there(kernel: Any) -> bool:
         return os.path.exists(kernel._cache._cache_file._index_path)
 
-    kernels: list[Any] = [genes_trajectory_into, repair_torques]
+    kernels: list[Any] = [between_samples, genes_trajectory_into, repair_torques]
     kernels += [de_trials_into, sample_into, time_scale_bounds_into, planar_points_into]
     # serial or parallel, by the thread count
     either: list[Any] = [search_samples, search_samples_parallel]
     either_screen: list[Any] = [screen_into, screen_into_parallel]
-    either_between: list[Any] = [between_samples, between_samples_parallel]
     try:
         return (
             all(there(k) for k in kernels)
             and any(map(there, either))
             and any(map(there, either_screen))
-            and any(map(there, either_between))
         )
     except AttributeError:  # pragma: no cover - another numba's private layout
         return True

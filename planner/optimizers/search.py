@@ -680,12 +680,7 @@ class SearchEvaluator(CachedEvaluator):
             levels,
             out,
         )
-        threads = parallel_kernels(self.problem.dynamics.num_threads)
-        if threads > 1 and len(rows) > 1:
-            with KERNEL_LOCK:
-                kernels.between_samples_parallel(*args, min(threads, len(rows)))
-        else:
-            kernels.between_samples(*args)
+        kernels.between_samples(*args)  # its parallel variant pays little for its compile time
         return out
 
 
