@@ -75,6 +75,18 @@ class Chromosome:
         times = [f"t{k + 1}" for k in range(m + 1)]
         return (*angles, *vels, *times, "theta_g")
 
+    @property
+    def velocity_columns(self) -> slice:
+        """Columns of the via velocities (via-major) in a ``(B, size)`` gene array."""
+        mn = self.n_via * self.n_joints
+        return slice(mn, 2 * mn)
+
+    @property
+    def time_columns(self) -> slice:
+        """Columns of the m + 1 segment durations in a ``(B, size)`` gene array."""
+        mn = self.n_via * self.n_joints
+        return slice(2 * mn, 2 * mn + self.n_via + 1)
+
     @cached_property
     def lower(self) -> np.ndarray:
         """Lower gene bounds (read-only)."""
@@ -126,12 +138,12 @@ class Chromosome:
         if bad.any():
             j = int(np.argwhere(bad)[0][1])
             raise GeneError("must be finite", self.names[j], float(g[bad][0]))
-        mn = self.n_via * self.n_joints
-        times = g[:, 2 * mn : 2 * mn + self.n_via + 1]
+        cols = self.time_columns
+        times = g[:, cols]
         if (times <= 0).any():
             r, c = np.argwhere(times <= 0)[0]
             raise GeneError(
-                "segment duration must be > 0 s", self.names[2 * mn + c], float(times[r, c])
+                "segment duration must be > 0 s", self.names[cols.start + c], float(times[r, c])
             )
         return g
 
@@ -143,8 +155,8 @@ class Chromosome:
         mn = m * n
         return DecodedGenes(
             q_via=g[:, :mn].reshape(b, m, n),
-            v_via=g[:, mn : 2 * mn].reshape(b, m, n),
-            durations=g[:, 2 * mn : 2 * mn + m + 1],
+            v_via=g[:, self.velocity_columns].reshape(b, m, n),
+            durations=g[:, self.time_columns],
             theta_g=g[:, -1],
         )
 

@@ -36,11 +36,10 @@ Kernels write into arrays the caller allocates (C-contiguous float64) and
 take no Python objects.  They run on the calling thread; the two that carry
 most of the search, :func:`search_samples` and :func:`screen_into`, also come
 as ``*_parallel`` variants that spread the trajectories over numba's threads
-(the results are the same: each trajectory is computed alone), as does
-:func:`between_samples` (unused by the planner: its gain does not pay for
-its compile time).  Which one runs, and on how many threads, is
-:mod:`planner.parallel`'s choice: numba's OpenMP layer kills a child forked
-after the parent used it, so forked children take the serial ones.
+(the results are the same: each trajectory is computed alone).  Which one
+runs, and on how many threads, is :mod:`planner.parallel`'s choice: numba's
+OpenMP layer kills a child forked after the parent used it, so forked
+children take the serial ones.
 """
 
 from __future__ import annotations
@@ -54,7 +53,6 @@ from numba import njit, prange
 __all__ = [
     "beats_into",
     "between_samples",
-    "between_samples_parallel",
     "cached",
     "de_trials_into",
     "genes_trajectory_into",
@@ -946,13 +944,11 @@ def screen_into(
     of the repaired plan with ``weights`` (torque, joint distance, path
     length, time), inf where not computed; both inf where not ``reachable``.
     """
-    buffers = _screen_buffers(coeffs.shape[1] * k + 1, coeffs.shape[2])
-    for b in range(coeffs.shape[0]):
-        _screen_row(
-            coeffs, durations, k, reachable, chain, obstacles, body, lower, upper, delta,
-            contact, v, T, bounds, limits, target, rounding, repair, weights, violation,
-            penalty, b, buffers,
-        )  # fmt: skip
+    _screen_part(
+        coeffs, durations, k, reachable, chain, obstacles, body, lower, upper, delta,
+        contact, v, T, bounds, limits, target, rounding, repair, weights, violation,
+        penalty, 0, coeffs.shape[0], 1,
+    )  # fmt: skip
 
 
 @_jit
@@ -1058,56 +1054,6 @@ def between_samples(
 ) -> None:
     """Violation of the clearance margin between the samples, ``(B,)`` [m].
 
-    See :func:`_between_part`, which does trajectories ``start::step``.
-    """
-    _between_part(
-        coeffs, durations, k, q, link, rho, chain, obstacles, delta, levels, out, 0, q.shape[0], 1
-    )
-
-
-@_par
-def between_samples_parallel(
-    coeffs: np.ndarray,
-    durations: np.ndarray,
-    k: int,
-    q: np.ndarray,
-    link: np.ndarray,
-    rho: np.ndarray,
-    chain: tuple[np.ndarray, np.ndarray, np.ndarray],
-    obstacles: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray],
-    delta: float,
-    levels: np.ndarray,
-    out: np.ndarray,
-    parts: int,
-) -> None:
-    """:func:`between_samples` with the trajectories dealt into ``parts`` parallel parts."""
-    nb = q.shape[0]
-    for part in prange(parts):
-        _between_part(
-            coeffs, durations, k, q, link, rho, chain, obstacles, delta, levels, out,
-            part, nb, parts,
-        )  # fmt: skip
-
-
-@_jit
-def _between_part(
-    coeffs: np.ndarray,
-    durations: np.ndarray,
-    k: int,
-    q: np.ndarray,
-    link: np.ndarray,
-    rho: np.ndarray,
-    chain: tuple[np.ndarray, np.ndarray, np.ndarray],
-    obstacles: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray],
-    delta: float,
-    levels: np.ndarray,
-    out: np.ndarray,
-    start: int,
-    stop: int,
-    step: int,
-) -> None:
-    """Violation of the clearance margin between the samples, ``(B,)`` [m].
-
     A link whose points move at most B over an interval keeps a clearance of
     at least min(d_a, d_b, (d_a + d_b - B) / 2) there, B from the joint
     increments and the chain reach ``rho`` (:func:`planner.certification.chain_reach`).
@@ -1148,7 +1094,7 @@ def _between_part(
     d_prev = np.empty(nj)
     q_end = np.empty(nj)
     d_end = np.empty(nj)
-    for b in range(start, stop, step):
+    for b in range(q.shape[0]):
         total = 0.0
         for r in range(nn - 1):
             _interval_low(q[b, r], q[b, r + 1], link[b, r], link[b, r + 1], rho, low)

@@ -292,24 +292,3 @@ def test_parallel_screen_is_the_serial_one(problem):
         np.testing.assert_array_equal(parallel[0], serial[0])
         np.testing.assert_array_equal(parallel[1], serial[1])
     assert np.isfinite(serial[1]).any() and np.isinf(serial[1]).any()
-
-
-def test_parallel_between_samples_is_the_serial_one(problem):
-    ch = problem.chromosome
-    rng = np.random.default_rng(39)
-    near = NEAR_OPTIMAL + 0.003 * (ch.upper - ch.lower) * rng.standard_normal((15, ch.size))
-    genes = np.clip(near, ch.lower, ch.upper)
-    traj, _ = genes_trajectory(problem, genes)
-    out = run_search_samples(problem, traj, 50, dynamics=False)
-    args = (
-        traj.coefficients, traj.durations, 50, out["q"], out["link"],
-        chain_reach(problem.collision.robot.segments), planar_chain(problem.robot),
-        SearchEvaluator(problem).clearance.arrays, 1e-3, np.array([8, 4], dtype=np.int64),
-    )  # fmt: skip
-    serial = np.zeros(len(genes))
-    kernels.between_samples(*args, serial)
-    assert (serial > 0).any()
-    for parts in (2, 4):
-        parallel = np.zeros(len(genes))
-        kernels.between_samples_parallel(*args, parallel, parts)
-        np.testing.assert_array_equal(parallel, serial)

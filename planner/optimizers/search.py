@@ -65,6 +65,7 @@ import numpy as np
 
 from .. import kernels
 from ..certification import chain_reach
+from ..chromosome import Chromosome
 from ..dynamics import PlanarDynamics
 from ..kinematics import planar_chain, point_positions_xy
 from ..objective import (
@@ -170,18 +171,27 @@ def time_scale_bounds(problem: Problem, genes: np.ndarray) -> tuple[np.ndarray, 
         are out of bounds and no scale helps.
     """
     ch = problem.chromosome
-    mn = ch.n_via * ch.n_joints
     g = np.asarray(genes, dtype=float)
     lo, hi = np.empty(len(g)), np.empty(len(g))
+    velocity, duration = _scale_bounds_of(ch)
     kernels.time_scale_bounds_into(
-        np.ascontiguousarray(g[:, mn : 2 * mn]),
-        np.ascontiguousarray(g[:, 2 * mn : 2 * mn + ch.n_via + 1]),
-        (float(ch.bounds.via_velocity[0]), float(ch.bounds.via_velocity[1])),
-        (float(ch.bounds.segment_time[0]), float(ch.bounds.segment_time[1])),
+        np.ascontiguousarray(g[:, ch.velocity_columns]),
+        np.ascontiguousarray(g[:, ch.time_columns]),
+        velocity,
+        duration,
         lo,
         hi,
     )
     return lo, hi
+
+
+def _scale_bounds_of(ch: Chromosome) -> tuple[tuple[float, float], tuple[float, float]]:
+    """(via velocity, segment time) gene bounds as the kernels take them."""
+    b = ch.bounds
+    return (
+        (float(b.via_velocity[0]), float(b.via_velocity[1])),
+        (float(b.segment_time[0]), float(b.segment_time[1])),
+    )
 
 
 def repair_scale(
@@ -218,10 +228,9 @@ def repair_scale(
 def scale_genes(problem: Problem, genes: np.ndarray, s: np.ndarray) -> np.ndarray:
     """Chromosomes with durations times s and via velocities divided by s."""
     ch = problem.chromosome
-    mn = ch.n_via * ch.n_joints
     out = np.array(genes, dtype=float, copy=True)
-    out[:, mn : 2 * mn] /= s[:, None]
-    out[:, 2 * mn : 2 * mn + ch.n_via + 1] *= s[:, None]
+    out[:, ch.velocity_columns] /= s[:, None]
+    out[:, ch.time_columns] *= s[:, None]
     return out
 
 
@@ -264,10 +273,7 @@ class SearchEvaluator(CachedEvaluator):
         self._body = self._planar.body if self._planar else (zero, zero, zero, zero, 0.0)
         self._no_tau = np.empty((0, 0, robot.nq))
         ch = problem.chromosome
-        mn = ch.n_via * ch.n_joints
-        self._velocities = slice(mn, 2 * mn)
-        self._durations = slice(2 * mn, 2 * mn + ch.n_via + 1)
-        b = ch.bounds
+        self._velocities, self._durations = ch.velocity_columns, ch.time_columns
         w = problem.scenario.weights
         self._weights = (
             float(w.torque),
@@ -275,10 +281,7 @@ class SearchEvaluator(CachedEvaluator):
             float(w.path_length),
             float(w.time),
         )
-        self._gene_bounds = (
-            (float(b.via_velocity[0]), float(b.via_velocity[1])),
-            (float(b.segment_time[0]), float(b.segment_time[1])),
-        )
+        self._gene_bounds = _scale_bounds_of(ch)
         #: the last batch's trajectories, samples and link clearances, for :meth:`refine`
         self._stash: tuple[int, Trajectory, np.ndarray, np.ndarray] | None = None
         k = problem.scenario.trajectory.samples_per_segment
@@ -464,17 +467,17 @@ class SearchEvaluator(CachedEvaluator):
         s = p.samples
         rows = np.flatnonzero(need)
         m, n = len(rows), s.q.shape[-1]
+        q = s.q[rows]  # for RNEA, when a pass did not compute the torques
         if p.tau is not None:  # the screen: closed-form planar torques, in place
             tau, tau_rows = p.tau, rows
         else:
-            q = s.q[rows]
             tau = np.ascontiguousarray(dyn.torques(q, s.qd[rows], s.qdd[rows]))
             tau_rows = np.arange(m)
         if p.gravity is not None:
             gravity, g_rows = p.gravity, rows
         else:
-            zero = np.zeros_like(s.q[rows])
-            gravity = np.ascontiguousarray(dyn.torques(s.q[rows], zero, zero))
+            zero = np.zeros_like(q)
+            gravity = np.ascontiguousarray(dyn.torques(q, zero, zero))
             g_rows = np.arange(m)
         g = np.asarray(genes, dtype=float)
         if g_rows is not rows:
