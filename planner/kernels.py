@@ -24,6 +24,8 @@ wrappers of these kernels, so each formula has one implementation:
   contact depth, joint travel, path length) - no (B, N, ...) temporaries;
 * :func:`time_scale_bounds_into`, :func:`repair_torques`: the time-scaling
   repair and its torque sums;
+* :func:`search_values_into`: the repair and every index and search value of
+  a full evaluation, after the RNEA torques;
 * :func:`screen_into`: the coarse screening, both of the above in one pass;
 * :func:`between_samples`: the search's between-sample clearance check;
 * :func:`de_trials_into`: the default optimizer's trial vectors.
@@ -33,10 +35,13 @@ planar chain given as complex joint offsets ``t = t_re + i t_im`` and angle
 offsets ``beta`` (:func:`planner.kinematics.planar_chain`), obstacles as
 centres ``(cx, cy)`` and reaches (obstacle radius plus capsule radius) [m].
 Kernels write into arrays the caller allocates (C-contiguous float64) and
-take no Python objects.  They run on the calling thread; the two that carry
-most of the search, :func:`search_samples` and :func:`screen_into`, also come
-as ``*_parallel`` variants that spread the trajectories over numba's threads
-(the results are the same: each trajectory is computed alone).  Which one
+take no Python objects.  They run on the calling thread; the three that carry
+most of the search, :func:`search_samples`, :func:`screen_into` and
+:func:`between_samples`, also come as ``*_parallel`` variants that spread the
+trajectories over numba's threads (the results are the same: each trajectory
+is computed alone).  The last two deal the trajectories into one part per
+thread and run each part through the same compiled (not inlined) function as
+the serial kernel, which keeps numba's parallel compile short.  Which one
 runs, and on how many threads, is :mod:`planner.parallel`'s choice: numba's
 OpenMP layer kills a child forked after the parent used it, so forked
 children take the serial ones.
@@ -53,6 +58,7 @@ from numba import njit, prange
 __all__ = [
     "beats_into",
     "between_samples",
+    "between_samples_parallel",
     "cached",
     "de_trials_into",
     "genes_trajectory_into",
@@ -69,6 +75,7 @@ __all__ = [
     "screen_into_parallel",
     "search_samples",
     "search_samples_parallel",
+    "search_values_into",
     "time_scale_bounds_into",
     "via_coefficients_into",
 ]
@@ -85,6 +92,24 @@ ROW_SUMS = 8
 #: Columns of the row values written by :func:`repair_torques`.
 SCALE, F_TORQUE, F_TORQUE_REPAIRED, TORQUE_VIOLATION = range(4)
 REPAIR_SUMS = 4
+#: Rows of the table written by :func:`search_values_into`: the exact evaluation
+#: (``EV_*``), the repaired chromosome's (``R_*``) and the search values (``S_*``).
+(
+    EV_T_TOTAL,
+    EV_F_THETA,
+    EV_F_TRAJ,
+    EV_F_TORQUE,
+    EV_PENALTY,
+    EV_FITNESS,
+    EV_VIOLATION,
+    R_T_TOTAL,
+    R_F_TORQUE,
+    R_PENALTY,
+    R_FITNESS,
+    S_VIOLATION,
+    S_PENALTY,
+) = range(13)
+SEARCH_VALUES = 13
 
 
 @_inner
@@ -840,6 +865,115 @@ def repair_torques(
         )  # fmt: skip
 
 
+@_jit
+def search_values_into(
+    search: np.ndarray,
+    fit: np.ndarray,
+    excess: np.ndarray,
+    count: np.ndarray,
+    f_theta: np.ndarray,
+    f_traj: np.ndarray,
+    reachable: np.ndarray,
+    durations: np.ndarray,
+    tau: np.ndarray,
+    tau_at: np.ndarray,
+    gravity: np.ndarray,
+    gravity_at: np.ndarray,
+    genes: np.ndarray,
+    columns: tuple[int, int, int, int],
+    bounds: tuple[tuple[float, float], tuple[float, float]],
+    limits: np.ndarray,
+    target: np.ndarray,
+    rounding: float,
+    repair: bool,
+    weights: tuple[float, float, float, float],
+    table: np.ndarray,
+    max_abs: np.ndarray,
+    max_abs_repaired: np.ndarray,
+    scaled: np.ndarray,
+) -> None:
+    """Exact evaluation, repair and search values of B sampled trajectories.
+
+    What :class:`~planner.optimizers.search.SearchEvaluator` makes of a
+    sampling pass and of the RNEA torques of the rows that need them
+    (reachable, contact free, within the joint limits): the repair
+    (:func:`repair_torques`) and every index, in one pass.
+
+    Args:
+        search: ``(B,)`` search violation before torques (margins, contacts,
+            joint-limit excess).
+        fit: ``(B,)`` :attr:`~planner.objective.BatchEvaluation.violation`
+            where reachable.
+        excess: ``(B,)`` joint-limit excess [rad]; count ``(B,)`` samples in contact.
+        f_theta, f_traj: ``(B,)`` joint travel [rad] and path length [m].
+        reachable: ``(B,)`` goal reachable.
+        durations: ``(B, S)`` segment durations [s].
+        tau: ``(., N, n)`` torques [N·m]; row b's are ``tau[tau_at[b]]``
+            (read only for the rows that need them).
+        gravity: ``(., N, n)`` gravity torques [N·m], at ``gravity_at[b]``.
+        genes: ``(B, size)`` chromosomes; ``columns`` ``(v0, v1, t0, t1)``: the
+            via-velocity columns ``v0:v1`` and the duration columns ``t0:t1``.
+        bounds, limits, target, rounding, repair: As for :func:`repair_torques`.
+        weights: (torque, joint distance, path length, time) of F_penalty.
+        table: Output ``(SEARCH_VALUES, B)``: rows ``EV_*`` of the exact
+            :class:`~planner.objective.BatchEvaluation` (f_theta, f_traj NaN
+            and violation inf where unreachable), ``R_*`` of the repaired
+            chromosome's, ``S_*`` the search violation and penalty (inf where
+            unreachable, and where not computed).
+        max_abs, max_abs_repaired: Outputs ``(B, n)``: peak |tau| before and
+            after the repair (NaN where not computed) [N·m].
+        scaled: Output ``(B, size)``: the repaired chromosomes.
+    """
+    v0, v1, t0, t1 = columns
+    v, T = genes[:, v0:v1], genes[:, t0:t1]
+    w_torque, w_joint, w_path, w_time = weights
+    nj = max_abs.shape[1]
+    rep = np.empty((search.shape[0], REPAIR_SUMS))
+    for b in range(search.shape[0]):
+        reach = reachable[b]
+        need = reach and count[b] == 0 and excess[b] == 0.0
+        found = search[b]
+        t_total = 0.0
+        for s in range(durations.shape[1]):
+            t_total += durations[b, s]
+        path = w_joint * f_theta[b] + w_path * f_traj[b]
+        scale = 1.0
+        f1 = f2 = np.nan
+        if need:
+            _repair_row(
+                tau, tau_at[b], gravity, gravity_at[b], v, T, b, bounds, limits, target,
+                rounding, repair, max_abs, max_abs_repaired, rep, b,
+            )  # fmt: skip
+            scale, f1, f2 = rep[b, SCALE], rep[b, F_TORQUE], rep[b, F_TORQUE_REPAIRED]
+            found = found + rep[b, TORQUE_VIOLATION]
+        else:
+            for j in range(nj):
+                max_abs[b, j] = max_abs_repaired[b, j] = np.nan
+        penalty = w_torque * f1 + path + w_time * t_total if reach else np.inf
+        searched = w_torque * f2 + path + w_time * t_total * scale if need else np.inf
+        repaired = searched if need else penalty
+        table[EV_T_TOTAL, b] = t_total
+        table[EV_F_THETA, b] = f_theta[b] if reach else np.nan
+        table[EV_F_TRAJ, b] = f_traj[b] if reach else np.nan
+        table[EV_F_TORQUE, b] = f1
+        table[EV_PENALTY, b] = penalty
+        table[EV_FITNESS, b] = 1.0 / penalty if need else 0.0
+        table[EV_VIOLATION, b] = fit[b] if reach else np.inf
+        table[R_T_TOTAL, b] = t_total * scale
+        table[R_F_TORQUE, b] = f2
+        table[R_PENALTY, b] = repaired
+        table[R_FITNESS, b] = 1.0 / repaired if need else 0.0
+        table[S_VIOLATION, b] = found if reach else np.inf
+        table[S_PENALTY, b] = searched
+        for d in range(genes.shape[1]):
+            x = genes[b, d]
+            if v0 <= d < v1:
+                x = x / scale
+            elif t0 <= d < t1:
+                x = x * scale
+            scaled[b, d] = x
+
+
 @_inner
 def _repair_row(
     tau: np.ndarray,
@@ -1073,6 +1207,53 @@ def between_samples(
         levels: Pieces per cut at each level (each >= 2).
         out: Output ``(B,)``.
     """
+    _between_part(
+        coeffs, durations, k, q, link, rho, chain, obstacles, delta, levels, out, 0, q.shape[0], 1
+    )
+
+
+@_par
+def between_samples_parallel(
+    coeffs: np.ndarray,
+    durations: np.ndarray,
+    k: int,
+    q: np.ndarray,
+    link: np.ndarray,
+    rho: np.ndarray,
+    chain: tuple[np.ndarray, np.ndarray, np.ndarray],
+    obstacles: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray],
+    delta: float,
+    levels: np.ndarray,
+    out: np.ndarray,
+    parts: int,
+) -> None:
+    """:func:`between_samples` with the trajectories dealt into ``parts`` parallel parts."""
+    nb = q.shape[0]
+    for part in prange(parts):  # trajectories part, part + parts, ... on one thread
+        _between_part(
+            coeffs, durations, k, q, link, rho, chain, obstacles, delta, levels, out,
+            part, nb, parts,
+        )  # fmt: skip
+
+
+@_jit
+def _between_part(
+    coeffs: np.ndarray,
+    durations: np.ndarray,
+    k: int,
+    q: np.ndarray,
+    link: np.ndarray,
+    rho: np.ndarray,
+    chain: tuple[np.ndarray, np.ndarray, np.ndarray],
+    obstacles: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray],
+    delta: float,
+    levels: np.ndarray,
+    out: np.ndarray,
+    start: int,
+    stop: int,
+    step: int,
+) -> None:
+    """Trajectories ``start, start + step, ... < stop`` of :func:`between_samples`."""
     nn, nj = q.shape[1], q.shape[2]
     depth = levels.shape[0]
     cap = 1
@@ -1094,7 +1275,7 @@ def between_samples(
     d_prev = np.empty(nj)
     q_end = np.empty(nj)
     d_end = np.empty(nj)
-    for b in range(q.shape[0]):
+    for b in range(start, stop, step):
         total = 0.0
         for r in range(nn - 1):
             _interval_low(q[b, r], q[b, r + 1], link[b, r], link[b, r + 1], rho, low)
@@ -1328,16 +1509,17 @@ def cached() -> bool:
     def there(kernel: Any) -> bool:
         return os.path.exists(kernel._cache._cache_file._index_path)
 
-    kernels: list[Any] = [between_samples, genes_trajectory_into, repair_torques]
+    kernels: list[Any] = [genes_trajectory_into, repair_torques, search_values_into]
     kernels += [de_trials_into, sample_into, time_scale_bounds_into, planar_points_into]
     # serial or parallel, by the thread count
-    either: list[Any] = [search_samples, search_samples_parallel]
-    either_screen: list[Any] = [screen_into, screen_into_parallel]
+    either = [
+        (search_samples, search_samples_parallel),
+        (screen_into, screen_into_parallel),
+        (between_samples, between_samples_parallel),
+    ]
     try:
-        return (
-            all(there(k) for k in kernels)
-            and any(map(there, either))
-            and any(map(there, either_screen))
+        return all(there(k) for k in kernels) and all(
+            there(serial) or there(parallel) for serial, parallel in either
         )
     except AttributeError:  # pragma: no cover - another numba's private layout
         return True

@@ -63,18 +63,29 @@ def default_num_threads() -> int:
         return max(1, os.cpu_count() or 1)
 
 
+#: Per calling thread: (threads asked, numba threads set) of the last :func:`parallel_kernels`.
+_NUMBA_THREADS = threading.local()
+
+
 def parallel_kernels(num_threads: int) -> int:
     """Threads for the parallel kernel variants; 1 means: run the serial ones.
 
     1 for one thread and in a forked child (see the module docstring); else
-    ``num_threads`` (at most numba's pool), set for the calling thread.
+    ``num_threads`` (at most numba's pool), set for the calling thread (numba's
+    thread count is per thread; it is set again only when the count asked
+    for changes, since reading it back costs microseconds per call, and
+    results do not depend on it).
     """
     if num_threads <= 1 or os.getpid() != _PARENT:
         return 1
+    last = getattr(_NUMBA_THREADS, "last", None)
+    if last is not None and last[0] == num_threads:
+        return int(last[1])
     import numba
 
     pool = int(numba.config.NUMBA_NUM_THREADS)  # type: ignore[attr-defined]
     n = max(1, min(int(num_threads), pool))
     if n > 1 and numba.get_num_threads() != n:
         numba.set_num_threads(n)
+    _NUMBA_THREADS.last = (num_threads, n)
     return n

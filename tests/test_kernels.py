@@ -193,8 +193,7 @@ def test_between_samples_follows_its_specification(problem, levels):
     traj, _ = genes_trajectory(problem, genes)
     k, delta = 50, 1e-3
     out = run_search_samples(problem, traj, k, delta, dynamics=False)
-    got = np.zeros(len(genes))
-    kernels.between_samples(
+    args = (
         traj.coefficients,
         traj.durations,
         k,
@@ -205,11 +204,16 @@ def test_between_samples_follows_its_specification(problem, levels):
         SearchEvaluator(problem).clearance.arrays,
         delta,
         np.array(levels, dtype=np.int64),
-        got,
     )
+    got = np.full(len(genes), np.nan)
+    kernels.between_samples(*args, got)
     want = _ref_between(problem, traj, k, out["q"], out["link"], delta, levels)
     np.testing.assert_allclose(got, want, rtol=1e-9, atol=1e-15)
     assert (want > 0).any() and (want == 0).any(), want
+    for parts in (1, 2, 5):  # the parallel variant: the same numbers, for any split
+        parallel = np.full(len(genes), np.nan)
+        kernels.between_samples_parallel(*args, parallel, parts)
+        np.testing.assert_array_equal(parallel, got)
 
 
 def test_de_trials_follow_current_to_pbest_with_bounce_back(problem):

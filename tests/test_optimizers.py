@@ -194,14 +194,26 @@ def test_paper_ga_reports_the_least_violating_plan_when_nothing_is_feasible(pape
 # --- the search evaluator ---------------------------------------------------------------------
 
 
-def test_search_evaluator_matches_evaluate_batch(problem):
+@pytest.mark.parametrize("mode", ["planar", "coal", "rnea gravity"])
+def test_search_evaluator_matches_evaluate_batch(problem, mode):
     """The compiled one-pass evaluation gives evaluate_batch's answers: the same
-    decisions exactly, the same numbers up to the order of summation."""
+    decisions exactly, the same numbers up to the order of summation.  Without
+    the analytic clearances (Coal decides every sample, as for a non-planar
+    arm) the violation of a plan in contact counts contact samples instead;
+    without the closed-form dynamics the repair's gravity comes from RNEA."""
     genes = cloud(problem, np.random.default_rng(2), 120)
-    ev = SearchEvaluator(problem)
+    analytic = mode != "coal"
+    ev = SearchEvaluator(problem, analytic=analytic)
+    if mode == "rnea gravity":
+        ev._planar = None
     a, b = ev(genes), evaluate_batch(problem, genes)
     for key, want in vars(b).items():
         got = getattr(a, key)
+        if key == "violation" and not analytic:
+            free = b.collision_free
+            np.testing.assert_allclose(got[free], want[free], rtol=1e-12, atol=0)
+            assert (got[~free] > 0).all()
+            continue
         if want.dtype == bool:
             assert np.array_equal(got, want), key
         else:
@@ -209,6 +221,16 @@ def test_search_evaluator_matches_evaluate_batch(problem):
             np.testing.assert_allclose(got, want, rtol=1e-12, atol=0, err_msg=key)
     assert (a.fitness > 0).any() and (a.fitness == 0).any()
     assert ev.requested == ev.computed == len(genes)
+    # the repaired chromosomes' evaluations, predicted from the same samples
+    rows = ev.evaluate_rows(genes)
+    pred = ev.repaired_evaluation(rows)
+    repaired = evaluate_batch(problem, ev.search_archive()[0][rows])
+    fit = b.fitness > 0
+    assert fit.any()
+    np.testing.assert_allclose(pred.penalty[fit], repaired.penalty[fit], rtol=1e-9)
+    np.testing.assert_allclose(pred.t_total[fit], repaired.t_total[fit], rtol=1e-12)
+    np.testing.assert_allclose(pred.fitness[fit], repaired.fitness[fit], rtol=1e-9)
+    np.testing.assert_allclose(pred.max_abs_torque[fit], repaired.max_abs_torque[fit], rtol=1e-9)
 
 
 def test_violation_is_zero_exactly_for_feasible_plans(problem):

@@ -150,6 +150,10 @@ def beats(
     """
     a, b = np.asarray(v1, dtype=float), np.asarray(v2, dtype=float)
     x, y = np.asarray(p1, dtype=float), np.asarray(p2, dtype=float)
+    out = np.empty(a.shape, dtype=bool)
+    if a.ndim == b.ndim == x.ndim == y.ndim == 1 and a.size == b.size == x.size == y.size:
+        beats_into(a, x, b, y, ties, out)  # the search's case: no broadcasting
+        return out
     a, b, x, y = np.broadcast_arrays(a, b, x, y)
     out = np.empty(a.shape, dtype=bool)
     beats_into(a.reshape(-1), x.reshape(-1), b.reshape(-1), y.reshape(-1), ties, out.reshape(-1))
@@ -173,6 +177,7 @@ def stats_of(
         fitness: F_fit of this generation's individuals.
     """
     feasible = best.fitness[0] > 0
+    fitness = np.asarray(fitness, dtype=float)
     return GenerationStats(
         generation=generation,
         evaluations=evaluations,
@@ -182,8 +187,8 @@ def stats_of(
         f_theta=float(best.f_theta[0]) if feasible else float("nan"),
         f_traj=float(best.f_traj[0]) if feasible else float("nan"),
         f_torque=float(best.f_torque[0]) if feasible else float("nan"),
-        mean_fitness=float(np.mean(fitness)),
-        feasible_fraction=float(np.mean(np.asarray(fitness) > 0)),
+        mean_fitness=float(fitness.sum() / len(fitness)),
+        feasible_fraction=np.count_nonzero(fitness > 0) / len(fitness),
     )
 
 

@@ -386,8 +386,8 @@ class _Island:
         if win.any():
             c = self.opt.adaptation
             f, cr = self._f[win], self._cr[win]
-            self.mu_f = (1 - c) * self.mu_f + c * float(np.sum(f**2) / np.sum(f))
-            self.mu_cr = (1 - c) * self.mu_cr + c * float(np.mean(cr))
+            self.mu_f = (1 - c) * self.mu_f + c * float((f * f).sum() / f.sum())
+            self.mu_cr = (1 - c) * self.mu_cr + c * float(cr.sum() / len(cr))
 
 
 def _offer(ev: SearchEvaluator, islands: list[_Island], trials: list[np.ndarray]) -> None:

@@ -57,7 +57,6 @@ cannot win.
 
 from __future__ import annotations
 
-import dataclasses
 from contextlib import nullcontext
 from dataclasses import dataclass
 
@@ -282,6 +281,8 @@ class SearchEvaluator(CachedEvaluator):
             float(w.time),
         )
         self._gene_bounds = _scale_bounds_of(ch)
+        v, t = ch.velocity_columns, ch.time_columns
+        self._columns = (v.start, v.stop, t.start, t.stop)
         #: the last batch's trajectories, samples and link clearances, for :meth:`refine`
         self._stash: tuple[int, Trajectory, np.ndarray, np.ndarray] | None = None
         k = problem.scenario.trajectory.samples_per_segment
@@ -504,61 +505,82 @@ class SearchEvaluator(CachedEvaluator):
 
     def _evaluate_new(self, genes: np.ndarray) -> BatchEvaluation:
         problem = self.problem
-        w = problem.scenario.weights
+        dyn = problem.dynamics
         p = self._pass(genes, self.samples_per_segment, exact=True)
+        s = p.samples
+        b, n = len(genes), problem.robot.nq
         reachable = p.reachable
         free = p.contacts == 0
         within = p.excess == 0
-        need = reachable & free & within
-        b, n = len(genes), problem.robot.nq
-        nan = np.full(b, np.nan)
-        f_torque, f_torque_r, scale = nan.copy(), nan.copy(), np.ones(b)
-        max_abs, max_abs_r = np.full((b, n), np.nan), np.full((b, n), np.nan)
-        violation = p.search.copy()
-        if need.any():
-            r = self._repair(genes, p, need)
-            f_torque[need], f_torque_r[need] = (
-                r[:, kernels.F_TORQUE],
-                r[:, kernels.F_TORQUE_REPAIRED],
-            )
-            scale[need] = r[:, kernels.SCALE]
-            max_abs[need], max_abs_r[need] = p.max_abs, p.max_abs_repaired
-            violation[need] += r[:, kernels.TORQUE_VIOLATION]
-        t_total = p.traj.total_time
-        path = w.joint_distance * p.f_theta + w.path_length * p.f_traj
-        penalty = np.where(reachable, w.torque * f_torque + path + w.time * t_total, np.inf)
-        ok = need
-        fitness = np.where(ok, 1.0 / np.where(ok, penalty, 1.0), 0.0)
+        rows = np.flatnonzero(reachable & free & within)  # the rows that need torques
+        tau_at = np.zeros(b, dtype=np.int64)
+        tau_at[rows] = np.arange(len(rows))
+        q = s.q[rows]
+        tau = np.ascontiguousarray(dyn.torques(q, s.qd[rows], s.qdd[rows]))
+        if p.gravity is not None:
+            gravity, gravity_at = p.gravity, np.arange(b)
+        else:
+            zero = np.zeros_like(q)
+            gravity, gravity_at = np.ascontiguousarray(dyn.torques(q, zero, zero)), tau_at
+        table = np.empty((kernels.SEARCH_VALUES, b))
+        max_abs, max_abs_r, scaled = np.empty((b, n)), np.empty((b, n)), np.empty_like(genes)
+        kernels.search_values_into(
+            np.ascontiguousarray(p.search),
+            np.ascontiguousarray(p.fit),
+            np.ascontiguousarray(p.excess),
+            np.ascontiguousarray(p.contacts, dtype=np.int64),
+            np.ascontiguousarray(p.f_theta),
+            np.ascontiguousarray(p.f_traj),
+            reachable,
+            p.traj.durations,
+            tau,
+            tau_at,
+            gravity,
+            gravity_at,
+            genes,
+            self._columns,
+            self._gene_bounds,
+            self._limits,
+            self._target,
+            _TORQUE_ROUNDING,
+            self.settings.repair,
+            self._weights,
+            table,
+            max_abs,
+            max_abs_r,
+            scaled,
+        )
         ev = BatchEvaluation(
-            t_total=t_total,
-            f_theta=np.where(reachable, p.f_theta, np.nan),
-            f_traj=np.where(reachable, p.f_traj, np.nan),
-            f_torque=f_torque,
-            penalty=penalty,
-            fitness=fitness,
+            t_total=table[kernels.EV_T_TOTAL],
+            f_theta=table[kernels.EV_F_THETA],
+            f_traj=table[kernels.EV_F_TRAJ],
+            f_torque=table[kernels.EV_F_TORQUE],
+            penalty=table[kernels.EV_PENALTY],
+            fitness=table[kernels.EV_FITNESS],
             collision_free=free & reachable,
             reachable=reachable,
             within_joint_limits=within & reachable,
             max_abs_torque=max_abs,
-            violation=np.where(reachable, p.fit, np.inf),
+            violation=table[kernels.EV_VIOLATION],
         )
         # the repaired chromosome's evaluation, predicted from the same samples
-        search_penalty = np.where(
-            need, w.torque * f_torque_r + path + w.time * t_total * scale, np.inf
-        )
-        repaired_penalty = np.where(need, search_penalty, penalty)
-        repaired = dataclasses.replace(
-            ev,
-            t_total=t_total * scale,
-            f_torque=np.where(need, f_torque_r, f_torque),
-            penalty=repaired_penalty,
-            fitness=np.where(ok, 1.0 / np.where(ok, repaired_penalty, 1.0), 0.0),
-            max_abs_torque=np.where(need[:, None], max_abs_r, max_abs),
+        repaired = BatchEvaluation(
+            t_total=table[kernels.R_T_TOTAL],
+            f_theta=ev.f_theta,
+            f_traj=ev.f_traj,
+            f_torque=table[kernels.R_F_TORQUE],
+            penalty=table[kernels.R_PENALTY],
+            fitness=table[kernels.R_FITNESS],
+            collision_free=ev.collision_free,
+            reachable=reachable,
+            within_joint_limits=ev.within_joint_limits,
+            max_abs_torque=max_abs_r,
+            violation=ev.violation,
         )
         self._pending = (
-            scale_genes(problem, genes, scale),
-            np.where(reachable, violation, np.inf),
-            search_penalty,
+            scaled,
+            table[kernels.S_VIOLATION],
+            table[kernels.S_PENALTY],
             repaired,
         )
         if p.link is not None:
@@ -683,7 +705,12 @@ class SearchEvaluator(CachedEvaluator):
             levels,
             out,
         )
-        kernels.between_samples(*args)  # its parallel variant pays little for its compile time
+        threads = parallel_kernels(self.problem.dynamics.num_threads)
+        if threads > 1:
+            with KERNEL_LOCK:
+                kernels.between_samples_parallel(*args, threads)
+        else:
+            kernels.between_samples(*args)
         return out
 
 
