@@ -50,7 +50,6 @@ children take the serial ones.
 from __future__ import annotations
 
 import math
-from typing import Any
 
 import numpy as np
 from numba import njit, prange
@@ -1499,27 +1498,38 @@ def _screen_row(
     )
 
 
+#: Kernels every plan runs, and (serial, parallel) pairs of which it runs one
+#: (by the thread count): what :func:`cached` looks for.
+PLAN_KERNELS = (
+    "beats_into",
+    "de_trials_into",
+    "genes_trajectory_into",
+    "planar_points_into",
+    "sample_into",
+    "search_values_into",
+    "time_scale_bounds_into",
+)
+PLAN_KERNEL_PAIRS = (
+    ("search_samples", "search_samples_parallel"),
+    ("screen_into", "screen_into_parallel"),
+    ("between_samples", "between_samples_parallel"),
+)
+
+
 def cached() -> bool:
     """Whether numba's cache holds the kernels a plan runs (False: the next plan compiles them).
 
-    Looks for each kernel's cache index; True when that cannot be told.
+    Looks for the cache index of each of :data:`PLAN_KERNELS` and of one of
+    each :data:`PLAN_KERNEL_PAIRS`; True when that cannot be told.
     """
     import os
 
-    def there(kernel: Any) -> bool:
-        return os.path.exists(kernel._cache._cache_file._index_path)
+    def there(name: str) -> bool:
+        return os.path.exists(globals()[name]._cache._cache_file._index_path)
 
-    kernels: list[Any] = [genes_trajectory_into, repair_torques, search_values_into]
-    kernels += [de_trials_into, sample_into, time_scale_bounds_into, planar_points_into]
-    # serial or parallel, by the thread count
-    either = [
-        (search_samples, search_samples_parallel),
-        (screen_into, screen_into_parallel),
-        (between_samples, between_samples_parallel),
-    ]
     try:
-        return all(there(k) for k in kernels) and all(
-            there(serial) or there(parallel) for serial, parallel in either
+        return all(map(there, PLAN_KERNELS)) and all(
+            there(serial) or there(parallel) for serial, parallel in PLAN_KERNEL_PAIRS
         )
     except AttributeError:  # pragma: no cover - another numba's private layout
         return True

@@ -441,7 +441,8 @@ class CachedEvaluator:
         if new:
             rows = np.fromiter(new.values(), dtype=int, count=len(new))
             base = self.computed
-            self._append(g[rows], self._evaluate_new(g[rows]))
+            fresh = g[rows]
+            self._append(fresh, self._evaluate_new(fresh))
             for j, key in enumerate(new):
                 index[key] = base + j
         return np.fromiter((index[k] for k in keys), dtype=int, count=len(keys))

@@ -296,3 +296,31 @@ def test_parallel_screen_is_the_serial_one(problem):
         np.testing.assert_array_equal(parallel[0], serial[0])
         np.testing.assert_array_equal(parallel[1], serial[1])
     assert np.isfinite(serial[1]).any() and np.isinf(serial[1]).any()
+
+
+@pytest.mark.parametrize("threads", ["1", "2"])
+def test_cache_check_names_the_kernels_a_plan_runs(threads):
+    """kernels.cached() looks for exactly what a plan compiles: each listed kernel
+    (and one of each serial/parallel pair) runs in a plan, in a fresh process."""
+    import json
+    import os
+    import subprocess
+    import sys
+
+    code = (
+        "import json, planner; from planner import kernels as k; "
+        "planner.plan(planner.load_scenario(), seed=0); "
+        "print(json.dumps({n: len(getattr(k, n).signatures) for n in dir(k) "
+        "if hasattr(getattr(k, n), 'signatures')}))"
+    )
+    env = dict(os.environ, PLANNER_NUM_THREADS=threads)
+    out = subprocess.run(
+        [sys.executable, "-c", code], check=True, capture_output=True, text=True, env=env
+    )
+    compiled = json.loads(out.stdout.strip().splitlines()[-1])
+    for name in kernels.PLAN_KERNELS:
+        assert compiled[name] > 0, name
+    for serial, parallel in kernels.PLAN_KERNEL_PAIRS:
+        ran = parallel if threads != "1" and (os.cpu_count() or 1) > 1 else serial
+        assert compiled[ran] > 0, ran
+    assert kernels.cached()

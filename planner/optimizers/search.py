@@ -283,6 +283,10 @@ class SearchEvaluator(CachedEvaluator):
         self._gene_bounds = _scale_bounds_of(ch)
         v, t = ch.velocity_columns, ch.time_columns
         self._columns = (v.start, v.stop, t.start, t.stop)
+        # the between-sample check's cuts: 8 pieces, then the rest of 2 ** refine_levels
+        pieces = 2**self.settings.refine_levels
+        first = min(pieces, 8)
+        self._levels = np.array([m for m in (first, pieces // first) if m >= 2], dtype=np.int64)
         #: the last batch's trajectories, samples and link clearances, for :meth:`refine`
         self._stash: tuple[int, Trajectory, np.ndarray, np.ndarray] | None = None
         k = problem.scenario.trajectory.samples_per_segment
@@ -688,9 +692,6 @@ class SearchEvaluator(CachedEvaluator):
             p = self._pass(self._genes[rows], k, exact=False)
             coefficients, durations = p.traj.coefficients, p.traj.durations
             q, link = p.samples.q, p.link
-        pieces = 2**self.settings.refine_levels
-        first = min(pieces, 8)
-        levels = np.array([m for m in (first, pieces // first) if m >= 2], dtype=np.int64)
         out = np.zeros(len(rows))
         args = (
             np.ascontiguousarray(coefficients),
@@ -702,7 +703,7 @@ class SearchEvaluator(CachedEvaluator):
             planar_chain(self.problem.robot),
             self.clearance.arrays,
             self.settings.clearance_margin,
-            levels,
+            self._levels,
             out,
         )
         threads = parallel_kernels(self.problem.dynamics.num_threads)
