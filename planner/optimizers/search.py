@@ -45,7 +45,9 @@ clearances decide samples farther than ``coal_band`` from contact (they agree
 with Coal to ~1e-6 m) and Coal decides the others; other arms go to Coal with
 the bounding-box broad phase.  For planar arms one compiled pass
 (:func:`planner.kernels.search_samples`) samples a batch and computes its
-kinematics, clearances, gravity torques and sums.
+kinematics, clearances, gravity torques and sums; for every arm, once RNEA
+has given the torques, one more (:func:`planner.kernels.search_values_into`)
+does the repair and computes every index and search value.
 
 Coarse screening (:meth:`SearchEvaluator.screen`) evaluates the same values on
 a sub-grid (every ``samples_per_segment / coarse_samples_per_segment``-th
@@ -281,6 +283,14 @@ class SearchEvaluator(CachedEvaluator):
             float(w.time),
         )
         self._gene_bounds = _scale_bounds_of(ch)
+        #: what the kernels' repair takes: gene bounds, torque limits, targets, rounding, switch
+        self._repair_args = (
+            self._gene_bounds,
+            self._limits,
+            self._target,
+            _TORQUE_ROUNDING,
+            self.settings.repair,
+        )
         v, t = ch.velocity_columns, ch.time_columns
         self._columns = (v.start, v.stop, t.start, t.stop)
         # the between-sample check's cuts: 8 pieces, then the rest of 2 ** refine_levels
@@ -462,7 +472,8 @@ class SearchEvaluator(CachedEvaluator):
         )
 
     def _repair(self, genes: np.ndarray, p: _Pass, need: np.ndarray) -> np.ndarray:
-        """Torques of rows ``need`` and their time-scaling repair.
+        """Torques of rows ``need`` and their time-scaling repair (the screen's
+        step-by-step path, for arms without the closed-form dynamics).
 
         Returns:
             ``(len(need), REPAIR_SUMS)`` values (:func:`planner.kernels.repair_torques`);
@@ -496,11 +507,7 @@ class SearchEvaluator(CachedEvaluator):
             g_rows,
             g[:, self._velocities],
             g[:, self._durations],
-            self._gene_bounds,
-            self._limits,
-            self._target,
-            _TORQUE_ROUNDING,
-            self.settings.repair,
+            *self._repair_args,
             p.max_abs,
             p.max_abs_repaired,
             out,
@@ -543,11 +550,7 @@ class SearchEvaluator(CachedEvaluator):
             gravity_at,
             genes,
             self._columns,
-            self._gene_bounds,
-            self._limits,
-            self._target,
-            _TORQUE_ROUNDING,
-            self.settings.repair,
+            *self._repair_args,
             self._weights,
             table,
             max_abs,
@@ -616,11 +619,7 @@ class SearchEvaluator(CachedEvaluator):
                 CONTACT_VIOLATION,
                 g[:, self._velocities],
                 g[:, self._durations],
-                self._gene_bounds,
-                self._limits,
-                self._target,
-                _TORQUE_ROUNDING,
-                self.settings.repair,
+                *self._repair_args,
                 self._weights,
                 violation,
                 penalty,
