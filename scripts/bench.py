@@ -21,9 +21,10 @@
 All three give the same collision answer at every search sample (checked);
 the planner's final plan is moreover certified between samples.  Reports the
 median of ``--runs`` runs each, the ratios, evaluations per second, the
-default optimizer's work counts, the peak memory (RSS) of the default run in
-a fresh process and the wall time of the whole ``planner plan`` command
-(figures included), and writes JSON.
+default optimizer's work counts, where the default run's time goes (a timer
+around each compiled kernel, RNEA and the verification), the peak memory
+(RSS) of the default run in a fresh process and the wall time of the whole
+``planner plan`` command (figures included), and writes JSON.
 
 Usage:
     python scripts/bench.py [--runs 5] [--json docs/bench.json] [--quick]
@@ -97,6 +98,75 @@ def default_work(problem: Problem, seed: int) -> dict[str, int]:
     finally:
         FeasibilityFirstDE.run = original  # type: ignore[method-assign]
     return seen
+
+
+#: Parts of the default run timed by :func:`profile_default_run`: label, and
+#: (module or class, attribute) of each function counted in it.
+PROFILE_PARTS = {
+    "rnea": [("planner.dynamics:Dynamics", "torques")],
+    "full_evaluation_pass": [
+        ("planner.kernels", "search_samples"),
+        ("planner.kernels", "search_samples_parallel"),
+    ],
+    "repair_and_indices": [("planner.kernels", "search_values_into")],
+    "screening": [("planner.kernels", "screen_into"), ("planner.kernels", "screen_into_parallel")],
+    "between_samples": [
+        ("planner.kernels", "between_samples"),
+        ("planner.kernels", "between_samples_parallel"),
+    ],
+    "verification": [("planner.planning", "verify")],
+}
+
+
+def profile_default_run(problem: Problem, seed: int, runs: int) -> dict[str, float]:
+    """Where the default run's time goes: median per run [ms] of each of ``PROFILE_PARTS``.
+
+    A timer wraps each function (RNEA inside the verification counts as
+    verification); ``rest`` is the run's time outside them: the optimizer's
+    and the evaluator's Python and numpy, the Coal calls near contact, the
+    final polish.
+    """
+    import importlib
+
+    spent = dict.fromkeys(PROFILE_PARTS, 0.0)
+    inside = {"verification": 0}
+    patched = []
+    for part, targets in PROFILE_PARTS.items():
+        for where, name in targets:
+            module, _, cls = where.partition(":")
+            owner = importlib.import_module(module)
+            owner = getattr(owner, cls) if cls else owner
+            original = getattr(owner, name)
+
+            def timed(*a, _f=original, _part=part, **k):  # type: ignore[no-untyped-def]
+                if _part != "verification" and inside["verification"]:
+                    return _f(*a, **k)
+                inside[_part] = inside.get(_part, 0) + 1
+                t0 = time.perf_counter()
+                try:
+                    return _f(*a, **k)
+                finally:
+                    spent[_part] += time.perf_counter() - t0
+                    inside[_part] -= 1
+
+            setattr(owner, name, timed)
+            patched.append((owner, name, original))
+    per_run: dict[str, list[float]] = {part: [] for part in [*PROFILE_PARTS, "rest", "total"]}
+    try:
+        for _ in range(runs):
+            for part in spent:
+                spent[part] = 0.0
+            t0 = time.perf_counter()
+            planner.plan(problem, seed=seed)
+            total = time.perf_counter() - t0
+            for part, t in spent.items():
+                per_run[part].append(1e3 * t)
+            per_run["rest"].append(1e3 * (total - sum(spent.values())))
+            per_run["total"].append(1e3 * total)
+    finally:
+        for owner, name, original in reversed(patched):
+            setattr(owner, name, original)
+    return {part: statistics.median(v) for part, v in per_run.items()}
 
 
 def brute_force(problem: Problem, genes: np.ndarray) -> BatchEvaluation:
@@ -250,6 +320,7 @@ def main(argv: list[str] | None = None) -> int:
             ("brute", brute_times),
         )
     }
+    profile = profile_default_run(default, args.seed, max(args.runs, 5))
     cmd = [] if args.quick else command_seconds(max(3, min(args.runs, 5)))
     rss = peak_rss_of_default_run(args.seed)
     result = {
@@ -295,6 +366,7 @@ def main(argv: list[str] | None = None) -> int:
             "brute_force_batched": evaluations / med["brute"],
         },
         "default_optimizer_work": work,
+        "default_run_profile_ms": profile,
         "peak_rss_mb_default_run": rss,
         "peak_rss_mb_this_process": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024,
         "targets": TARGETS,
@@ -329,6 +401,10 @@ def main(argv: list[str] | None = None) -> int:
     if cmd:
         print(f"{'planner plan command (figures)':32}{statistics.median(cmd):12.3f}")
     print("default optimizer: " + ", ".join(f"{k.replace('_', ' ')} {v}" for k, v in work.items()))
+    print(
+        "where the default run's time goes [ms, median of runs]: "
+        + ", ".join(f"{k.replace('_', ' ')} {v:.1f}" for k, v in profile.items())
+    )
     print(f"peak RSS of the default run: {rss:.0f} MB")
     print("targets: " + ", ".join(f"{k} {'met' if v else 'MISSED'}" for k, v in checks.items()))
     if args.json:

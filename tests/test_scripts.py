@@ -8,6 +8,7 @@ import sys
 from pathlib import Path
 
 import numpy as np
+import pytest
 
 import planner
 
@@ -53,3 +54,7 @@ def test_bench_quick(tmp_path):
     for key in ("plan", "per_sample_loop", "brute_force_batched"):
         assert data["median_seconds"][key] > 0
     assert data["peak_rss_mb_default_run"] > 0
+    profile = data["default_run_profile_ms"]
+    parts = [v for k, v in profile.items() if k not in ("rest", "total")]
+    assert all(v > 0 for v in parts), profile  # every part timed ran
+    assert sum(parts) + profile["rest"] == pytest.approx(profile["total"], rel=0.05)
