@@ -39,9 +39,10 @@ take no Python objects.  They run on the calling thread; the three that carry
 most of the search, :func:`search_samples`, :func:`screen_into` and
 :func:`between_samples`, also come as ``*_parallel`` variants that spread the
 trajectories over numba's threads (the results are the same: each trajectory
-is computed alone).  The last two deal the trajectories into one part per
-thread and run each part through the same compiled (not inlined) function as
-the serial kernel, which keeps numba's parallel compile short.  Which one
+is computed alone).  Each runs its trajectories through the same compiled
+(not inlined) function as its serial kernel, one trajectory at a time
+(:func:`search_samples`) or one part per thread (the other two), which keeps
+numba's parallel compile short.  Which one
 runs, and on how many threads, is :mod:`planner.parallel`'s choice: numba's
 OpenMP layer kills a child forked after the parent used it, so forked
 children take the serial ones.
@@ -675,7 +676,7 @@ def search_samples_parallel(
         )  # fmt: skip
 
 
-@_inner
+@_jit  # one row's work: compiled once for its three callers (not inlined: no cost measured)
 def _row_pass(
     coeffs: np.ndarray,
     durations: np.ndarray,
