@@ -122,9 +122,9 @@ def profile_default_run(problem: Problem, seed: int, runs: int) -> dict[str, flo
     """Where the default run's time goes: median per run [ms] of each of ``PROFILE_PARTS``.
 
     A timer wraps each function (RNEA inside the verification counts as
-    verification); ``rest`` is the run's time outside them: the optimizer's
-    and the evaluator's Python and numpy, the Coal calls near contact, the
-    final polish.
+    verification, the final polish's as RNEA); ``rest`` is the run's time
+    outside them: the optimizer's and the evaluator's Python and numpy, the
+    Coal calls near contact, the rest of the polish.
     """
     import importlib
 

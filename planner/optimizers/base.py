@@ -150,8 +150,8 @@ def beats(
     """
     a, b = np.asarray(v1, dtype=float), np.asarray(v2, dtype=float)
     x, y = np.asarray(p1, dtype=float), np.asarray(p2, dtype=float)
-    out = np.empty(a.shape, dtype=bool)
     if a.ndim == b.ndim == x.ndim == y.ndim == 1 and a.size == b.size == x.size == y.size:
+        out = np.empty(a.shape, dtype=bool)
         beats_into(a, x, b, y, ties, out)  # the search's case: no broadcasting
         return out
     a, b, x, y = np.broadcast_arrays(a, b, x, y)
