@@ -22,10 +22,9 @@ wrappers of these kernels, so each formula has one implementation:
 * :func:`search_samples`: all of the above for whole trajectories in one pass,
   with the sums the search needs (joint-limit excess, clearance margin,
   contact depth, joint travel, path length) - no (B, N, ...) temporaries;
-* :func:`time_scale_bounds_into`, :func:`repair_torques`: the time-scaling
-  repair and its torque sums;
-* :func:`search_values_into`: the repair and every index and search value of
-  a full evaluation, after the RNEA torques;
+* :func:`time_scale_bounds_into`: the range of the time-scaling repair;
+* :func:`search_values_into`: the time-scaling repair and every index and
+  search value of a sampled batch, once its torques are known;
 * :func:`screen_into`: the coarse screening, both of the above in one pass;
 * :func:`between_samples`: the search's between-sample clearance check;
 * :func:`de_trials_into`: the default optimizer's trial vectors.
@@ -69,7 +68,6 @@ __all__ = [
     "planar_torques_into",
     "quartic_into",
     "quintic_into",
-    "repair_torques",
     "sample_into",
     "screen_into",
     "screen_into_parallel",
@@ -89,7 +87,7 @@ _inner = njit(cache=True, nogil=True, error_model="numpy", inline="always")
 #: Columns of the row sums written by :func:`search_samples`.
 EXCESS, MARGIN, DEPTH, TOUCHING, F_THETA, F_TRAJ, HIT, NEAR = range(8)
 ROW_SUMS = 8
-#: Columns of the row values written by :func:`repair_torques`.
+#: Columns of the row values written by :func:`_repair_row`.
 SCALE, F_TORQUE, F_TORQUE_REPAIRED, TORQUE_VIOLATION = range(4)
 REPAIR_SUMS = 4
 #: Rows of the table written by :func:`search_values_into`: the exact evaluation
@@ -819,58 +817,10 @@ def time_scale_bounds_into(
 
 
 @_jit
-def repair_torques(
-    tau: np.ndarray,
-    tau_rows: np.ndarray,
-    gravity: np.ndarray,
-    rows: np.ndarray,
-    v: np.ndarray,
-    T: np.ndarray,
-    bounds: tuple[tuple[float, float], tuple[float, float]],
-    limits: np.ndarray,
-    target: np.ndarray,
-    rounding: float,
-    repair: bool,
-    max_abs: np.ndarray,
-    max_abs_repaired: np.ndarray,
-    out: np.ndarray,
-) -> None:
-    """Time-scaling repair of sampled trajectories (see :func:`~.search.repair_scale`).
-
-    With D = tau - G, the smallest s with |D / s^2 + G| <= target everywhere
-    is 1 / sqrt(min u), u = (target - sign(D) G) / |D| over samples with D != 0;
-    s is clipped to the range that keeps the genes in bounds (1 where that is
-    empty, or without ``repair``).
-
-    Args:
-        tau: ``(., N, n)`` torques at s = 1 [N·m]; trajectory i's are
-            ``tau[tau_rows[i]]``.
-        gravity: ``(B, N, n)`` gravity torques [N·m]; trajectory i's are
-            ``gravity[rows[i]]``, as are its genes' via velocities ``v[rows[i]]``
-            and durations ``T[rows[i]]``.
-        bounds: (velocity, duration) gene bounds, each (lower, upper).
-        limits, target: ``(n,)`` torque limits and the repair's target [N·m].
-        rounding: Relative tolerance of the repaired torques against the target.
-        repair: Apply the repair (else s = 1).
-        max_abs, max_abs_repaired: Outputs ``(M, n)``: peak |tau| at s = 1 and
-            after the repair [N·m].
-        out: Output ``(M, REPAIR_SUMS)``: s; f_torque at s = 1 and after the
-            repair [N·m]; sum of (|tau| - target (1 + rounding))^+ / limit
-            after the repair.
-    """
-    for i in range(rows.shape[0]):
-        _repair_row(
-            tau, tau_rows[i], gravity, rows[i], v, T, rows[i], bounds, limits, target, rounding,
-            repair, max_abs, max_abs_repaired, out, i,
-        )  # fmt: skip
-
-
-@_jit
 def search_values_into(
     search: np.ndarray,
     fit: np.ndarray,
-    excess: np.ndarray,
-    count: np.ndarray,
+    need: np.ndarray,
     f_theta: np.ndarray,
     f_traj: np.ndarray,
     reachable: np.ndarray,
@@ -895,16 +845,17 @@ def search_values_into(
     """Exact evaluation, repair and search values of B sampled trajectories.
 
     What :class:`~planner.optimizers.search.SearchEvaluator` makes of a
-    sampling pass and of the RNEA torques of the rows that need them
-    (reachable, contact free, within the joint limits): the repair
-    (:func:`repair_torques`) and every index, in one pass.
+    sampling pass and of the torques of the rows that need them: the repair
+    (:func:`_repair_row`) and every index, in one pass.
 
     Args:
         search: ``(B,)`` search violation before torques (margins, contacts,
             joint-limit excess).
         fit: ``(B,)`` :attr:`~planner.objective.BatchEvaluation.violation`
             where reachable.
-        excess: ``(B,)`` joint-limit excess [rad]; count ``(B,)`` samples in contact.
+        need: ``(B,)`` the rows whose torques are known, to be repaired
+            (reachable ones; for an exact evaluation those free of contact and
+            within the joint limits, the ones with F_fit > 0).
         f_theta, f_traj: ``(B,)`` joint travel [rad] and path length [m].
         reachable: ``(B,)`` goal reachable.
         durations: ``(B, S)`` segment durations [s].
@@ -913,7 +864,7 @@ def search_values_into(
         gravity: ``(., N, n)`` gravity torques [N·m], at ``gravity_at[b]``.
         genes: ``(B, size)`` chromosomes; ``columns`` ``(v0, v1, t0, t1)``: the
             via-velocity columns ``v0:v1`` and the duration columns ``t0:t1``.
-        bounds, limits, target, rounding, repair: As for :func:`repair_torques`.
+        bounds, limits, target, rounding, repair: As for :func:`_repair_row`.
         weights: (torque, joint distance, path length, time) of F_penalty.
         table: Output ``(SEARCH_VALUES, B)``: rows ``EV_*`` of the exact
             :class:`~planner.objective.BatchEvaluation` (f_theta, f_traj NaN
@@ -931,7 +882,7 @@ def search_values_into(
     rep = np.empty((search.shape[0], REPAIR_SUMS))
     for b in range(search.shape[0]):
         reach = reachable[b]
-        need = reach and count[b] == 0 and excess[b] == 0.0
+        has_torques = need[b]
         found = search[b]
         t_total = 0.0
         for s in range(durations.shape[1]):
@@ -939,7 +890,7 @@ def search_values_into(
         path = w_joint * f_theta[b] + w_path * f_traj[b]
         scale = 1.0
         f1 = f2 = np.nan
-        if need:
+        if has_torques:
             _repair_row(
                 tau, tau_at[b], gravity, gravity_at[b], v, T, b, bounds, limits, target,
                 rounding, repair, max_abs, max_abs_repaired, rep, b,
@@ -950,19 +901,19 @@ def search_values_into(
             for j in range(nj):
                 max_abs[b, j] = max_abs_repaired[b, j] = np.nan
         penalty = w_torque * f1 + path + w_time * t_total if reach else np.inf
-        searched = w_torque * f2 + path + w_time * t_total * scale if need else np.inf
-        repaired = searched if need else penalty
+        searched = w_torque * f2 + path + w_time * t_total * scale if has_torques else np.inf
+        repaired = searched if has_torques else penalty
         table[EV_T_TOTAL, b] = t_total
         table[EV_F_THETA, b] = f_theta[b] if reach else np.nan
         table[EV_F_TRAJ, b] = f_traj[b] if reach else np.nan
         table[EV_F_TORQUE, b] = f1
         table[EV_PENALTY, b] = penalty
-        table[EV_FITNESS, b] = 1.0 / penalty if need else 0.0
+        table[EV_FITNESS, b] = 1.0 / penalty if has_torques else 0.0
         table[EV_VIOLATION, b] = fit[b] if reach else np.inf
         table[R_T_TOTAL, b] = t_total * scale
         table[R_F_TORQUE, b] = f2
         table[R_PENALTY, b] = repaired
-        table[R_FITNESS, b] = 1.0 / repaired if need else 0.0
+        table[R_FITNESS, b] = 1.0 / repaired if has_torques else 0.0
         table[S_VIOLATION, b] = found if reach else np.inf
         table[S_PENALTY, b] = searched
         for d in range(genes.shape[1]):
@@ -993,10 +944,27 @@ def _repair_row(
     out: np.ndarray,
     i: int,
 ) -> None:
-    """One trajectory of :func:`repair_torques`.
+    """Time-scaling repair of one sampled trajectory (see :func:`~.search.repair_scale`).
 
-    Its torques are ``tau[tb]``, its gravity torques ``gravity[b]`` and its
-    genes row vb of ``v, T``; the results go to row i of the outputs.
+    With D = tau - G, the smallest s with |D / s^2 + G| <= target everywhere
+    is 1 / sqrt(min u), u = (target - sign(D) G) / |D| over samples with D != 0;
+    s is clipped to the range that keeps the genes in bounds (1 where that is
+    empty, or without ``repair``).
+
+    Args:
+        tau: ``(., N, n)`` torques at s = 1 [N·m]; the trajectory's are ``tau[tb]``.
+        gravity: ``(., N, n)`` gravity torques [N·m]; the trajectory's are
+            ``gravity[b]``.
+        v, T: Via velocities and durations of the genes; the trajectory's are row vb.
+        bounds: (velocity, duration) gene bounds, each (lower, upper).
+        limits, target: ``(n,)`` torque limits and the repair's target [N·m].
+        rounding: Relative tolerance of the repaired torques against the target.
+        repair: Apply the repair (else s = 1).
+        max_abs, max_abs_repaired: Outputs, row i ``(n,)``: peak |tau| at s = 1
+            and after the repair [N·m].
+        out: Output, row i ``(REPAIR_SUMS,)``: s; f_torque at s = 1 and after the
+            repair [N·m]; sum of (|tau| - target (1 + rounding))^+ / limit
+            after the repair.
     """
     nn, nj = tau.shape[1], tau.shape[2]
     u_min = np.inf
@@ -1073,7 +1041,7 @@ def screen_into(
     For each trajectory: :func:`search_samples`'s pass at k intervals per
     segment with the closed-form torques (contact where a clearance is < 0),
     then, for those free of contact, margin and joint-limit excess,
-    :func:`repair_torques`.  ``violation`` gets excess + margin + contact per
+    the repair (:func:`_repair_row`).  ``violation`` gets excess + margin + contact per
     sample in contact (+ the repaired torque excess), ``penalty`` F_penalty
     of the repaired plan with ``weights`` (torque, joint distance, path
     length, time), inf where not computed; both inf where not ``reachable``.

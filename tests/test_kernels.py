@@ -110,7 +110,7 @@ def test_search_samples_against_numpy_and_pinocchio(problem, paper_scenario, k):
     assert reachable.any()
 
 
-def test_repair_torques_against_numpy(problem):
+def test_repair_against_numpy(problem):
     rng = np.random.default_rng(32)
     genes = plans(problem, rng, 30)
     traj, _ = genes_trajectory(problem, genes)
@@ -119,28 +119,36 @@ def test_repair_torques_against_numpy(problem):
     gravity = PlanarDynamics(problem.robot).gravity(s.q)
     limits = problem.robot.torque_limits
     target = limits * (1 - 1e-6)
-    rows = np.arange(0, len(genes), 2)  # every other trajectory, in place
-    m = len(rows)
-    out, max_abs, max_r = np.empty((m, kernels.REPAIR_SUMS)), np.empty((m, 3)), np.empty((m, 3))
+    b = len(genes)
+    need = np.arange(b) % 2 == 0  # every other trajectory, in place
+    rows = np.flatnonzero(need)
     ch = problem.chromosome
     bounds = (tuple(ch.bounds.via_velocity), tuple(ch.bounds.segment_time))
-    kernels.repair_torques(
-        tau, rows, gravity, rows, genes[:, 3:6], genes[:, 6:8], bounds,
-        limits, target, 1e-9, True, max_abs, max_r, out,
+    zero, at = np.zeros(b), np.arange(b)
+    table = np.empty((kernels.SEARCH_VALUES, b))
+    max_abs, max_r, scaled = np.empty((b, 3)), np.empty((b, 3)), np.empty_like(genes)
+    kernels.search_values_into(
+        zero, zero, need, zero, zero, np.ones(b, dtype=bool), traj.durations, tau, at,
+        gravity, at, genes, (3, 6, 6, 8), bounds, limits, target, 1e-9, True,
+        (1.0, 0.0, 0.0, 0.0), table, max_abs, max_r, scaled,
     )  # fmt: skip
+    assert np.isnan(max_abs[~need]).all() and (scaled[~need] == genes[~need]).all()
+    max_abs, max_r = max_abs[rows], max_r[rows]
     scale = repair_scale(problem, genes[rows], tau[rows] - gravity[rows], gravity[rows], target)
-    np.testing.assert_allclose(out[:, kernels.SCALE], scale, rtol=1e-13)
+    np.testing.assert_allclose(scaled[rows, 6] / genes[rows, 6], scale, rtol=1e-13)
+    np.testing.assert_allclose(genes[rows, 3] / scaled[rows, 3], scale, rtol=1e-13)
     s2 = scale[:, None, None] ** 2
     repaired = (tau[rows] - gravity[rows]) / s2 + gravity[rows]
     np.testing.assert_allclose(max_abs, np.abs(tau[rows]).max(axis=1), rtol=1e-14)
     np.testing.assert_allclose(max_r, np.abs(repaired).max(axis=1), rtol=1e-12)
     f1 = np.maximum(np.abs(tau[rows]) - limits, 0).sum(axis=(1, 2))
     f2 = np.maximum(np.abs(repaired) - limits, 0).sum(axis=(1, 2))
-    np.testing.assert_allclose(out[:, kernels.F_TORQUE], f1, rtol=1e-12, atol=1e-12)
-    np.testing.assert_allclose(out[:, kernels.F_TORQUE_REPAIRED], f2, rtol=1e-9, atol=1e-9)
+    np.testing.assert_allclose(table[kernels.EV_F_TORQUE, rows], f1, rtol=1e-12, atol=1e-12)
+    np.testing.assert_allclose(table[kernels.R_F_TORQUE, rows], f2, rtol=1e-9, atol=1e-9)
     lo, hi = time_scale_bounds(problem, genes[rows])
     inside = (scale > lo) & (scale < hi)
-    assert inside.any() and (out[inside, kernels.TORQUE_VIOLATION] == 0).all()
+    torque_violation = table[kernels.S_VIOLATION, rows]  # the search violation was 0
+    assert inside.any() and (torque_violation[inside] == 0).all()
     assert (f1 > 0).any()  # some plans were too fast before the repair
 
 

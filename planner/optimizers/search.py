@@ -378,12 +378,11 @@ class SearchEvaluator(CachedEvaluator):
 
     # -- evaluation ------------------------------------------------------------------------
 
-    def _pass(self, genes: np.ndarray, k: int, exact: bool, dynamics: bool = False) -> _Pass:
+    def _pass(self, genes: np.ndarray, k: int, exact: bool) -> _Pass:
         """Sample, check and reduce ``(B, size)`` chromosomes at k intervals per segment.
 
         Planar arms take one :func:`planner.kernels.search_samples` pass (Coal
-        decides the samples within ``coal_band`` of contact when ``exact``;
-        with ``dynamics`` the closed-form planar torques come along);
+        decides the samples within ``coal_band`` of contact when ``exact``);
         other arms, or ``analytic=False``, go through numpy and Coal.
         """
         problem = self.problem
@@ -419,8 +418,6 @@ class SearchEvaluator(CachedEvaluator):
         nearest = np.empty(shape[:2])
         sums = np.empty((b, kernels.ROW_SUMS))
         band = self.settings.coal_band if exact else 0.0
-        dynamics = dynamics and self._planar is not None
-        tau = np.empty(shape) if dynamics else self._no_tau
         parallel = parallel_kernels(problem.dynamics.num_threads) > 1
         run = kernels.search_samples_parallel if parallel else kernels.search_samples
         with KERNEL_LOCK if parallel else nullcontext():
@@ -444,7 +441,7 @@ class SearchEvaluator(CachedEvaluator):
                 link,
                 nearest,
                 sums,
-                tau,
+                self._no_tau,  # no torques: RNEA gives them
             )
         count = sums[:, kernels.HIT].astype(int)
         if exact and sums[:, kernels.NEAR].any():  # near contact: Coal decides
@@ -468,62 +465,25 @@ class SearchEvaluator(CachedEvaluator):
             excess + contact,
             gravity if self._planar is not None else None,
             link,
-            tau if dynamics else None,
         )
 
-    def _repair(self, genes: np.ndarray, p: _Pass, need: np.ndarray) -> np.ndarray:
-        """Torques of rows ``need`` and their time-scaling repair (the screen's
-        step-by-step path, for arms without the closed-form dynamics).
+    def _search_values(
+        self, genes: np.ndarray, p: _Pass, need: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """Torques of rows ``need`` of a pass, their repair, every index and search value.
+
+        The torques are RNEA's, the gravity torques the pass's (closed form),
+        or RNEA's where it has none.
 
         Returns:
-            ``(len(need), REPAIR_SUMS)`` values (:func:`planner.kernels.repair_torques`);
-            sets ``p.max_abs`` and ``p.max_abs_repaired`` ``(len(need), n)``.
+            ``(SEARCH_VALUES, B)`` table, ``(B, n)`` peak |tau| before and after
+            the repair, ``(B, size)`` repaired genes
+            (:func:`planner.kernels.search_values_into`).
         """
         dyn = self.problem.dynamics
         s = p.samples
+        b, n = len(genes), s.q.shape[-1]
         rows = np.flatnonzero(need)
-        m, n = len(rows), s.q.shape[-1]
-        q = s.q[rows]  # for RNEA, when a pass did not compute the torques
-        if p.tau is not None:  # the screen: closed-form planar torques, in place
-            tau, tau_rows = p.tau, rows
-        else:
-            tau = np.ascontiguousarray(dyn.torques(q, s.qd[rows], s.qdd[rows]))
-            tau_rows = np.arange(m)
-        if p.gravity is not None:
-            gravity, g_rows = p.gravity, rows
-        else:
-            zero = np.zeros_like(q)
-            gravity = np.ascontiguousarray(dyn.torques(q, zero, zero))
-            g_rows = np.arange(m)
-        g = np.asarray(genes, dtype=float)
-        if g_rows is not rows:
-            g = g[rows]
-        out = np.empty((m, kernels.REPAIR_SUMS))
-        p.max_abs, p.max_abs_repaired = np.empty((m, n)), np.empty((m, n))
-        kernels.repair_torques(
-            tau,
-            tau_rows,
-            gravity,
-            g_rows,
-            g[:, self._velocities],
-            g[:, self._durations],
-            *self._repair_args,
-            p.max_abs,
-            p.max_abs_repaired,
-            out,
-        )
-        return out
-
-    def _evaluate_new(self, genes: np.ndarray) -> BatchEvaluation:
-        problem = self.problem
-        dyn = problem.dynamics
-        p = self._pass(genes, self.samples_per_segment, exact=True)
-        s = p.samples
-        b, n = len(genes), problem.robot.nq
-        reachable = p.reachable
-        free = p.contacts == 0
-        within = p.excess == 0
-        rows = np.flatnonzero(reachable & free & within)  # the rows that need torques
         tau_at = np.zeros(b, dtype=np.int64)
         tau_at[rows] = np.arange(len(rows))
         q = s.q[rows]
@@ -538,11 +498,10 @@ class SearchEvaluator(CachedEvaluator):
         kernels.search_values_into(
             np.ascontiguousarray(p.search),
             np.ascontiguousarray(p.fit),
-            np.ascontiguousarray(p.excess),
-            np.ascontiguousarray(p.contacts, dtype=np.int64),
+            need,
             np.ascontiguousarray(p.f_theta),
             np.ascontiguousarray(p.f_traj),
-            reachable,
+            p.reachable,
             p.traj.durations,
             tau,
             tau_at,
@@ -556,6 +515,16 @@ class SearchEvaluator(CachedEvaluator):
             max_abs,
             max_abs_r,
             scaled,
+        )
+        return table, max_abs, max_abs_r, scaled
+
+    def _evaluate_new(self, genes: np.ndarray) -> BatchEvaluation:
+        p = self._pass(genes, self.samples_per_segment, exact=True)
+        reachable = p.reachable
+        free = p.contacts == 0
+        within = p.excess == 0
+        table, max_abs, max_abs_r, scaled = self._search_values(
+            genes, p, reachable & free & within
         )
         ev = BatchEvaluation(
             t_total=table[kernels.EV_T_TOTAL],
@@ -631,21 +600,12 @@ class SearchEvaluator(CachedEvaluator):
             else:
                 kernels.screen_into(*args)
             return SearchBatch(genes=g, violation=violation, penalty=penalty)
-        p = self._pass(g, self.coarse_samples_per_segment, exact=False, dynamics=True)
-        violation = np.where(p.reachable, p.search, np.inf)
-        need = violation == 0
-        penalty = np.full(len(g), np.inf)
-        if need.any():
-            r = self._repair(g, p, need)
-            w = self.problem.scenario.weights
-            violation[need] += r[:, kernels.TORQUE_VIOLATION]
-            penalty[need] = (
-                w.torque * r[:, kernels.F_TORQUE_REPAIRED]
-                + w.joint_distance * p.f_theta[need]
-                + w.path_length * p.f_traj[need]
-                + w.time * p.traj.total_time[need] * r[:, kernels.SCALE]
-            )
-        return SearchBatch(genes=g, violation=violation, penalty=penalty)
+        p = self._pass(g, self.coarse_samples_per_segment, exact=False)
+        # torques only for plans clean at the samples (margins too), as in the compiled screen
+        table, _, _, _ = self._search_values(g, p, p.reachable & (p.search == 0))
+        return SearchBatch(
+            genes=g, violation=table[kernels.S_VIOLATION], penalty=table[kernels.S_PENALTY]
+        )
 
     # -- between samples ---------------------------------------------------------------------
 
@@ -714,7 +674,7 @@ class SearchEvaluator(CachedEvaluator):
         return out
 
 
-@dataclass(eq=False)
+@dataclass(frozen=True, eq=False)
 class _Pass:
     """What one sampling pass of :class:`SearchEvaluator` found, per chromosome ``(B,)``.
 
@@ -729,8 +689,6 @@ class _Pass:
         fit: :attr:`BatchEvaluation.violation` (for reachable rows).
         gravity: ``(B, N, n)`` gravity torques, or None (RNEA computes them).
         link: ``(B, N, n)`` link clearances [m], or None (no analytic clearance).
-        tau: ``(B, N, n)`` closed-form planar torques [N·m], or None (RNEA).
-        max_abs, max_abs_repaired: Set by :meth:`SearchEvaluator._repair`.
     """
 
     traj: Trajectory
@@ -744,9 +702,6 @@ class _Pass:
     fit: np.ndarray
     gravity: np.ndarray | None
     link: np.ndarray | None
-    tau: np.ndarray | None = None
-    max_abs: np.ndarray | None = None
-    max_abs_repaired: np.ndarray | None = None
 
 
 def _joint_excess(robot: Robot, q: np.ndarray) -> np.ndarray:
