@@ -220,14 +220,35 @@ def time_replay(fn, problem: Problem, batches: list[np.ndarray]) -> tuple[float,
     return time.perf_counter() - t0, out
 
 
-def peak_rss_of_default_run(seed: int) -> float:
-    """Peak RSS [MB] of a fresh process that imports planner and runs plan()."""
+def peak_rss_of_default_run(seed: int) -> dict[str, float]:
+    """Peak memory [MB] of a fresh process that imports planner and runs plan().
+
+    Returns the peak RSS after the imports (library code and data: Python,
+    NumPy, Pinocchio, Coal, numba/llvmlite), after a first ``plan`` call
+    (numba's compiler state and the cached kernels join it) and the peak of
+    the Python and NumPy allocations the ``plan`` call itself makes
+    (``tracemalloc``, a second call), which is the planner's own share.
+
+    The peak is the process's ``VmHWM`` (Linux): ``ru_maxrss`` of a child
+    started by fork and exec also counts the parent's pages at the fork, so
+    it reports this big benchmark process's size, not the child's.
+    """
     code = (
-        f"import resource, planner; planner.plan(planner.load_scenario(), seed={seed}); "
-        "print(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss)"
+        "import tracemalloc, planner\n"
+        "def peak():\n"
+        "    for line in open('/proc/self/status'):\n"
+        "        if line.startswith('VmHWM:'): return int(line.split()[1]) / 1024\n"
+        "imports = peak()\n"
+        f"planner.plan(planner.load_scenario(), seed={seed})\n"
+        "run = peak()\n"
+        "tracemalloc.start()\n"
+        f"planner.plan(planner.load_scenario(), seed={seed})\n"
+        "own = tracemalloc.get_traced_memory()[1] / 2**20\n"
+        "print(imports, run, own)\n"
     )
     out = subprocess.run([sys.executable, "-c", code], check=True, capture_output=True, text=True)
-    return int(out.stdout.strip().splitlines()[-1]) / 1024.0
+    imports, run, own = (float(v) for v in out.stdout.strip().splitlines()[-1].split())
+    return {"after_imports": imports, "peak": run, "plan_allocations": own}
 
 
 def command_seconds(runs: int) -> list[float]:
@@ -367,7 +388,9 @@ def main(argv: list[str] | None = None) -> int:
         },
         "default_optimizer_work": work,
         "default_run_profile_ms": profile,
-        "peak_rss_mb_default_run": rss,
+        "peak_rss_mb_default_run": rss["peak"],
+        "peak_rss_mb_after_imports": rss["after_imports"],
+        "plan_allocations_peak_mb": rss["plan_allocations"],
         "peak_rss_mb_this_process": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024,
         "targets": TARGETS,
     }
@@ -375,7 +398,7 @@ def main(argv: list[str] | None = None) -> int:
         "plan_seconds": med["plan"] <= TARGETS["plan_seconds"],
         "ratio_loop": result["ratio"]["per_sample_loop_over_plan"] >= TARGETS["ratio_loop"],
         "ratio_brute": result["ratio"]["brute_force_over_plan"] >= TARGETS["ratio_brute"],
-        "peak_rss_mb": rss <= TARGETS["peak_rss_mb"],
+        "peak_rss_mb": rss["peak"] <= TARGETS["peak_rss_mb"],
     }
     if cmd:
         checks["command_seconds"] = statistics.median(cmd) <= TARGETS["command_seconds"]
@@ -405,7 +428,11 @@ def main(argv: list[str] | None = None) -> int:
         "where the default run's time goes [ms, median of runs]: "
         + ", ".join(f"{k.replace('_', ' ')} {v:.1f}" for k, v in profile.items())
     )
-    print(f"peak RSS of the default run: {rss:.0f} MB")
+    print(
+        f"peak RSS of the default run: {rss['peak']:.0f} MB ({rss['after_imports']:.0f} MB "
+        f"after the imports; the plan call's own allocations peak at "
+        f"{rss['plan_allocations']:.1f} MB)"
+    )
     print("targets: " + ", ".join(f"{k} {'met' if v else 'MISSED'}" for k, v in checks.items()))
     if args.json:
         args.json.parent.mkdir(parents=True, exist_ok=True)

@@ -53,7 +53,8 @@ def test_bench_quick(tmp_path):
     assert data["budget"]["chromosome_evaluations"] > 0
     for key in ("plan", "per_sample_loop", "brute_force_batched"):
         assert data["median_seconds"][key] > 0
-    assert data["peak_rss_mb_default_run"] > 0
+    assert data["peak_rss_mb_default_run"] >= data["peak_rss_mb_after_imports"] > 0
+    assert 0 < data["plan_allocations_peak_mb"] < data["peak_rss_mb_default_run"]
     profile = data["default_run_profile_ms"]
     parts = [v for k, v in profile.items() if k not in ("rest", "total")]
     assert all(v > 0 for v in parts), profile  # every part timed ran
