@@ -45,9 +45,11 @@ class Dynamics:
         q = np.asarray(q, dtype=float)
         n = self.robot.nq
         shape = q.shape
-        Q = np.ascontiguousarray(q.reshape(-1, n).T)
-        V = np.ascontiguousarray(np.asarray(qd, dtype=float).reshape(-1, n).T)
-        A = np.ascontiguousarray(np.asarray(qdd, dtype=float).reshape(-1, n).T)
+        # (n, N) column-major views of the row-major samples: Eigen's own
+        # layout, so eigenpy copies nothing (a copy only where they are not)
+        Q = np.asfortranarray(q.reshape(-1, n).T)
+        V = np.asfortranarray(np.asarray(qd, dtype=float).reshape(-1, n).T)
+        A = np.asfortranarray(np.asarray(qdd, dtype=float).reshape(-1, n).T)
         if Q.shape[1] == 0:
             return np.zeros(shape)
         tau = pin.rneaInParallel(threads_here(self.num_threads, self._owner), self._pool, Q, V, A)
