@@ -11,8 +11,7 @@ Example:
     >>> result.evaluation.penalty  # doctest: +SKIP
 """
 
-from .chromosome import Chromosome
-from .exceptions import (
+from planner.exceptions import (
     FrameNotFound,
     GeneError,
     ModelError,
@@ -22,14 +21,15 @@ from .exceptions import (
     UnreachableError,
     ViewerError,
 )
-from .objective import BatchEvaluation, Evaluation, evaluate, evaluate_batch
-from .optimizer import GenerationStats, PaperGA
-from .planning import Plan, plan
-from .problem import Problem, build_problem
-from .robot import Robot
-from .scenario import Obstacle, Scenario, load_scenario
-from .trajectory import Trajectory
-from .verification import Verification, verify
+from planner.model.robot import Robot
+from planner.planning import Plan, plan
+from planner.search import GenerationStats, PaperGA
+from planner.task.chromosome import Chromosome
+from planner.task.objective import BatchEvaluation, Evaluation, evaluate, evaluate_batch
+from planner.task.problem import Problem, build_problem
+from planner.task.scenario import Obstacle, Scenario, load_scenario
+from planner.task.trajectory import Trajectory
+from planner.task.verification import Verification, verify
 
 __version__ = "0.1.0"
 

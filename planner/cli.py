@@ -19,11 +19,11 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import TYPE_CHECKING
 
-from .exceptions import PlannerError, ResultError
+from planner.exceptions import PlannerError, ResultError
 
 if TYPE_CHECKING:
-    from .planning import Plan
-    from .replay import LoadedResult
+    from planner.output.replay import LoadedResult
+    from planner.planning import Plan
 
 __all__ = ["build_parser", "main"]
 
@@ -137,12 +137,12 @@ def build_parser() -> argparse.ArgumentParser:
 def _cmd_plan(args: argparse.Namespace) -> int:
     from tqdm import tqdm
 
-    from .kernels import cached as kernels_cached
-    from .optimizer import GenerationStats
-    from .planning import plan
-    from .report import format_tables
-    from .scenario import load_scenario
-    from .verification import violations
+    from planner.output.report import format_tables
+    from planner.planar.kernels import cached as kernels_cached
+    from planner.planning import plan
+    from planner.search import GenerationStats
+    from planner.task.scenario import load_scenario
+    from planner.task.verification import violations
 
     scenario = load_scenario(args.scenario)
     overrides = {}
@@ -216,27 +216,27 @@ def _write_outputs(
     so an interrupted run can say what it saved.  Returns the replay, when
     ``--view`` or ``--html`` asked for one and the plan can be replayed.
     """
-    from .report import result_dict, timing_dict, write_json
+    from planner.output.report import result_dict, timing_dict, write_json
 
     out.mkdir(parents=True, exist_ok=True)
     data = result_dict(result)
     written.append(write_json(data, out / "result.json"))
     written.append(write_json(timing_dict(result), out / "timing.json"))
     if not args.no_figures:
-        from .figures import FIGURE_NAMES, write_figures
+        from planner.output.figures import FIGURE_NAMES, write_figures
 
         for name in FIGURE_NAMES:
             written += write_figures(result, out, names=[name])
     replay = None
     if args.html is not None or args.view:
-        from .replay import result_from_dict
+        from planner.output.replay import result_from_dict
 
         try:
             replay = result_from_dict(data, str(out / "result.json"))
         except ResultError as exc:
             print(f"planner: cannot replay this plan: {exc}", file=sys.stderr)
     if args.html is not None and replay is not None:
-        from .viewer import write_html
+        from planner.output.viewer import write_html
 
         written.append(write_html(replay, args.html))
     return replay
@@ -246,7 +246,7 @@ def _view(replay: object, speed: float, loop: bool, wait: bool) -> None:
     """Serve a live replay until Ctrl-C (or SIGTERM); the server is stopped after."""
     import signal
 
-    from .viewer import serve
+    from planner.output.viewer import serve
 
     def terminate(signum: int, frame: object) -> None:
         raise KeyboardInterrupt
@@ -261,11 +261,11 @@ def _view(replay: object, speed: float, loop: bool, wait: bool) -> None:
 
 
 def _cmd_replay(args: argparse.Namespace) -> int:
-    from .replay import load_result
+    from planner.output.replay import load_result
 
     replay = load_result(args.result)
     if args.html is not None:
-        from .viewer import write_html
+        from planner.output.viewer import write_html
 
         path = write_html(replay, args.html, speed=args.speed, loop=args.loop)
         print(
@@ -278,7 +278,7 @@ def _cmd_replay(args: argparse.Namespace) -> int:
 
 
 def _cmd_scenario(args: argparse.Namespace) -> int:
-    from .scenario import default_scenario_text
+    from planner.task.scenario import default_scenario_text
 
     sys.stdout.write(default_scenario_text())
     return EXIT_OK

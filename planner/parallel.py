@@ -4,7 +4,7 @@ The batched calls (``rneaInParallel``, ``computeCollisionsInParallel``) take
 an explicit thread count: :func:`default_num_threads`, the
 ``PLANNER_NUM_THREADS`` environment variable when set, else the number of CPUs
 this process may run on (a problem built with ``num_threads`` uses that).
-The search's two main compiled kernels (:mod:`planner.kernels`) use as many of
+The search's two main compiled kernels (:mod:`planner.planar.kernels`) use as many of
 numba's threads (:func:`parallel_kernels`), one batch at a time
 (:data:`KERNEL_LOCK`: numba's fallback threading layer, workqueue, must not
 run two at once).  Results do not depend on the thread count.  When many plans run at once in

@@ -14,11 +14,11 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .objective import Evaluation, evaluate
-from .optimizers import GenerationStats, make_optimizer
-from .problem import Problem, build_problem
-from .scenario import Scenario
-from .verification import Verification, verify
+from planner.search import GenerationStats, make_optimizer
+from planner.task.objective import Evaluation, evaluate
+from planner.task.problem import Problem, build_problem
+from planner.task.scenario import Scenario
+from planner.task.verification import Verification, verify
 
 __all__ = ["Plan", "plan"]
 

@@ -48,9 +48,9 @@ import numpy as np
 import pinocchio as pin
 
 import planner
-from planner.kinematics import end_effector_xy
-from planner.objective import BatchEvaluation, CachedEvaluator, indices, sample_genes
-from planner.problem import Problem
+from planner.model.kinematics import end_effector_xy
+from planner.task.objective import BatchEvaluation, CachedEvaluator, indices, sample_genes
+from planner.task.problem import Problem
 
 TARGETS = {
     "plan_seconds": 1.0,
@@ -82,7 +82,7 @@ def record_batches(problem: Problem, seed: int) -> tuple[float, list[np.ndarray]
 
 def default_work(problem: Problem, seed: int) -> dict[str, int]:
     """One default run; what its optimizer did (chromosomes requested, screened, ...)."""
-    from planner.optimizers.default import FeasibilityFirstDE
+    from planner.search.default import FeasibilityFirstDE
 
     seen: dict[str, int] = {}
     original = FeasibilityFirstDE.run
@@ -103,16 +103,19 @@ def default_work(problem: Problem, seed: int) -> dict[str, int]:
 #: Parts of the default run timed by :func:`profile_default_run`: label, and
 #: (module or class, attribute) of each function counted in it.
 PROFILE_PARTS = {
-    "rnea": [("planner.dynamics:Dynamics", "torques")],
+    "rnea": [("planner.model.dynamics:Dynamics", "torques")],
     "full_evaluation_pass": [
-        ("planner.kernels", "search_samples"),
-        ("planner.kernels", "search_samples_parallel"),
+        ("planner.planar.kernels", "search_samples"),
+        ("planner.planar.kernels", "search_samples_parallel"),
     ],
-    "repair_and_indices": [("planner.kernels", "search_values_into")],
-    "screening": [("planner.kernels", "screen_into"), ("planner.kernels", "screen_into_parallel")],
+    "repair_and_indices": [("planner.planar.kernels", "search_values_into")],
+    "screening": [
+        ("planner.planar.kernels", "screen_into"),
+        ("planner.planar.kernels", "screen_into_parallel"),
+    ],
     "between_samples": [
-        ("planner.kernels", "between_samples"),
-        ("planner.kernels", "between_samples_parallel"),
+        ("planner.planar.kernels", "between_samples"),
+        ("planner.planar.kernels", "between_samples_parallel"),
     ],
     "verification": [("planner.planning", "verify")],
 }
@@ -196,7 +199,7 @@ def per_sample_loop(problem: Problem, genes: np.ndarray) -> BatchEvaluation:
     gm = problem.collision.geometry_model
     gd = pin.GeometryData(gm)
     for req in gd.collisionRequests:
-        req.gjk_tolerance = planner.collision.GJK_TOLERANCE
+        req.gjk_tolerance = planner.model.collision.GJK_TOLERANCE
     tau = np.empty(s.q.shape)
     hit = np.zeros(s.q.shape[:2], dtype=bool)
     ee = np.empty(s.q.shape[:2] + (3,))

@@ -121,7 +121,7 @@ def make_layouts(count: int, seed: int, base: Any, quick: bool) -> list[tuple[st
 def _run(job: tuple[str, dict, str, int, int]) -> dict:
     """One planning run in a worker: (scenario name, scenario dict, optimizer, seed, factor)."""
     import planner
-    from planner.scenario import scenario_from_dict
+    from planner.task.scenario import scenario_from_dict
 
     name, data, optimizer, seed, factor = job
     sc = with_optimizer(scenario_from_dict(data), optimizer, factor)
@@ -158,8 +158,8 @@ VARIANTS: dict[str, tuple[dict, dict]] = {
 def _run_variant(job: tuple[str, dict, str, int]) -> dict:
     """One run of a variant of the default optimizer, verified as :func:`planner.plan` does."""
     import planner
-    from planner.optimizers import FeasibilityFirstDE, SearchSettings
-    from planner.scenario import scenario_from_dict
+    from planner.search import FeasibilityFirstDE, SearchSettings
+    from planner.task.scenario import scenario_from_dict
 
     name, data, variant, seed = job
     kwargs, settings = VARIANTS[variant]

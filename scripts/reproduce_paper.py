@@ -41,12 +41,12 @@ import numpy as np
 from scipy.optimize import least_squares, minimize_scalar
 
 import planner
-from planner.kinematics import end_effector_xy, inverse_kinematics, point_positions_xy
+from planner.model.kinematics import end_effector_xy, inverse_kinematics, point_positions_xy
+from planner.output.report import key_states, result_dict, write_json
 from planner.planning import Plan
-from planner.problem import Problem
-from planner.report import key_states, result_dict, write_json
-from planner.scenario import Scenario
-from planner.trajectory import Trajectory
+from planner.task.problem import Problem
+from planner.task.scenario import Scenario
+from planner.task.trajectory import Trajectory
 
 # ---------------------------------------------------------------------------
 # The paper's printed numbers (section 5, Tables 1 and 2).

@@ -14,7 +14,7 @@ import numpy as np
 import pytest
 
 import planner
-from planner.problem import build_problem
+from planner.task.problem import build_problem
 
 # The paper's arm (section 5), typed in from the paper.
 PAPER_LENGTHS = np.array([1.2, 0.9, 0.7])

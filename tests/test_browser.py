@@ -32,9 +32,9 @@ from PIL import Image
 from plans import COLLIDING_GENES, FREE_GENES
 
 import planner
-from planner.replay import load_result, replay_data
-from planner.report import write_json
-from planner.viewer import ReplayScene, write_html
+from planner.output.replay import load_result, replay_data
+from planner.output.report import write_json
+from planner.output.viewer import ReplayScene, write_html
 
 WIDTH, HEIGHT = 800, 600
 #: Rows of the screenshot that show the 3D view (below meshcat's "Open
@@ -316,7 +316,9 @@ def test_html_shows_the_arm_where_it_is_at_two_times(chromium, pages, tmp_path):
         assert near(changed, p, 10) > 30
     # The static scene did not change: obstacle 3, far from the arm, looks the same.
     ob = scene.result.scenario.obstacles[2]
-    centre = scene.camera.project(planner.robot.to_model_point(np.array(ob.center)), WIDTH, HEIGHT)
+    centre = scene.camera.project(
+        planner.model.robot.to_model_point(np.array(ob.center)), WIDTH, HEIGHT
+    )
     assert near(changed, centre, 8) == 0
 
 
@@ -330,7 +332,7 @@ def test_html_highlights_the_contact(chromium, pages, tmp_path):
     assert red_hit.sum() > 800, "the link and obstacle in contact are not highlighted"
     obstacle = scene.result.scenario.obstacles[0]
     centre = scene.camera.project(
-        planner.robot.to_model_point(np.array(obstacle.center)), WIDTH, HEIGHT
+        planner.model.robot.to_model_point(np.array(obstacle.center)), WIDTH, HEIGHT
     )
     assert near(red_hit, centre, 10) > 200  # obstacle 1 itself is red
 

@@ -8,10 +8,10 @@ import numpy as np
 import pytest
 
 import planner
-from planner.certification import _travel_bound, certify, chain_reach
-from planner.collision import CollisionModel
-from planner.kinematics import point_positions_xy
-from planner.scenario import Obstacle
+from planner.model.certification import _travel_bound, certify, chain_reach
+from planner.model.collision import CollisionModel
+from planner.model.kinematics import point_positions_xy
+from planner.task.scenario import Obstacle
 
 # A fast, collision-free motion of the paper's arm (plan genes of seed 0,
 # with the second segment shortened to make the swing faster).

@@ -13,8 +13,8 @@ from pathlib import Path
 import pytest
 
 import planner
-from planner import report
 from planner.cli import main
+from planner.output import report
 
 # a reduced budget on a one-obstacle variant of the paper's scenario (feasible plans exist)
 EASY = """
@@ -205,7 +205,7 @@ def test_violations_name_link_obstacle_joint_and_time():
     import numpy as np
 
     import planner
-    from planner.verification import violations
+    from planner.task.verification import violations
 
     # the paper's reported plan, rebuilt (REPRODUCTION.md): it collides and
     # exceeds joint 3's torque limit between the paper's samples

@@ -9,9 +9,9 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 import planner
-from planner.collision import OBSTACLE_HALF_DEPTH, CollisionModel
-from planner.kinematics import point_positions_xy
-from planner.scenario import Obstacle
+from planner.model.collision import OBSTACLE_HALF_DEPTH, CollisionModel
+from planner.model.kinematics import point_positions_xy
+from planner.task.scenario import Obstacle
 
 angle = st.floats(-np.pi, np.pi, allow_nan=False)
 
@@ -159,7 +159,7 @@ def test_contact_when_link_axis_is_tangent_to_obstacle(robot, angle):
 
     Regression: Coal's distance sees the -0.05 m penetration, but with Pinocchio's
     default collision requests (enable_contact=False) collides() reported no contact;
-    planner.collision sets enable_contact=True.
+    planner.model.collision sets enable_contact=True.
     """
     check_contact(robot, *tangent_case(angle))
 

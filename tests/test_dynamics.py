@@ -16,9 +16,10 @@ from conftest import (
 )
 
 import planner
-from planner.dynamics import Dynamics, PlanarDynamics
-from planner.kinematics import inverse_kinematics
-from planner.robot import Robot
+from planner.model.dynamics import Dynamics
+from planner.model.kinematics import inverse_kinematics
+from planner.model.robot import Robot
+from planner.planar.dynamics import PlanarDynamics
 
 
 def random_states(rng: np.random.Generator, count: int) -> tuple[np.ndarray, ...]:

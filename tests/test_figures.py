@@ -11,8 +11,8 @@ import numpy as np
 import pytest
 
 import planner
-from planner.figures import FIGURE_NAMES, figure_names, render_figures, write_figures
-from planner.optimizer import GenerationStats
+from planner.output.figures import FIGURE_NAMES, figure_names, render_figures, write_figures
+from planner.search import GenerationStats
 
 PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
 

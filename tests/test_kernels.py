@@ -7,13 +7,13 @@ import pytest
 from conftest import PAPER_LENGTHS, ref_clearances, ref_points
 
 import planner
-from planner import kernels
-from planner.certification import chain_reach
-from planner.dynamics import PlanarDynamics
-from planner.kinematics import planar_chain
-from planner.objective import CONTACT_VIOLATION, genes_trajectory
-from planner.optimizers.search import SearchEvaluator, repair_scale, time_scale_bounds
-from planner.trajectory import Trajectory
+from planner.model.certification import chain_reach
+from planner.model.kinematics import planar_chain
+from planner.planar import kernels
+from planner.planar.dynamics import PlanarDynamics
+from planner.search.evaluator import SearchEvaluator, repair_scale, time_scale_bounds
+from planner.task.objective import CONTACT_VIOLATION, genes_trajectory
+from planner.task.trajectory import Trajectory
 
 # a near-optimal plan of the paper scenario: it passes within millimetres of obstacles
 NEAR_OPTIMAL = np.array([0.717, 2.54, -1.397, 0.899, 2.977, 0.01, 0.628, 1.164, 3.1415])
@@ -316,7 +316,7 @@ def test_cache_check_names_the_kernels_a_plan_runs(threads):
     import sys
 
     code = (
-        "import json, planner; from planner import kernels as k; "
+        "import json, planner; from planner.planar import kernels as k; "
         "planner.plan(planner.load_scenario(), seed=0); "
         "print(json.dumps({n: len(getattr(k, n).signatures) for n in dir(k) "
         "if hasattr(getattr(k, n), 'signatures')}))"

@@ -10,7 +10,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 import planner
-from planner.kinematics import (
+from planner.model.kinematics import (
     end_effector_xy,
     forward_kinematics,
     inverse_kinematics,
@@ -18,7 +18,7 @@ from planner.kinematics import (
     pinocchio_end_effector_xy,
     point_positions_xy,
 )
-from planner.robot import to_model_point, to_plane_point
+from planner.model.robot import to_model_point, to_plane_point
 
 L1, L2, L3 = PAPER_LENGTHS
 angle = st.floats(-2 * np.pi, 2 * np.pi, allow_nan=False)

@@ -16,8 +16,8 @@ from conftest import (
 )
 
 import planner
-from planner.kinematics import inverse_kinematics
-from planner.problem import build_problem
+from planner.model.kinematics import inverse_kinematics
+from planner.task.problem import build_problem
 
 
 def goal_configuration(problem, theta_g: float) -> np.ndarray:

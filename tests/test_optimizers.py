@@ -21,29 +21,31 @@ import pytest
 from conftest import PAPER_TORQUE_LIMITS, reduced, ref_clearances
 
 import planner
-from planner.certification import certify
-from planner.collision import CollisionModel
-from planner.dynamics import PlanarDynamics
-from planner.kinematics import point_positions_xy
-from planner.objective import CachedEvaluator, evaluate_batch
-from planner.optimizer import GenerationStats, OptimizerResult, PaperGA
-from planner.optimizers import (
+from planner.model.certification import certify
+from planner.model.collision import CollisionModel
+from planner.model.kinematics import point_positions_xy
+from planner.planar.dynamics import PlanarDynamics
+from planner.search import (
     OPTIMIZERS,
     FeasibilityFirstDE,
+    GenerationStats,
+    OptimizerResult,
+    PaperGA,
     SearchEvaluator,
     SearchSettings,
     beats,
     feasibility_first_order,
     make_optimizer,
 )
-from planner.optimizers.search import (
+from planner.search.evaluator import (
     polish,
     repair_scale,
     scale_genes,
     time_scale_bounds,
 )
-from planner.problem import build_problem
-from planner.scenario import OPTIMIZER_NAMES, scenario_from_dict
+from planner.task.objective import CachedEvaluator, evaluate_batch
+from planner.task.problem import build_problem
+from planner.task.scenario import OPTIMIZER_NAMES, scenario_from_dict
 
 # the default's best plan on the paper scenario (seed 0): it hugs obstacles and
 # puts joint 1 on its torque limit

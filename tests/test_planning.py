@@ -17,11 +17,11 @@ from conftest import PAPER_TORQUE_LIMITS, reduced, ref_clearances, ref_points, r
 
 import planner
 from planner.cli import main
-from planner.kinematics import inverse_kinematics
-from planner.optimizer import PaperGA
+from planner.model.kinematics import inverse_kinematics
 from planner.parallel import default_num_threads
-from planner.problem import build_problem
-from planner.scenario import Obstacle, scenario_from_dict
+from planner.search import PaperGA
+from planner.task.problem import build_problem
+from planner.task.scenario import Obstacle, scenario_from_dict
 
 REACHABLE_GENES = np.array([0.5, 1.0, 0.5, 0.2, -0.2, 0.1, 1.5, 1.5, 2.5])
 

@@ -14,7 +14,7 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 import planner
-from planner.scenario import Obstacle, scenario_from_dict
+from planner.task.scenario import Obstacle, scenario_from_dict
 
 URDF = Path(__file__).resolve().parents[1] / "models" / "planar3r.urdf"
 FAST = settings(max_examples=40, deadline=None, suppress_health_check=[HealthCheck.too_slow])

@@ -10,7 +10,7 @@ import tomllib
 import pytest
 
 import planner
-from planner.scenario import default_scenario_text, scenario_from_dict
+from planner.task.scenario import default_scenario_text, scenario_from_dict
 
 
 def paper_dict() -> dict:

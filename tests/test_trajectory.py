@@ -8,7 +8,7 @@ from conftest import poly_eval, solve_polynomial
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from planner.trajectory import Trajectory, quartic_coefficients, quintic_coefficients
+from planner.task.trajectory import Trajectory, quartic_coefficients, quintic_coefficients
 
 value = st.floats(-5.0, 5.0, allow_nan=False)
 duration = st.floats(0.2, 5.0, allow_nan=False)

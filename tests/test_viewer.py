@@ -22,16 +22,16 @@ from plans import COLLIDING_GENES, FREE_GENES
 import planner
 from planner.cli import main
 from planner.exceptions import ResultError
-from planner.problem import build_problem
-from planner.replay import load_result, replay_data, result_from_dict
-from planner.report import result_dict, write_json
-from planner.viewer import (
+from planner.output.replay import load_result, replay_data, result_from_dict
+from planner.output.report import result_dict, write_json
+from planner.output.viewer import (
     ReplayScene,
     contact_flags,
     frame_times,
     serve,
     write_html,
 )
+from planner.task.problem import build_problem
 
 
 @pytest.fixture(scope="module")
@@ -357,7 +357,7 @@ class _FakeClock:
 
 def test_live_playback_drives_the_viewer(colliding_file):
     """serve() shows every frame in order and switches the highlights on and off."""
-    from planner.viewer import RecordingWindow
+    from planner.output.viewer import RecordingWindow
 
     window = RecordingWindow()
     vis = meshcat.Visualizer(window=window)

@@ -20,8 +20,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..kernels import beats_into
-from ..objective import BatchEvaluation
+from planner.planar.kernels import beats_into
+from planner.task.objective import BatchEvaluation
 
 __all__ = [
     "GenerationStats",

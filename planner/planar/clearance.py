@@ -1,6 +1,6 @@
 """Analytic link-obstacle clearances of planar arms.
 
-For a planar arm (:attr:`planner.robot.Robot.planar`) every link capsule lies
+For a planar arm (:attr:`planner.model.robot.Robot.planar`) every link capsule lies
 in the paper's plane and every obstacle is a cylinder across that plane, so
 the Coal distance between link i and obstacle k is the plane distance from
 the obstacle's centre to the link's segment, minus the obstacle's radius and
@@ -9,17 +9,17 @@ agrees with Coal to ~1e-6 m (tests/test_optimizers.py) at a fraction of the
 cost, and, unlike a collision query, it says how deep a contact is and how
 close a near miss comes.
 
-The search of :mod:`planner.optimizers` uses it for its violation measures
+The search of :mod:`planner.search` uses it for its violation measures
 and clearance margins, and to send only near-contact samples to Coal;
-:func:`planner.objective.indices` uses it for the depth of contacts.
+:func:`planner.task.objective.indices` uses it for the depth of contacts.
 """
 
 from __future__ import annotations
 
 import numpy as np
 
-from .kernels import link_clearances_into
-from .problem import Problem
+from planner.planar.kernels import link_clearances_into
+from planner.task.problem import Problem
 
 __all__ = ["PlanarClearance"]
 
@@ -59,7 +59,7 @@ class PlanarClearance:
 
         Args:
             points_xy: ``(..., n + 1, 2)`` joint origins and end effector in the
-                paper plane [m] (:func:`planner.kinematics.point_positions_xy`).
+                paper plane [m] (:func:`planner.model.kinematics.point_positions_xy`).
 
         Returns:
             ``(..., n, K)`` distances; negative values are penetration depths.
@@ -80,7 +80,7 @@ class PlanarClearance:
         """Clearance of every link to its nearest obstacle, ``(..., n)`` [m] (inf if none).
 
         The same distances as :meth:`pairs`, reduced over the obstacles
-        (:func:`planner.kernels.link_clearances_into`).
+        (:func:`planner.planar.kernels.link_clearances_into`).
         """
         pts = np.asarray(points_xy, dtype=float)
         n = pts.shape[-2] - 1

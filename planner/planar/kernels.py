@@ -6,19 +6,19 @@ loaded from the cache).  The numpy-facing functions of the package are thin
 wrappers of these kernels, so each formula has one implementation:
 
 * :func:`via_coefficients_into`, :func:`quartic_into`, :func:`quintic_into`:
-  the segment polynomials (:mod:`planner.trajectory`);
+  the segment polynomials (:mod:`planner.task.trajectory`);
 * :func:`genes_trajectory_into`: chromosomes to trajectories (goal inverse
-  kinematics and segment polynomials; :func:`planner.objective.genes_trajectory`);
+  kinematics and segment polynomials; :func:`planner.task.objective.genes_trajectory`);
 * :func:`ik_3r_into`: inverse kinematics of a planar 3R arm
-  (:func:`planner.kinematics.inverse_kinematics_batch`);
+  (:func:`planner.model.kinematics.inverse_kinematics_batch`);
 * :func:`sample_into`: q, q', q'' of piecewise polynomials at uniform local
-  times (:meth:`planner.trajectory.Trajectory.sample`);
+  times (:meth:`planner.task.trajectory.Trajectory.sample`);
 * :func:`planar_points_into`: joint origins and end effector of a planar chain
-  (:func:`planner.kinematics.point_positions_xy`);
+  (:func:`planner.model.kinematics.point_positions_xy`);
 * :func:`link_clearances_into`: capsule-cylinder clearance of each link to its
-  nearest obstacle (:meth:`planner.clearance.PlanarClearance.links`);
+  nearest obstacle (:meth:`planner.planar.clearance.PlanarClearance.links`);
 * :func:`planar_gravity_into`, :func:`planar_torques_into`: gravity torques
-  and inverse dynamics of a planar chain (:class:`planner.dynamics.PlanarDynamics`);
+  and inverse dynamics of a planar chain (:class:`planner.planar.dynamics.PlanarDynamics`);
 * :func:`search_samples`: all of the above for whole trajectories in one pass,
   with the sums the search needs (joint-limit excess, clearance margin,
   contact depth, joint travel, path length) - no (B, N, ...) temporaries;
@@ -31,7 +31,7 @@ wrappers of these kernels, so each formula has one implementation:
 
 Conventions are those of the numpy wrappers: the paper plane (x, y), a
 planar chain given as complex joint offsets ``t = t_re + i t_im`` and angle
-offsets ``beta`` (:func:`planner.kinematics.planar_chain`), obstacles as
+offsets ``beta`` (:func:`planner.model.kinematics.planar_chain`), obstacles as
 centres ``(cx, cy)`` and reaches (obstacle radius plus capsule radius) [m].
 Kernels write into arrays the caller allocates (C-contiguous float64) and
 take no Python objects.  They run on the calling thread; the three that carry
@@ -299,7 +299,7 @@ def genes_trajectory_into(
 ) -> None:
     """Trajectories of planar-3R chromosomes ``(B, 2 m n + m + 2)``, in one pass.
 
-    Gene layout of :class:`planner.chromosome.Chromosome`: via angles and via
+    Gene layout of :class:`planner.task.chromosome.Chromosome`: via angles and via
     velocities (via-major, m n each), the m + 1 durations, theta_g.  The goal
     configuration is the inverse kinematics of ``goal`` ``(2,)`` at theta_g;
     where it is unreachable, the start ``q_start`` ``(n,)`` stands in.
@@ -605,7 +605,7 @@ def search_samples(
         obstacles: ``(cx, cy, reach, inv_len2)``: obstacle centres and reaches
             [m], and 1 / link length^2 per link.
         body: ``(mass, lever_re, lever_im, inertia, g)`` of the bodies
-            (:class:`planner.dynamics.PlanarDynamics`).
+            (:class:`planner.planar.dynamics.PlanarDynamics`).
         lower, upper: ``(n,)`` joint limits [rad].
         delta: Clearance margin [m].
         band: Samples with ``|nearest| <= band`` are counted as near contact.
@@ -844,14 +844,14 @@ def search_values_into(
 ) -> None:
     """Exact evaluation, repair and search values of B sampled trajectories.
 
-    What :class:`~planner.optimizers.search.SearchEvaluator` makes of a
+    What :class:`~planner.search.evaluator.SearchEvaluator` makes of a
     sampling pass and of the torques of the rows that need them: the repair
     (:func:`_repair_row`) and every index, in one pass.
 
     Args:
         search: ``(B,)`` search violation before torques (margins, contacts,
             joint-limit excess).
-        fit: ``(B,)`` :attr:`~planner.objective.BatchEvaluation.violation`
+        fit: ``(B,)`` :attr:`~planner.task.objective.BatchEvaluation.violation`
             where reachable.
         need: ``(B,)`` the rows whose torques are known, to be repaired
             (reachable ones; for an exact evaluation those free of contact and
@@ -867,7 +867,7 @@ def search_values_into(
         bounds, limits, target, rounding, repair: As for :func:`_repair_row`.
         weights: (torque, joint distance, path length, time) of F_penalty.
         table: Output ``(SEARCH_VALUES, B)``: rows ``EV_*`` of the exact
-            :class:`~planner.objective.BatchEvaluation` (f_theta, f_traj NaN
+            :class:`~planner.task.objective.BatchEvaluation` (f_theta, f_traj NaN
             and violation inf where unreachable), ``R_*`` of the repaired
             chromosome's, ``S_*`` the search violation and penalty (inf where
             unreachable, and where not computed).
@@ -1158,7 +1158,7 @@ def between_samples(
 
     A link whose points move at most B over an interval keeps a clearance of
     at least min(d_a, d_b, (d_a + d_b - B) / 2) there, B from the joint
-    increments and the chain reach ``rho`` (:func:`planner.certification.chain_reach`).
+    increments and the chain reach ``rho`` (:func:`planner.model.certification.chain_reach`).
     An interval whose bound is below delta for some link is cut into
     ``levels[0]`` pieces (new clearances at the cuts); each piece whose ends
     keep delta and whose bound is still below it is cut into ``levels[1]``,

@@ -5,11 +5,11 @@ chromosome evaluations) it finds plans far better than the paper's GA that
 pass the dense, certified verification (docs/optimizers.md has the numbers,
 and what was tried and dropped).  Its parts:
 
-* **Search values** from :class:`~planner.optimizers.search.SearchEvaluator`:
+* **Search values** from :class:`~planner.search.evaluator.SearchEvaluator`:
   time-scaling repair (every plan is rescaled in closed form until a joint
   reaches its torque limit, and written back), a clearance margin at and
   between the samples, a violation measure for infeasible plans.
-* **Feasibility-first selection** (Deb's rules, :mod:`planner.optimizers.base`).
+* **Feasibility-first selection** (Deb's rules, :mod:`planner.search.base`).
 * **Differential evolution**, JADE's current-to-pbest/1/bin (J. Zhang and
   A. C. Sanderson, IEEE TEC 13(5), 2009) with its adaptation of the scale
   factor F and crossover rate CR from successful children, one-to-one
@@ -42,11 +42,8 @@ from collections.abc import Callable
 
 import numpy as np
 
-from ..kernels import de_trials_into
-from ..objective import BatchEvaluation
-from ..problem import Problem
-from ..scenario import GASpec
-from .base import (
+from planner.planar.kernels import de_trials_into
+from planner.search.base import (
     GenerationStats,
     OptimizerResult,
     Progress,
@@ -54,7 +51,10 @@ from .base import (
     beats,
     feasibility_first_order,
 )
-from .search import SearchEvaluator, SearchSettings, budget_plan, finalize
+from planner.search.evaluator import SearchEvaluator, SearchSettings, budget_plan, finalize
+from planner.task.objective import BatchEvaluation
+from planner.task.problem import Problem
+from planner.task.scenario import GASpec
 
 __all__ = ["FeasibilityFirstDE"]
 

@@ -17,11 +17,11 @@ exists), and a joint leaving its URDF position limits at a sample.
 How far an infeasible individual is from feasibility is its *violation*
 (:attr:`BatchEvaluation.violation`, 0 exactly when F_fit > 0): summed over
 the samples, for planar arms 1e-6 per sample in contact plus each link's
-penetration depth into its nearest obstacle [m] (:mod:`planner.clearance`),
+penetration depth into its nearest obstacle [m] (:mod:`planner.planar.clearance`),
 for other arms 1e-3 per contact found; plus the joint-limit excess [rad];
 infinite when the goal is unreachable.  Torque excess is not a violation
 here: the paper prices it in F_penalty (w1 f_torque).  Constraint-handling optimizers rank by it
-(:mod:`planner.optimizers`).
+(:mod:`planner.search`).
 """
 
 from __future__ import annotations
@@ -31,12 +31,12 @@ from functools import lru_cache
 
 import numpy as np
 
-from .clearance import PlanarClearance
-from .kernels import genes_trajectory_into
-from .kinematics import end_effector_xy, ik_lengths, point_positions_xy
-from .problem import Problem, build_problem
-from .scenario import Scenario
-from .trajectory import Trajectory, TrajectorySamples
+from planner.model.kinematics import end_effector_xy, ik_lengths, point_positions_xy
+from planner.planar.clearance import PlanarClearance
+from planner.planar.kernels import genes_trajectory_into
+from planner.task.problem import Problem, build_problem
+from planner.task.scenario import Scenario
+from planner.task.trajectory import Trajectory, TrajectorySamples
 
 __all__ = ["BatchEvaluation", "Evaluation", "evaluate", "evaluate_batch", "indices"]
 
@@ -235,7 +235,7 @@ def genes_trajectory(problem: Problem, genes: np.ndarray) -> tuple[Trajectory, n
 
     The goal configuration is :meth:`Problem.goal_configurations` of theta_g
     and the segments are :meth:`Trajectory.through_vias`, in one compiled pass
-    (:func:`planner.kernels.genes_trajectory_into`).  Unreachable goals are
+    (:func:`planner.planar.kernels.genes_trajectory_into`).  Unreachable goals are
     replaced by the start configuration so that the trajectories stay finite;
     such individuals must be masked by the caller.
     """
@@ -332,7 +332,7 @@ def evaluate(
 
     Args:
         scenario: A scenario (built and cached on first use) or a built problem.
-        genes: The genes, in chromosome order (see :mod:`planner.chromosome`).
+        genes: The genes, in chromosome order (see :mod:`planner.task.chromosome`).
         samples_per_segment: Sampling density (default: the scenario's).
 
     Returns:

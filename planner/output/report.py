@@ -18,10 +18,10 @@ from typing import Any, NamedTuple
 
 import numpy as np
 
-from .objective import Evaluation
-from .planning import Plan
-from .problem import Problem, build_problem
-from .verification import violations
+from planner.planning import Plan
+from planner.task.objective import Evaluation
+from planner.task.problem import Problem, build_problem
+from planner.task.verification import violations
 
 __all__ = [
     "FORMAT",
@@ -156,7 +156,7 @@ def _jsonable(value: Any) -> Any:
     return value
 
 
-#: The indices of an :class:`~planner.objective.Evaluation` stored in result.json.
+#: The indices of an :class:`~planner.task.objective.Evaluation` stored in result.json.
 INDEX_FIELDS = (
     "t_total",
     "f_theta",
@@ -179,7 +179,7 @@ def indices_dict(evaluation: Evaluation) -> dict[str, Any]:
 
 def result_dict(plan: Plan) -> dict[str, Any]:
     """Everything about a plan, as JSON-ready data."""
-    from . import __version__
+    from planner import __version__
 
     problem = build_problem(plan.scenario)
     traj = problem.trajectory(plan.genes)

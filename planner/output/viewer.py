@@ -1,7 +1,7 @@
 """Replaying a plan in meshcat: a live viewer on localhost, or one HTML file.
 
 The scene, in the model frame (paper (x, y) = model (X, Z), z up; see
-:mod:`planner.robot`):
+:mod:`planner.model.robot`):
 
 * the arm, from the visual geometry of the URDF named in the result, through
   Pinocchio's :class:`~pinocchio.visualize.MeshcatVisualizer`;
@@ -49,10 +49,10 @@ from meshcat.animation import Animation
 from pinocchio.visualize import MeshcatVisualizer
 from pinocchio.visualize.meshcat_visualizer import applyScalingOnHomegeneousTransform
 
-from .collision import CollisionModel
-from .exceptions import ResultError, ViewerError
-from .replay import LoadedResult
-from .robot import Robot, to_model_point
+from planner.exceptions import ResultError, ViewerError
+from planner.model.collision import CollisionModel
+from planner.model.robot import Robot, to_model_point
+from planner.output.replay import LoadedResult
 
 __all__ = [
     "DEFAULT_FPS",
@@ -300,7 +300,7 @@ class ReplayScene:
     """The replay of one result: geometry, frames, camera, and meshcat output.
 
     Args:
-        result: The checked result (see :func:`planner.replay.load_result`).
+        result: The checked result (see :func:`planner.output.replay.load_result`).
         fps: Animation frames per second of plan time.
         contact_substeps: Contact checks per frame (see :func:`contact_flags`).
 

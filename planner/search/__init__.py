@@ -22,18 +22,18 @@ compares them.
 
 from __future__ import annotations
 
-from ..problem import Problem
-from ..scenario import OPTIMIZER_NAMES, GASpec
-from .base import (
+from planner.search.base import (
     GenerationStats,
     OptimizerResult,
     beats,
     feasibility_first_order,
 )
-from .baselines import CMAES, ScipyDE
-from .default import FeasibilityFirstDE
-from .paper import PaperGA
-from .search import SearchEvaluator, SearchSettings
+from planner.search.baselines import CMAES, ScipyDE
+from planner.search.default import FeasibilityFirstDE
+from planner.search.evaluator import SearchEvaluator, SearchSettings
+from planner.search.paper import PaperGA
+from planner.task.problem import Problem
+from planner.task.scenario import OPTIMIZER_NAMES, GASpec
 
 __all__ = [
     "CMAES",

@@ -2,9 +2,9 @@
 
 :class:`SearchEvaluator` answers, for a batch of chromosomes, both
 
-* their exact :class:`~planner.objective.BatchEvaluation` at the scenario's
-  sampling density (the same numbers as :func:`planner.objective.evaluate_batch`;
-  it is a :class:`~planner.objective.CachedEvaluator`), and
+* their exact :class:`~planner.task.objective.BatchEvaluation` at the scenario's
+  sampling density (the same numbers as :func:`planner.task.objective.evaluate_batch`;
+  it is a :class:`~planner.task.objective.CachedEvaluator`), and
 * search values for feasibility-first selection: a *search violation* and a
   *search penalty*, of the chromosome after **time-scaling repair**.
 
@@ -16,8 +16,8 @@ same path points, so collisions, f_theta and f_traj do not change, t_total
 becomes s t_total and every torque becomes tau(s) = D / s^2 + G, with G the
 gravity torque and D = tau - G the inertial part.  The smallest s with
 |tau_i(s)| <= tau_i,max at every sample follows in closed form from one RNEA
-pass and the gravity torques (:class:`~planner.dynamics.PlanarDynamics`, or a second RNEA pass
-for other arms): plans that are too fast are slowed just enough,
+pass and the gravity torques (:class:`~planner.planar.dynamics.PlanarDynamics`,
+or a second RNEA pass for other arms): plans that are too fast are slowed just enough,
 plans with torque to spare are sped up until a joint reaches its limit (within
 the gene bounds).  The optimizer writes the repaired genes back (Lamarckian).
 
@@ -26,11 +26,11 @@ the samples:
 
 * clearance margin: sum over samples and links of max(0, delta - d) [m], with
   d the analytic clearance of the link to its nearest obstacle
-  (:mod:`planner.clearance`) and delta = ``clearance_margin``;
+  (:mod:`planner.planar.clearance`) and delta = ``clearance_margin``;
 * between samples: the sampled check sees nothing between two samples, and
   good plans pass within millimetres of obstacles at speed.  A link whose
   points move at most B between two samples (B from the joint increments and
-  the chain lengths, as in :mod:`planner.certification`) keeps a clearance of
+  the chain lengths, as in :mod:`planner.model.certification`) keeps a clearance of
   at least (d_a + d_b - B) / 2 there.  Intervals where that bound falls below
   delta are cut into ``2 ** refine_levels`` pieces with analytic clearances;
   what remains below delta is a violation (computed lazily, for the
@@ -44,15 +44,15 @@ Contacts are decided exactly as by Coal: for planar arms the analytic
 clearances decide samples farther than ``coal_band`` from contact (they agree
 with Coal to ~1e-6 m) and Coal decides the others; other arms go to Coal with
 the bounding-box broad phase.  For planar arms one compiled pass
-(:func:`planner.kernels.search_samples`) samples a batch and computes its
+(:func:`planner.planar.kernels.search_samples`) samples a batch and computes its
 kinematics, clearances, gravity torques and sums; for every arm, once RNEA
-has given the torques, one more (:func:`planner.kernels.search_values_into`)
+has given the torques, one more (:func:`planner.planar.kernels.search_values_into`)
 does the repair and computes every index and search value.
 
 Coarse screening (:meth:`SearchEvaluator.screen`) evaluates the same values on
 a sub-grid (every ``samples_per_segment / coarse_samples_per_segment``-th
 sample, no Coal, no refinement, not cached, torques from the closed-form
-:class:`~planner.dynamics.PlanarDynamics` where the arm is planar): a cheap
+:class:`~planner.planar.dynamics.PlanarDynamics` where the arm is planar): a cheap
 predictor that lets the optimizer skip the full evaluation of children that
 cannot win.
 """
@@ -64,12 +64,15 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .. import kernels
-from ..certification import chain_reach
-from ..chromosome import Chromosome
-from ..dynamics import PlanarDynamics
-from ..kinematics import planar_chain, point_positions_xy
-from ..objective import (
+from planner.model.certification import chain_reach
+from planner.model.kinematics import planar_chain, point_positions_xy
+from planner.model.robot import Robot
+from planner.parallel import KERNEL_LOCK, parallel_kernels
+from planner.planar import kernels
+from planner.planar.dynamics import PlanarDynamics
+from planner.search.base import OptimizerResult, Progress, feasibility_first_order
+from planner.task.chromosome import Chromosome
+from planner.task.objective import (
     CONTACT_VIOLATION,
     UNKNOWN_DEPTH_VIOLATION,
     BatchEvaluation,
@@ -79,12 +82,9 @@ from ..objective import (
     planar_clearance,
     sample_genes,
 )
-from ..parallel import KERNEL_LOCK, parallel_kernels
-from ..problem import Problem
-from ..robot import Robot
-from ..scenario import GASpec
-from ..trajectory import Trajectory, TrajectorySamples
-from .base import OptimizerResult, Progress, feasibility_first_order
+from planner.task.problem import Problem
+from planner.task.scenario import GASpec
+from planner.task.trajectory import Trajectory, TrajectorySamples
 
 __all__ = [
     "Finalized",
@@ -381,7 +381,7 @@ class SearchEvaluator(CachedEvaluator):
     def _pass(self, genes: np.ndarray, k: int, exact: bool) -> _Pass:
         """Sample, check and reduce ``(B, size)`` chromosomes at k intervals per segment.
 
-        Planar arms take one :func:`planner.kernels.search_samples` pass (Coal
+        Planar arms take one :func:`planner.planar.kernels.search_samples` pass (Coal
         decides the samples within ``coal_band`` of contact when ``exact``);
         other arms, or ``analytic=False``, go through numpy and Coal.
         """
@@ -478,7 +478,7 @@ class SearchEvaluator(CachedEvaluator):
         Returns:
             ``(SEARCH_VALUES, B)`` table, ``(B, n)`` peak |tau| before and after
             the repair, ``(B, size)`` repaired genes
-            (:func:`planner.kernels.search_values_into`).
+            (:func:`planner.planar.kernels.search_values_into`).
         """
         dyn = self.problem.dynamics
         s = p.samples
@@ -634,7 +634,7 @@ class SearchEvaluator(CachedEvaluator):
     def _between_samples(self, rows: np.ndarray) -> np.ndarray:
         """Violation of the clearance margin between the samples of archive ``rows`` [m].
 
-        See :func:`planner.kernels.between_samples`: intervals whose bound
+        See :func:`planner.planar.kernels.between_samples`: intervals whose bound
         is below delta are cut into 8 pieces, then the pieces still below it
         into ``2 ** refine_levels / 8`` more (``2 ** refine_levels`` in all).
         """

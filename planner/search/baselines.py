@@ -29,11 +29,11 @@ from collections.abc import Callable
 
 import numpy as np
 
-from ..exceptions import ScenarioError
-from ..problem import Problem
-from ..scenario import GASpec
-from .base import GenerationStats, OptimizerResult, Progress, as_infeasible
-from .search import SearchEvaluator, SearchSettings, budget_plan, finalize
+from planner.exceptions import ScenarioError
+from planner.search.base import GenerationStats, OptimizerResult, Progress, as_infeasible
+from planner.search.evaluator import SearchEvaluator, SearchSettings, budget_plan, finalize
+from planner.task.problem import Problem
+from planner.task.scenario import GASpec
 
 __all__ = ["CMAES", "INFEASIBLE", "VIOLATION_WEIGHT", "ScipyDE"]
 

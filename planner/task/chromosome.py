@@ -21,8 +21,8 @@ from typing import NamedTuple
 
 import numpy as np
 
-from .exceptions import GeneError
-from .scenario import GeneBounds
+from planner.exceptions import GeneError
+from planner.task.scenario import GeneBounds
 
 __all__ = ["Chromosome", "DecodedGenes"]
 

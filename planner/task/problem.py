@@ -12,14 +12,18 @@ from functools import lru_cache
 
 import numpy as np
 
-from .chromosome import Chromosome
-from .collision import CollisionModel
-from .dynamics import Dynamics
-from .exceptions import ScenarioError, UnreachableError
-from .kinematics import inverse_kinematics, inverse_kinematics_batch, point_positions_xy
-from .robot import Robot
-from .scenario import Scenario
-from .trajectory import Trajectory
+from planner.exceptions import ScenarioError, UnreachableError
+from planner.model.collision import CollisionModel
+from planner.model.dynamics import Dynamics
+from planner.model.kinematics import (
+    inverse_kinematics,
+    inverse_kinematics_batch,
+    point_positions_xy,
+)
+from planner.model.robot import Robot
+from planner.task.chromosome import Chromosome
+from planner.task.scenario import Scenario
+from planner.task.trajectory import Trajectory
 
 __all__ = ["Problem", "build_problem"]
 

@@ -17,10 +17,10 @@ import coal
 import numpy as np
 import pinocchio as pin
 
-from .exceptions import ScenarioError
-from .parallel import default_num_threads, threads_here
-from .robot import Robot, to_model_point
-from .scenario import Obstacle
+from planner.exceptions import ScenarioError
+from planner.model.robot import Robot, to_model_point
+from planner.parallel import default_num_threads, threads_here
+from planner.task.scenario import Obstacle
 
 __all__ = ["OBSTACLE_HALF_DEPTH", "CollisionModel"]
 
@@ -143,7 +143,7 @@ class CollisionModel:
         """Whether any link touches any obstacle, per configuration.
 
         With ``points_xy`` (the joint origins and end effector of a planar arm,
-        from :func:`planner.kinematics.point_positions_xy`), a broad phase
+        from :func:`planner.model.kinematics.point_positions_xy`), a broad phase
         first discards the configurations in which no link's bounding box
         overlaps an obstacle's; only the others go to Coal.  Bounding boxes
         contain their shapes, so the answer is the same as Coal's on every

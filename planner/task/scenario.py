@@ -23,7 +23,7 @@ from importlib import resources
 from pathlib import Path
 from typing import Any
 
-from .exceptions import ScenarioError
+from planner.exceptions import ScenarioError
 
 __all__ = [
     "GASpec",
@@ -241,7 +241,7 @@ class Weights:
             )
 
 
-#: Names accepted by ``ga.optimizer`` (see :mod:`planner.optimizers`).
+#: Names accepted by ``ga.optimizer`` (see :mod:`planner.search`).
 OPTIMIZER_NAMES = ("default", "paper", "cmaes", "de")
 
 
@@ -263,7 +263,7 @@ class GASpec:
         optimizer: ``"default"`` (feasibility-first differential evolution with
             time-scaling repair), ``"paper"`` (the paper's GA as printed),
             ``"cmaes"`` (the ``cma`` package) or ``"de"`` (SciPy's
-            ``differential_evolution``); see :mod:`planner.optimizers`.
+            ``differential_evolution``); see :mod:`planner.search`.
     """
 
     population: int = 50

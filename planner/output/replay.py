@@ -1,12 +1,12 @@
 """Reading a result.json back for replay.
 
 :func:`load_result` checks a result file written by ``planner plan`` (format
-``"planner.result"``, see :mod:`planner.report`) and rebuilds what a viewer
+``"planner.result"``, see :mod:`planner.output.report`) and rebuilds what a viewer
 needs without running the optimizer again: the scenario, the URDF, and the
 joint trajectory from its stored durations and polynomial coefficients.
 
 Example:
-    >>> from planner.replay import load_result
+    >>> from planner.output.replay import load_result
     >>> res = load_result("planner-out/result.json")  # doctest: +SKIP
     >>> res.trajectory.at([0.0, res.duration]).q  # doctest: +SKIP
 """
@@ -21,10 +21,10 @@ from typing import Any
 
 import numpy as np
 
-from .exceptions import PlannerError, ResultError
-from .report import FORMAT, FORMAT_VERSION
-from .scenario import Scenario, scenario_from_dict
-from .trajectory import Trajectory
+from planner.exceptions import PlannerError, ResultError
+from planner.output.report import FORMAT, FORMAT_VERSION
+from planner.task.scenario import Scenario, scenario_from_dict
+from planner.task.trajectory import Trajectory
 
 __all__ = ["LoadedResult", "load_result", "replay_data", "result_from_dict"]
 
@@ -249,7 +249,7 @@ def replay_data(scenario: Scenario, genes: np.ndarray) -> dict[str, Any]:
 
     Holds what :func:`result_from_dict` needs (format, scenario, URDF, genes,
     trajectory) and the evaluation's indices; write it with
-    :func:`planner.report.write_json` to replay it.  No search is run and the
+    :func:`planner.output.report.write_json` to replay it.  No search is run and the
     plan need not be feasible.
 
     Args:
@@ -262,10 +262,10 @@ def replay_data(scenario: Scenario, genes: np.ndarray) -> dict[str, Any]:
     Raises:
         GeneError: Wrong number of genes or impossible values.
     """
-    from . import __version__
-    from .objective import evaluate
-    from .problem import build_problem
-    from .report import indices_dict
+    from planner import __version__
+    from planner.output.report import indices_dict
+    from planner.task.objective import evaluate
+    from planner.task.problem import build_problem
 
     problem = build_problem(scenario)
     g = problem.chromosome.check(np.asarray(genes, dtype=float))[0]

@@ -19,9 +19,9 @@ from typing import NamedTuple
 import numpy as np
 import pinocchio as pin
 
-from .exceptions import ModelError, UnreachableError
-from .kernels import ik_3r_into, planar_points_into
-from .robot import Robot, to_plane_point
+from planner.exceptions import ModelError, UnreachableError
+from planner.model.robot import Robot, to_plane_point
+from planner.planar.kernels import ik_3r_into, planar_points_into
 
 __all__ = [
     "IKSolution",
@@ -113,7 +113,7 @@ def point_positions_xy(robot: Robot, q: np.ndarray) -> np.ndarray:
 
     Planar arms take a closed form (p_1 = t_1, p_{j+1} = p_j + e^{i theta_j}
     t_{j+1} with theta_j the cumulative angle, the same composition as
-    :func:`forward_kinematics`; :func:`planner.kernels.planar_points_into`);
+    :func:`forward_kinematics`; :func:`planner.planar.kernels.planar_points_into`);
     other arms go through :func:`forward_kinematics`.
     """
     if not robot.planar:

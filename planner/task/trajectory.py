@@ -38,7 +38,7 @@ from typing import NamedTuple
 
 import numpy as np
 
-from .kernels import quartic_into, quintic_into, sample_into, via_coefficients_into
+from planner.planar.kernels import quartic_into, quintic_into, sample_into, via_coefficients_into
 
 __all__ = [
     "Trajectory",
@@ -192,7 +192,7 @@ class Trajectory:
         Each segment gets ``samples_per_segment`` intervals; segment ends are
         shared, so there are ``S * samples_per_segment + 1`` samples.  Each
         segment starts at the sum of the earlier durations; the polynomials
-        are evaluated by Horner's rule (:func:`planner.kernels.sample_into`).
+        are evaluated by Horner's rule (:func:`planner.planar.kernels.sample_into`).
         """
         k = int(samples_per_segment)
         if k < 1:

@@ -20,7 +20,7 @@ from pathlib import Path
 import numpy as np
 import pinocchio as pin
 
-from .exceptions import FrameNotFound, ModelError
+from planner.exceptions import FrameNotFound, ModelError
 
 __all__ = ["Robot", "to_model_point", "to_plane_point"]
 

@@ -1,6 +1,6 @@
 """The paper's genetic algorithm (section 4.2), optimizer ``"paper"``.
 
-* Real-coded chromosome (:mod:`planner.chromosome`); the initial population is
+* Real-coded chromosome (:mod:`planner.task.chromosome`); the initial population is
   drawn uniformly within the gene bounds.
 * Reproduction: fitness-proportionate ("roulette") selection of a mating pool
   as large as the population; a chromosome's expected copies are its fitness
@@ -21,7 +21,7 @@ elitism, whose copies are not re-evaluated).
 
 The search is exactly the paper's; only the *report* of a run that finds
 nothing feasible differs from a plain "first individual": the best individual
-is then the least violating one (:attr:`planner.objective.BatchEvaluation.violation`),
+is then the least violating one (:attr:`planner.task.objective.BatchEvaluation.violation`),
 so that :func:`planner.verify` can say which constraint it breaks.
 """
 
@@ -31,10 +31,10 @@ from collections.abc import Callable
 
 import numpy as np
 
-from ..objective import BatchEvaluation, CachedEvaluator
-from ..problem import Problem
-from ..scenario import GASpec
-from .base import GenerationStats, OptimizerResult, stats_of
+from planner.search.base import GenerationStats, OptimizerResult, stats_of
+from planner.task.objective import BatchEvaluation, CachedEvaluator
+from planner.task.problem import Problem
+from planner.task.scenario import GASpec
 
 __all__ = ["PaperGA"]
 

@@ -5,7 +5,7 @@ segment; a plan that is fine at those samples may still touch an obstacle or
 exceed a torque limit between them.  :func:`verify` samples it again, at
 least ten times denser, and reports torque-limit and joint-limit violations
 there, and the minimum clearance to each obstacle.  Collisions are not only
-sampled but certified in continuous time (:mod:`planner.certification`):
+sampled but certified in continuous time (:mod:`planner.model.certification`):
 ``collision_free`` is a proof that no link touches an obstacle at any time.
 """
 
@@ -15,9 +15,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .certification import certify
-from .objective import sample_genes
-from .problem import Problem
+from planner.model.certification import certify
+from planner.task.objective import sample_genes
+from planner.task.problem import Problem
 
 __all__ = ["Contact", "TorqueExcess", "Verification", "verify", "violations"]
 

@@ -28,8 +28,8 @@ from math import factorial
 
 import numpy as np
 
-from .collision import CollisionModel
-from .trajectory import Trajectory
+from planner.model.collision import CollisionModel
+from planner.task.trajectory import Trajectory
 
 __all__ = ["Certificate", "certify", "chain_reach"]
 

@@ -19,7 +19,7 @@ canvas (no pyplot state), and every file is written atomically.
 
 Example:
     >>> import planner
-    >>> from planner.figures import write_figures
+    >>> from planner.output.figures import write_figures
     >>> p = planner.plan(planner.load_scenario(), seed=0)  # doctest: +SKIP
     >>> write_figures(p, Path("out"))  # doctest: +SKIP
 """
@@ -41,10 +41,10 @@ from matplotlib.figure import Figure
 from matplotlib.lines import Line2D
 from matplotlib.patches import Circle
 
-from .kinematics import point_positions_xy
-from .planning import Plan
-from .problem import Problem, build_problem
-from .trajectory import TrajectorySamples
+from planner.model.kinematics import point_positions_xy
+from planner.planning import Plan
+from planner.task.problem import Problem, build_problem
+from planner.task.trajectory import TrajectorySamples
 
 __all__ = [
     "DPI",

@@ -1,0 +1,62 @@
+"""Joint torques: Pinocchio's recursive Newton-Euler algorithm (RNEA).
+
+tau = M(q) q'' + C(q, q') q' + G(q)  (paper eq. 10).  :class:`Dynamics` gives
+it for whole batches of samples at once through ``pinocchio.rneaInParallel``
+and a ``ModelPool``: every torque the planner reports or checks a plan
+against comes from there.  :class:`PlanarDynamics` is the same physics in
+closed form for planar arms, compiled (:mod:`planner.planar.kernels`), and agrees
+with RNEA to rounding (tests/test_dynamics.py); the search uses it where a
+prediction is enough: gravity torques for the time-scaling repair, and the
+coarse screening of children (:mod:`planner.search.evaluator`).
+"""
+
+from __future__ import annotations
+
+import os
+
+import numpy as np
+import pinocchio as pin
+
+from planner.model.robot import Robot
+from planner.parallel import default_num_threads, threads_here
+
+__all__ = ["Dynamics"]
+
+
+class Dynamics:
+    """Batched inverse dynamics of one robot.
+
+    Args:
+        robot: The robot.
+        num_threads: OpenMP threads (default: :func:`default_num_threads`).
+    """
+
+    def __init__(self, robot: Robot, num_threads: int | None = None) -> None:
+        self.robot = robot
+        self.num_threads = num_threads or default_num_threads()
+        self._pool = pin.ModelPool(robot.model, self.num_threads)
+        self._owner = os.getpid()
+        self._data = robot.model.createData()
+
+    def torques(self, q: np.ndarray, qd: np.ndarray, qdd: np.ndarray) -> np.ndarray:
+        """Joint torques [N·m] for arrays of shape ``(..., n)`` [rad, rad/s, rad/s^2]."""
+        q = np.asarray(q, dtype=float)
+        n = self.robot.nq
+        shape = q.shape
+        # (n, N) column-major views of the row-major samples: Eigen's own
+        # layout, so eigenpy copies nothing (a copy only where they are not)
+        Q = np.asfortranarray(q.reshape(-1, n).T)
+        V = np.asfortranarray(np.asarray(qd, dtype=float).reshape(-1, n).T)
+        A = np.asfortranarray(np.asarray(qdd, dtype=float).reshape(-1, n).T)
+        if Q.shape[1] == 0:
+            return np.zeros(shape)
+        tau = pin.rneaInParallel(threads_here(self.num_threads, self._owner), self._pool, Q, V, A)
+        return np.asarray(tau).T.reshape(shape)
+
+    def torque(self, q: np.ndarray, qd: np.ndarray, qdd: np.ndarray) -> np.ndarray:
+        """Joint torques [N·m] of a single state by ``pinocchio.rnea``."""
+        return np.array(pin.rnea(self.robot.model, self._data, q, qd, qdd))
+
+    def gravity(self, q: np.ndarray) -> np.ndarray:
+        """Gravity torques G(q) [N·m] of a single configuration."""
+        return np.array(pin.computeGeneralizedGravity(self.robot.model, self._data, q))
