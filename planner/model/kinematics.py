@@ -5,14 +5,17 @@ composes the model's joint placements and joint rotations for a whole batch of
 configurations at once (numpy), and is cross-checked against
 ``pinocchio.framesForwardKinematics`` in the tests.
 
-Inverse kinematics is the paper's geometric solution (eqs 3-9) for a planar
-3R arm, done robustly: ``atan2`` instead of eq. 8's ``arccos`` (which cannot
-give theta1 < 0, so it loses half the plane), both elbow branches, and a clear
-error where the wrist point is out of reach.
+Inverse kinematics (:class:`PlanarGoalIK`) maps posture genes to a goal
+configuration of any planar chain in closed form; for the paper's 3R arm it
+is the paper's geometric solution (eqs 3-9) done robustly: ``atan2`` instead
+of eq. 8's ``arccos`` (which cannot give theta1 < 0, so it loses half the
+plane), both elbow branches, and a clear error where the wrist point is out
+of reach.
 """
 
 from __future__ import annotations
 
+from dataclasses import dataclass
 from functools import lru_cache
 from typing import NamedTuple
 
@@ -21,18 +24,20 @@ import pinocchio as pin
 
 from planner.exceptions import ModelError, UnreachableError
 from planner.model.robot import Robot, to_plane_point
-from planner.planar.kernels import ik_3r_into, planar_points_into
+from planner.planar.kernels import planar_ik_into, planar_points_into
 
 __all__ = [
     "IKSolution",
     "PlanarChain",
+    "PlanarGoalIK",
+    "end_effector_angle",
     "end_effector_xy",
     "forward_kinematics",
-    "ik_lengths",
     "inverse_kinematics",
     "inverse_kinematics_batch",
     "planar_chain",
     "point_positions_xy",
+    "posture_gene_names",
 ]
 
 
@@ -142,8 +147,8 @@ class IKSolution(NamedTuple):
     """Batched inverse-kinematics result.
 
     Attributes:
-        q: ``(B, 3)`` joint angles [rad]; NaN where unreachable.
-        reachable: ``(B,)`` whether the wrist point is within reach.
+        q: ``(B, n)`` joint angles [rad]; NaN where unreachable.
+        reachable: ``(B,)`` whether the goal is within reach.
     """
 
     q: np.ndarray
@@ -151,36 +156,160 @@ class IKSolution(NamedTuple):
 
 
 @lru_cache(maxsize=32)
-def ik_lengths(robot: Robot) -> tuple[float, float, float]:
-    """Link lengths (l1, l2, l3) [m] of a robot the geometric inverse kinematics can solve.
+def end_effector_angle(robot: Robot) -> float:
+    """Angle of the end-effector frame's X axis in the last joint's frame [rad] (planar arms)."""
+    R = robot.model.frames[robot.ee_frame_id].placement.rotation
+    return float(np.arctan2(R[2, 0], R[0, 0]))
+
+
+@dataclass(frozen=True, eq=False)
+class PlanarGoalIK:
+    """The deterministic map from posture genes to a goal configuration of a planar arm.
+
+    Closed form for every planar chain of n >= 2 revolute joints
+    (:func:`planner.planar.kernels.planar_ik_into`): the posture genes fix the
+    first n - 3 joints (none for n <= 3) and, unless the goal fixes it, the
+    absolute orientation phi [rad] of the end-effector frame (the paper's
+    theta_g, for n = 3 the only posture gene); the last joints then follow
+    from the two-link law of cosines on the elbow branch ``elbow``.  For
+    n = 2 there are no posture genes (position goals only).  The result is
+    exact: Pinocchio's forward kinematics of the configuration puts the end
+    effector on the goal (tests/test_kinematics.py).
+
+    Args:
+        robot: A planar robot with n >= 2 joints.
+        elbow: ``"up"`` (the second solved joint's relative angle psi >= 0) or ``"down"``.
+        orientation: The goal's fixed orientation phi [rad], or None (a posture gene).
 
     Raises:
-        ModelError: The robot is not a planar 3R arm whose links lie along
-            each joint's +X axis.
+        ModelError: The robot is not planar, has fewer than 2 joints, or an
+            orientation is fixed for a 2-joint arm (two joints cannot reach a
+            position at a given orientation).
+        ValueError: ``elbow`` is neither ``"up"`` nor ``"down"``.
     """
-    ok = robot.planar and robot.nq == 3
-    if ok:
-        for j in range(1, robot.model.njoints):
-            if not np.allclose(robot.model.jointPlacements[j].rotation, np.eye(3)):
-                ok = False
-        seg = robot.segments
-        ok = ok and np.allclose(seg[:, 1:], 0.0) and bool(np.all(seg[:, 0] > 0))
-    if not ok:
-        raise ModelError(
-            str(robot.urdf_path),
-            "the geometric inverse kinematics needs a planar 3R arm whose links "
-            "lie along each joint's +X axis",
-        )
-    l1, l2, l3 = (float(v) for v in robot.link_lengths)
-    return l1, l2, l3
+
+    robot: Robot
+    elbow: str = "up"
+    orientation: float | None = None
+
+    def __post_init__(self) -> None:
+        robot = self.robot
+        if not robot.planar:
+            raise ModelError(str(robot.urdf_path), "goal inverse kinematics needs a planar arm")
+        if robot.nq < 2:
+            raise ModelError(
+                str(robot.urdf_path),
+                f"a planar arm needs at least 2 revolute joints, got {robot.nq}",
+            )
+        if self.elbow not in ("up", "down"):
+            raise ValueError(f"elbow must be 'up' or 'down', got {self.elbow!r}")
+        if self.orientation is not None and robot.nq < 3:
+            raise ModelError(
+                str(robot.urdf_path),
+                "a 2-joint arm cannot reach a position at a fixed orientation: "
+                "leave the goal's orientation out",
+            )
+
+    @property
+    def posture_names(self) -> tuple[str, ...]:
+        """Names of the posture genes (:func:`posture_gene_names`)."""
+        return posture_gene_names(self.robot.nq, self.orientation is not None)
+
+    @property
+    def n_posture(self) -> int:
+        """Number of posture genes: n - 2 (n - 3 with a fixed orientation; 0 for n = 2)."""
+        return len(self.posture_names)
+
+    @property
+    def kernel_args(self) -> tuple[PlanarChain, float, float, float]:
+        """``(chain, ee_beta, phi_fixed, sign)``: what the kernels take."""
+        phi = np.nan if self.orientation is None else float(self.orientation)
+        sign = 1.0 if self.elbow == "up" else -1.0
+        return planar_chain(self.robot), end_effector_angle(self.robot), phi, sign
+
+    def solve(self, position: np.ndarray, posture: np.ndarray) -> IKSolution:
+        """Goal configurations of ``(B, P)`` posture genes (``(B,)`` when P = 1).
+
+        Args:
+            position: ``(2,)`` or ``(B, 2)`` end effector in the paper plane [m].
+            posture: The posture genes.
+
+        Returns:
+            ``(B, n)`` angles (NaN where unreachable) and the reachability mask.
+        """
+        p = self.n_posture
+        g = np.asarray(posture, dtype=float)
+        if p == 1 and g.ndim == 1:
+            g = g[:, None]
+        if p == 0 and g.ndim == 1 and g.size == 0:
+            g = g.reshape(1, 0)
+        if g.ndim != 2 or g.shape[1] != p:
+            raise ValueError(
+                f"expected {p} posture genes ({' '.join(self.posture_names)}), "
+                f"got shape {np.shape(posture)}"
+            )
+        g = np.ascontiguousarray(g)
+        b = g.shape[0]
+        e = np.asarray(position, dtype=float)
+        if e.shape == (2,):
+            x, y = np.full(b, e[0]), np.full(b, e[1])
+        else:
+            e = np.broadcast_to(e, (b, 2))
+            x, y = np.ascontiguousarray(e[:, 0]), np.ascontiguousarray(e[:, 1])
+        q = np.empty((b, self.robot.nq))
+        reachable = np.empty(b, dtype=bool)
+        planar_ik_into(x, y, g, *self.kernel_args, q, reachable)
+        return IKSolution(q=q, reachable=reachable)
+
+    def reach(self, position: np.ndarray, posture: np.ndarray) -> tuple[np.ndarray, float, float]:
+        """What :class:`planner.exceptions.UnreachableError` reports for one goal and posture.
+
+        Returns:
+            The wrist point the last two solved joints must reach, measured
+            from the origin of the first of them, in the paper plane [m], and
+            that pair's reach ``(|u| - |v|, |u| + |v|)`` [m].
+        """
+        n = self.robot.nq
+        chain = planar_chain(self.robot)
+        g = np.atleast_1d(np.asarray(posture, dtype=float))
+        k = max(n - 3, 0)
+        p = np.array([chain.t_re[0], chain.t_im[0]])
+        theta = 0.0
+        for j in range(k):
+            theta += g[j] + chain.beta[j]
+            p = p + _rotate(theta, chain.t_re[j + 1], chain.t_im[j + 1])
+        if n >= 3:
+            phi = self.orientation if self.orientation is not None else g[k]
+            tip = _rotate(phi - end_effector_angle(self.robot), chain.t_re[n], chain.t_im[n])
+        else:
+            tip = np.zeros(2)
+        lu = float(np.hypot(chain.t_re[k + 1], chain.t_im[k + 1]))
+        lv = float(np.hypot(chain.t_re[k + 2], chain.t_im[k + 2]))
+        return np.asarray(position, dtype=float) - tip - p, abs(lu - lv), lu + lv
+
+
+def posture_gene_names(n: int, fixed_orientation: bool) -> tuple[str, ...]:
+    """Posture genes of an n-joint planar arm: ``theta{i}_goal`` for i <= n - 3, then ``theta_g``.
+
+    ``theta_g`` (the end effector's orientation at the goal [rad]) is left out
+    when the goal fixes the orientation, and for n = 2 (no freedom left).
+    """
+    joints = tuple(f"theta{i + 1}_goal" for i in range(max(n - 3, 0)))
+    return joints + (("theta_g",) if not fixed_orientation and n >= 3 else ())
+
+
+def _rotate(theta: float, re: float, im: float) -> np.ndarray:
+    c, s = np.cos(theta), np.sin(theta)
+    return np.array([c * re - s * im, s * re + c * im])
 
 
 def inverse_kinematics_batch(
     robot: Robot, position: np.ndarray, orientation: np.ndarray, elbow: str = "up"
 ) -> IKSolution:
-    """Joint angles that put E at ``position`` with the last link at ``orientation``.
+    """Angles of a planar 3R arm putting E at ``position``, the last link at ``orientation``.
 
-    Paper eqs 3-9, with theta1 from ``atan2``:
+    The paper's eqs 3-9, with theta1 from ``atan2`` (:class:`PlanarGoalIK`
+    with theta_g as its posture gene):
 
     * P = E - l3 (cos phi, sin phi)
     * cos theta2 = (|P|^2 - l1^2 - l2^2) / (2 l1 l2), theta2 = +-arccos(...)
@@ -190,40 +319,28 @@ def inverse_kinematics_batch(
 
     Args:
         robot: A planar 3R robot.
-        position: ``(2,)`` or ``(B, 2)`` E in the paper plane [m].
-        orientation: ``()`` or ``(B,)`` absolute angle phi of the last link [rad].
+        position: ``(2,)`` or ``(..., 2)`` E in the paper plane [m].
+        orientation: ``()`` or ``(...)`` absolute angle phi of the last link [rad].
         elbow: ``"up"`` for theta2 >= 0, ``"down"`` for theta2 <= 0.
 
     Returns:
-        Angles and a reachability mask.
+        Angles ``(..., 3)`` and a reachability mask ``(...)``.
+
+    Raises:
+        ModelError: The robot is not a planar 3R arm.
     """
-    lengths = ik_lengths(robot)
-    if elbow not in ("up", "down"):
-        raise ValueError(f"elbow must be 'up' or 'down', got {elbow!r}")
-    phi = np.atleast_1d(np.asarray(orientation, dtype=float))
-    flat_phi = np.ascontiguousarray(phi).reshape(-1)
-    m = flat_phi.size
-    e = np.asarray(position, dtype=float)
-    if e.shape == (2,):  # one position for all orientations
-        x, y = np.full(m, e[0]), np.full(m, e[1])
-    else:
-        e = np.broadcast_to(e, phi.shape + (2,))
-        x, y = (
-            np.ascontiguousarray(e[..., 0]).reshape(-1),
-            np.ascontiguousarray(e[..., 1]).reshape(-1),
+    if not (robot.planar and robot.nq == 3):
+        raise ModelError(
+            str(robot.urdf_path),
+            "the position-and-orientation inverse kinematics needs a planar 3R arm",
         )
-    q = np.empty((m, 3))
-    reachable = np.empty(m, dtype=bool)
-    ik_3r_into(
-        x,
-        y,
-        flat_phi,
-        lengths,
-        1.0 if elbow == "up" else -1.0,
-        q,
-        reachable,
+    phi = np.atleast_1d(np.asarray(orientation, dtype=float))
+    e = np.asarray(position, dtype=float)
+    flat_e = e if e.shape == (2,) else np.broadcast_to(e, phi.shape + (2,)).reshape(-1, 2)
+    sol = PlanarGoalIK(robot, elbow).solve(flat_e, phi.reshape(-1))
+    return IKSolution(
+        q=sol.q.reshape(phi.shape + (3,)), reachable=sol.reachable.reshape(phi.shape)
     )
-    return IKSolution(q=q.reshape(phi.shape + (3,)), reachable=reachable.reshape(phi.shape))
 
 
 def inverse_kinematics(
@@ -233,7 +350,7 @@ def inverse_kinematics(
     elbow: str = "up",
     what: str = "target",
 ) -> np.ndarray:
-    """Single-pose inverse kinematics; see :func:`inverse_kinematics_batch`.
+    """Single-pose inverse kinematics of a planar 3R arm; see :func:`inverse_kinematics_batch`.
 
     Raises:
         UnreachableError: The wrist point is out of the first two links' reach.

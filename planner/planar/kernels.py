@@ -9,8 +9,8 @@ wrappers of these kernels, so each formula has one implementation:
   the segment polynomials (:mod:`planner.task.trajectory`);
 * :func:`genes_trajectory_into`: chromosomes to trajectories (goal inverse
   kinematics and segment polynomials; :func:`planner.task.objective.genes_trajectory`);
-* :func:`ik_3r_into`: inverse kinematics of a planar 3R arm
-  (:func:`planner.model.kinematics.inverse_kinematics_batch`);
+* :func:`planar_ik_into`: goal inverse kinematics of a planar n-link arm
+  (:class:`planner.model.kinematics.PlanarGoalIK`);
 * :func:`sample_into`: q, q', q'' of piecewise polynomials at uniform local
   times (:meth:`planner.task.trajectory.Trajectory.sample`);
 * :func:`planar_points_into`: joint origins and end effector of a planar chain
@@ -61,9 +61,9 @@ __all__ = [
     "cached",
     "de_trials_into",
     "genes_trajectory_into",
-    "ik_3r_into",
     "link_clearances_into",
     "planar_gravity_into",
+    "planar_ik_into",
     "planar_points_into",
     "planar_torques_into",
     "quartic_into",
@@ -243,46 +243,116 @@ def via_coefficients_into(
 
 
 @_inner
-def _ik_3r(
-    x: float, y: float, phi: float, lengths: tuple[float, float, float], sign: float
-) -> tuple[bool, float, float, float]:
-    """Inverse kinematics of a planar 3R arm (paper eqs 3-9, theta1 by atan2).
+def _wrap(a: float) -> float:
+    """``a`` wrapped to (-pi, pi] [rad]."""
+    return math.pi - (math.pi - a) % (2.0 * math.pi)
+
+
+@_inner
+def _planar_ik(
+    x: float,
+    y: float,
+    posture: np.ndarray,
+    chain: tuple[np.ndarray, np.ndarray, np.ndarray],
+    ee_beta: float,
+    phi_fixed: float,
+    sign: float,
+    q: np.ndarray,
+) -> bool:
+    """Goal inverse kinematics of a planar n-link chain (n >= 2), in closed form.
+
+    The posture genes fix the first k = n - 3 joints (none for n <= 3) and,
+    unless ``phi_fixed`` is given (not NaN), the absolute angle phi of the
+    end-effector frame.  Forward through the k fixed joints gives the origin
+    p of joint a = k and the angle theta of the frame before it.  For n >= 3
+    the last joint's frame angle is phi - ee_beta, so the wrist (the last
+    joint's origin) is W = E - e^{i (phi - ee_beta)} t_n; for n = 2, W = E.
+    The two joints a, b = a + 1 then reach W from p along their offsets
+    u = t_{a+1}, v = t_{b+1} (complex, in their own frames): with
+    cos psi = (|W - p|^2 - |u|^2 - |v|^2) / (2 |u| |v|), psi = sign arccos(.),
+    theta_a = arg(W - p) - arg u - atan2(|v| sin psi, |u| + |v| cos psi),
+    q_a = theta_a - theta - beta_a wrapped to (-pi, pi], q_b = psi - arg v +
+    arg u - beta_b, and the last joint takes the rest of phi (not wrapped: phi
+    is absolute).  For the paper's 3R arm (no offsets, links along +X) these
+    are its eqs 3-9 with theta1 by atan2, operation for operation.
+
+    Args:
+        x, y: End-effector goal in the paper plane [m].
+        posture: The posture genes (k joint angles [rad], then phi [rad]
+            unless ``phi_fixed``).
+        chain: ``(t_re, t_im, beta)`` of :func:`planner.model.kinematics.planar_chain`.
+        ee_beta: Angle of the end-effector frame in the last joint's frame [rad].
+        phi_fixed: The goal's fixed orientation [rad], or NaN (a posture gene).
+        sign: +1 for ``elbow = "up"`` (psi >= 0), -1 for ``"down"``.
+        q: Output ``(n,)`` [rad] (NaN where unreachable).
 
     Returns:
-        Reachable, and theta1 in (-pi, pi], theta2 (sign +1: >= 0, elbow up),
-        theta3 = phi - theta1 - theta2 [rad] (NaN where unreachable).
+        Whether the goal is within reach for these posture genes.
     """
-    l1, l2, l3 = lengths
-    px = x - l3 * math.cos(phi)
-    py = y - l3 * math.sin(phi)
-    c2 = (px * px + py * py - l1 * l1 - l2 * l2) / (2.0 * l1 * l2)
+    t_re, t_im, beta = chain
+    n = beta.shape[0]
+    k = n - 3 if n >= 3 else 0
+    px, py = t_re[0], t_im[0]
+    theta = 0.0
+    for j in range(k):
+        q[j] = posture[j]
+        theta += posture[j] + beta[j]
+        cj, sj = math.cos(theta), math.sin(theta)
+        px += cj * t_re[j + 1] - sj * t_im[j + 1]
+        py += sj * t_re[j + 1] + cj * t_im[j + 1]
+    a = k
+    b = k + 1
+    theta_c = 0.0
+    if n >= 3:
+        phi = phi_fixed if not math.isnan(phi_fixed) else posture[k]
+        theta_c = phi - ee_beta
+        cc, sc = math.cos(theta_c), math.sin(theta_c)
+        wx = x - float(cc * t_re[n] - sc * t_im[n])
+        wy = y - float(sc * t_re[n] + cc * t_im[n])
+    else:
+        wx, wy = x, y
+    wx -= px
+    wy -= py
+    u_re, u_im, v_re, v_im = t_re[a + 1], t_im[a + 1], t_re[b + 1], t_im[b + 1]
+    lu, lv = math.hypot(u_re, u_im), math.hypot(v_re, v_im)
+    c2 = float((wx * wx + wy * wy - lu * lu - lv * lv) / (2.0 * lu * lv))
     if not abs(c2) <= 1.0 + 1e-12:
-        return False, np.nan, np.nan, np.nan
-    t2 = sign * math.acos(min(max(c2, -1.0), 1.0))
-    t1 = math.atan2(py, px) - math.atan2(l2 * math.sin(t2), l1 + l2 * math.cos(t2))
-    t1 = math.pi - (math.pi - t1) % (2.0 * math.pi)  # wrap to (-pi, pi]
-    return True, t1, t2, phi - t1 - t2
+        for j in range(n):
+            q[j] = np.nan
+        return False
+    psi = sign * math.acos(min(max(c2, -1.0), 1.0))
+    au, av = math.atan2(u_im, u_re), math.atan2(v_im, v_re)
+    ta = math.atan2(wy, wx) - au - math.atan2(lv * math.sin(psi), lu + lv * math.cos(psi))
+    qa = _wrap(ta - theta - beta[a])
+    qb = psi - av + au - beta[b]
+    if qb > math.pi or qb <= -math.pi:
+        qb = _wrap(qb)
+    q[a], q[b] = qa, qb
+    if n >= 3:
+        q[n - 1] = theta_c - theta - beta[a] - qa - beta[b] - qb - beta[n - 1]
+    return True
 
 
 @_jit
-def ik_3r_into(
+def planar_ik_into(
     x: np.ndarray,
     y: np.ndarray,
-    phi: np.ndarray,
-    lengths: tuple[float, float, float],
+    posture: np.ndarray,
+    chain: tuple[np.ndarray, np.ndarray, np.ndarray],
+    ee_beta: float,
+    phi_fixed: float,
     sign: float,
     q: np.ndarray,
     reachable: np.ndarray,
 ) -> None:
-    """Inverse kinematics (:func:`_ik_3r`) of ``(M,)`` poses into ``q`` ``(M, 3)``, ``reachable``.
+    """Goal inverse kinematics (:func:`_planar_ik`) of ``(M,)`` goals into ``q`` ``(M, n)``.
 
     Args:
-        x, y: ``(M,)`` end-effector positions [m]; phi ``(M,)`` last-link angles [rad].
-        lengths: (l1, l2, l3) [m].
-        sign: +1 for elbow up (theta2 >= 0), -1 for elbow down.
+        x, y: ``(M,)`` end-effector positions [m]; posture ``(M, P)`` posture genes.
+        reachable: Output ``(M,)``.
     """
     for i in range(x.shape[0]):
-        reachable[i], q[i, 0], q[i, 1], q[i, 2] = _ik_3r(x[i], y[i], phi[i], lengths, sign)
+        reachable[i] = _planar_ik(x[i], y[i], posture[i], chain, ee_beta, phi_fixed, sign, q[i])
 
 
 @_jit
@@ -291,18 +361,21 @@ def genes_trajectory_into(
     m: int,
     q_start: np.ndarray,
     goal: np.ndarray,
-    lengths: tuple[float, float, float],
+    chain: tuple[np.ndarray, np.ndarray, np.ndarray],
+    ee_beta: float,
+    phi_fixed: float,
     sign: float,
     coeffs: np.ndarray,
     durations: np.ndarray,
     reachable: np.ndarray,
 ) -> None:
-    """Trajectories of planar-3R chromosomes ``(B, 2 m n + m + 2)``, in one pass.
+    """Trajectories of planar chromosomes ``(B, 2 m n + m + 1 + P)``, in one pass.
 
-    Gene layout of :class:`planner.task.chromosome.Chromosome`: via angles and via
-    velocities (via-major, m n each), the m + 1 durations, theta_g.  The goal
-    configuration is the inverse kinematics of ``goal`` ``(2,)`` at theta_g;
-    where it is unreachable, the start ``q_start`` ``(n,)`` stands in.
+    Gene layout of :class:`planner.task.chromosome.Chromosome`: via angles and
+    via velocities (via-major, m n each), the m + 1 durations, the P posture
+    genes.  The goal configuration is :func:`_planar_ik` of ``goal`` ``(2,)``
+    at the posture genes; where it is unreachable, the start ``q_start``
+    ``(n,)`` stands in.
 
     Args:
         coeffs: Output ``(B, m + 1, n, 6)``; durations ``(B, m + 1)``;
@@ -310,14 +383,13 @@ def genes_trajectory_into(
     """
     nj = q_start.shape[0]
     mn = m * nj
+    first = 2 * mn + m + 1
     qg = np.empty(nj)
     for b in range(genes.shape[0]):
         g = genes[b]
-        ok, t1, t2, t3 = _ik_3r(goal[0], goal[1], g[2 * mn + m + 1], lengths, sign)
+        ok = _planar_ik(goal[0], goal[1], g[first:], chain, ee_beta, phi_fixed, sign, qg)
         reachable[b] = ok
-        if ok:
-            qg[0], qg[1], qg[2] = t1, t2, t3
-        else:
+        if not ok:
             _copy(qg, q_start)
         for s in range(m + 1):
             durations[b, s] = g[2 * mn + s]

@@ -5,7 +5,12 @@ For ``m`` via points and ``n`` joints the genes are, in order:
 * ``theta{i}`` — joint angle of joint i at each via point [rad]  (m × n)
 * ``theta_dot{i}`` — joint velocity of joint i at each via point [rad/s]  (m × n)
 * ``t{k}`` — duration of segment k [s]  (m + 1)
-* ``theta_g`` — absolute orientation of the last link at the goal [rad]  (1)
+* the posture genes, which fix the goal configuration
+  (:class:`planner.model.kinematics.PlanarGoalIK`): ``theta{i}_goal``, joint
+  i's angle at the goal for i <= n - 3 [rad], then ``theta_g``, the end
+  effector's absolute orientation at the goal [rad] (left out when the goal
+  fixes it, and for n = 2): n - 2 genes for a position goal, n - 3 for a
+  pose goal, none for n = 2.
 
 With more than one via point, angle and velocity names get a ``_v{k}``
 suffix (``theta2_v1``).  The paper's case (m = 1, n = 3) has nine genes:
@@ -22,6 +27,7 @@ from typing import NamedTuple
 import numpy as np
 
 from planner.exceptions import GeneError
+from planner.model.kinematics import posture_gene_names
 from planner.task.scenario import GeneBounds
 
 __all__ = ["Chromosome", "DecodedGenes"]
@@ -34,13 +40,18 @@ class DecodedGenes(NamedTuple):
         q_via: ``(B, m, n)`` via angles [rad].
         v_via: ``(B, m, n)`` via velocities [rad/s].
         durations: ``(B, m + 1)`` segment durations [s].
-        theta_g: ``(B,)`` final orientation [rad].
+        posture: ``(B, P)`` posture genes [rad].
     """
 
     q_via: np.ndarray
     v_via: np.ndarray
     durations: np.ndarray
-    theta_g: np.ndarray
+    posture: np.ndarray
+
+    @property
+    def theta_g(self) -> np.ndarray:
+        """``(B,)`` the last posture gene (theta_g when the goal's orientation is free) [rad]."""
+        return self.posture[:, -1]
 
 
 @dataclass(frozen=True)
@@ -51,16 +62,29 @@ class Chromosome:
         n_joints: Number n of joints.
         n_via: Number m of via points.
         bounds: Gene ranges from the scenario.
+        fixed_orientation: The goal fixes the end effector's orientation (no
+            ``theta_g`` gene).
     """
 
     n_joints: int
     n_via: int
     bounds: GeneBounds
+    fixed_orientation: bool = False
+
+    @property
+    def posture_names(self) -> tuple[str, ...]:
+        """Names of the posture genes (:func:`planner.model.kinematics.posture_gene_names`)."""
+        return posture_gene_names(self.n_joints, self.fixed_orientation)
 
     @property
     def size(self) -> int:
-        """Number of genes, 2 m n + m + 2."""
-        return 2 * self.n_via * self.n_joints + self.n_via + 2
+        """Number of genes, 2 m n + m + 1 + P (P posture genes; 9 for the paper)."""
+        return 2 * self.n_via * self.n_joints + self.n_via + 1 + len(self.posture_names)
+
+    @property
+    def posture_columns(self) -> slice:
+        """Columns of the posture genes in a ``(B, size)`` gene array."""
+        return slice(self.time_columns.stop, self.size)
 
     @property
     def names(self) -> tuple[str, ...]:
@@ -73,7 +97,7 @@ class Chromosome:
         angles = [f"theta{i + 1}{suffix(k)}" for k in range(m) for i in range(n)]
         vels = [f"theta_dot{i + 1}{suffix(k)}" for k in range(m) for i in range(n)]
         times = [f"t{k + 1}" for k in range(m + 1)]
-        return (*angles, *vels, *times, "theta_g")
+        return (*angles, *vels, *times, *self.posture_names)
 
     @property
     def velocity_columns(self) -> slice:
@@ -105,7 +129,10 @@ class Chromosome:
                 np.full(mn, b.via_angle[side]),
                 np.full(mn, b.via_velocity[side]),
                 np.full(self.n_via + 1, b.segment_time[side]),
-                [b.final_orientation[side]],
+                [
+                    b.final_orientation[side] if name == "theta_g" else b.goal_angle[side]
+                    for name in self.posture_names
+                ],
             ]
         )
         out.setflags(write=False)
@@ -157,7 +184,7 @@ class Chromosome:
             q_via=g[:, :mn].reshape(b, m, n),
             v_via=g[:, self.velocity_columns].reshape(b, m, n),
             durations=g[:, self.time_columns],
-            theta_g=g[:, -1],
+            posture=g[:, self.posture_columns],
         )
 
     def as_dict(self, genes: np.ndarray) -> dict[str, float]:

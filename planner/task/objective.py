@@ -31,7 +31,7 @@ from functools import lru_cache
 
 import numpy as np
 
-from planner.model.kinematics import end_effector_xy, ik_lengths, point_positions_xy
+from planner.model.kinematics import end_effector_xy, point_positions_xy
 from planner.planar.clearance import PlanarClearance
 from planner.planar.kernels import genes_trajectory_into
 from planner.task.problem import Problem, build_problem
@@ -233,7 +233,7 @@ def _violation(
 def genes_trajectory(problem: Problem, genes: np.ndarray) -> tuple[Trajectory, np.ndarray]:
     """The trajectories of checked genes, and goal reachability ``(B,)``.
 
-    The goal configuration is :meth:`Problem.goal_configurations` of theta_g
+    The goal configuration is :meth:`Problem.goal_configurations` of the posture genes
     and the segments are :meth:`Trajectory.through_vias`, in one compiled pass
     (:func:`planner.planar.kernels.genes_trajectory_into`).  Unreachable goals are
     replaced by the start configuration so that the trajectories stay finite;
@@ -249,8 +249,7 @@ def genes_trajectory(problem: Problem, genes: np.ndarray) -> tuple[Trajectory, n
         m,
         problem.q_start,
         problem.goal,
-        ik_lengths(problem.robot),
-        1.0 if problem.elbow == "up" else -1.0,
+        *problem.goal_ik.kernel_args,
         coeffs,
         durations,
         reachable,

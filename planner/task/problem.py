@@ -12,14 +12,10 @@ from functools import lru_cache
 
 import numpy as np
 
-from planner.exceptions import ScenarioError, UnreachableError
+from planner.exceptions import ModelError, ScenarioError, UnreachableError
 from planner.model.collision import CollisionModel
 from planner.model.dynamics import Dynamics
-from planner.model.kinematics import (
-    inverse_kinematics,
-    inverse_kinematics_batch,
-    point_positions_xy,
-)
+from planner.model.kinematics import PlanarGoalIK, inverse_kinematics, point_positions_xy
 from planner.model.robot import Robot
 from planner.task.chromosome import Chromosome
 from planner.task.scenario import Scenario
@@ -38,8 +34,10 @@ class Problem:
         collision: Link and obstacle geometry.
         dynamics: Batched RNEA.
         chromosome: Gene layout and bounds.
-        q_start: ``(n,)`` start configuration [rad], by IK of the start pose.
+        q_start: ``(n,)`` start configuration [rad]: the scenario's, or the
+            inverse kinematics of its start pose.
         goal: ``(2,)`` goal position of E in the paper plane [m].
+        goal_ik: The map from posture genes to goal configurations.
     """
 
     scenario: Scenario
@@ -49,15 +47,21 @@ class Problem:
     chromosome: Chromosome
     q_start: np.ndarray
     goal: np.ndarray
+    goal_ik: PlanarGoalIK
 
     @property
     def elbow(self) -> str:
         """Inverse-kinematics branch."""
         return self.scenario.robot.elbow
 
-    def goal_configurations(self, theta_g: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Goal configurations ``(B, n)`` and reachability ``(B,)`` for theta_g [rad]."""
-        sol = inverse_kinematics_batch(self.robot, self.goal, theta_g, self.elbow)
+    def goal_configurations(self, posture: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Goal configurations ``(B, n)`` and reachability ``(B,)`` of posture genes.
+
+        Args:
+            posture: ``(B, P)`` posture genes (``(B,)`` theta_g [rad] when P = 1,
+                as for the paper's arm).
+        """
+        sol = self.goal_ik.solve(self.goal, posture)
         return sol.q, sol.reachable
 
     def trajectory(self, genes: np.ndarray) -> Trajectory:
@@ -67,39 +71,124 @@ class Problem:
         """
         g = self.chromosome.check(genes)
         d = self.chromosome.decode(g)
-        q_goal, _ = self.goal_configurations(d.theta_g)
+        q_goal, _ = self.goal_configurations(d.posture)
         return Trajectory.through_vias(self.q_start, d.q_via, d.v_via, q_goal, d.durations)
 
 
 @lru_cache(maxsize=16)
 def _build(scenario: Scenario, num_threads: int | None) -> Problem:
     robot = Robot.from_urdf(scenario.urdf_path(), scenario.robot.end_effector)
-    collision = CollisionModel(robot, scenario.obstacles, scenario.robot.link_radius, num_threads)
-    q_start = inverse_kinematics(
-        robot,
-        np.asarray(scenario.start.position),
-        scenario.start.orientation,
-        scenario.robot.elbow,
-        what="start",
-    )
+    _require_planar(robot)
+    goal_ik = _goal_ik(scenario, robot)
+    q_start = _start_configuration(scenario, robot)
     if np.any(q_start < robot.lower_limits) or np.any(q_start > robot.upper_limits):
         raise ScenarioError(
             "start", f"start configuration {np.round(q_start, 4)} rad is outside the joint limits"
         )
-    _check_task(scenario, robot, collision, q_start)
+    collision = CollisionModel(robot, scenario.obstacles, scenario.robot.link_radius, num_threads)
+    goal = np.asarray(scenario.goal.position, dtype=float)
+    _check_task(scenario, robot, collision, q_start, goal_ik)
+    chromosome = Chromosome(
+        robot.nq,
+        scenario.trajectory.via_points,
+        scenario.bounds,
+        fixed_orientation=scenario.goal.orientation is not None,
+    )
     return Problem(
         scenario=scenario,
         robot=robot,
         collision=collision,
         dynamics=Dynamics(robot, num_threads),
-        chromosome=Chromosome(robot.nq, scenario.trajectory.via_points, scenario.bounds),
+        chromosome=chromosome,
         q_start=q_start,
-        goal=np.asarray(scenario.goal.position, dtype=float),
+        goal=goal,
+        goal_ik=goal_ik,
     )
 
 
+def _require_planar(robot: Robot) -> None:
+    """The scenario's task (goal in the plane, circles) needs a planar arm of >= 2 joints."""
+    check = getattr(robot, "require_planar", None)
+    if check is not None:
+        check()
+    elif not robot.planar:
+        raise ModelError(
+            str(robot.urdf_path),
+            "not a planar arm: every joint must turn about the paper's plane normal, model -Y "
+            '(axis xyz="0 -1 0"), and every link must lie in the plane Y = 0',
+        )
+    if robot.nq < 2:
+        raise ModelError(
+            str(robot.urdf_path), f"a planar arm needs at least 2 revolute joints, got {robot.nq}"
+        )
+
+
+def _goal_ik(scenario: Scenario, robot: Robot) -> PlanarGoalIK:
+    if scenario.goal.orientation is not None and robot.nq < 3:
+        raise ScenarioError(
+            "goal.orientation",
+            f"a {robot.nq}-joint arm cannot reach a position at a fixed orientation; leave it out",
+            scenario.goal.orientation,
+        )
+    return PlanarGoalIK(robot, scenario.robot.elbow, scenario.goal.orientation)
+
+
+def _start_configuration(scenario: Scenario, robot: Robot) -> np.ndarray:
+    """The start configuration [rad] from either form of ``[start]``."""
+    start = scenario.start
+    n = robot.nq
+    if start.configuration is not None:
+        if len(start.configuration) != n:
+            raise ScenarioError(
+                "start.configuration",
+                f"needs {n} joint angles, one per joint of '{robot.urdf_path.name}' "
+                f"({', '.join(robot.joint_names)}), got {len(start.configuration)}",
+                start.configuration,
+            )
+        return np.asarray(start.configuration, dtype=float)
+    assert start.position is not None
+    position = np.asarray(start.position, dtype=float)
+    if n == 3:
+        if start.orientation is None:
+            raise ScenarioError(
+                "start.orientation",
+                "a 3-joint arm's start pose needs the end effector's orientation [rad] "
+                "(or give start.configuration)",
+            )
+        return inverse_kinematics(
+            robot, position, start.orientation, scenario.robot.elbow, what="start"
+        )
+    if n == 2:
+        if start.orientation is not None:
+            raise ScenarioError(
+                "start.orientation",
+                "a 2-joint arm cannot reach a position at a given orientation; leave it out "
+                "(or give start.configuration)",
+                start.orientation,
+            )
+        ik = PlanarGoalIK(robot, scenario.robot.elbow)
+        sol = ik.solve(position, np.empty((1, 0)))
+        if not sol.reachable[0]:
+            wrist, lo, hi = ik.reach(position, np.empty(0))
+            raise UnreachableError("start", wrist, float(np.hypot(*wrist)), (lo, hi))
+        return np.asarray(sol.q[0])
+    raise ScenarioError(
+        "start",
+        f"a {n}-joint arm's start pose does not fix its configuration: give "
+        f"start.configuration ({n} joint angles [rad]) instead of start.position",
+    )
+
+
+#: Posture genes drawn to test that some posture reaches the goal.
+_REACH_SAMPLES = 4096
+
+
 def _check_task(
-    scenario: Scenario, robot: Robot, collision: CollisionModel, q_start: np.ndarray
+    scenario: Scenario,
+    robot: Robot,
+    collision: CollisionModel,
+    q_start: np.ndarray,
+    goal_ik: PlanarGoalIK,
 ) -> None:
     """Reject tasks that no plan can solve, naming the reason."""
     r = scenario.robot.link_radius
@@ -127,21 +216,25 @@ def _check_task(
                 "start",
                 f"the start configuration collides: link {link + 1} touches obstacle "
                 f"{obst + 1} (distance {d[link, obst]:.4g} m)",
-                tuple(scenario.start.position),
+                tuple(scenario.start.position or scenario.start.configuration or ()),
             )
-    if robot.planar and robot.nq == 3:
-        lo, hi = scenario.bounds.final_orientation
-        phi = np.linspace(lo, hi, 3601)
-        reach = inverse_kinematics_batch(robot, goal, phi, scenario.robot.elbow).reachable
-        if not reach.any():
-            l1, l2, l3 = robot.link_lengths
-            wrist = goal - l3 * np.array([np.cos(phi[0]), np.sin(phi[0])])
-            raise UnreachableError(
-                f"goal (for every theta_g in bounds.final_orientation [{lo:g}, {hi:g}] rad)",
-                wrist,
-                float(np.hypot(*wrist)),
-                (float(abs(l1 - l2)), float(l1 + l2)),
-            )
+    # some posture within the gene bounds must reach the goal
+    names = goal_ik.posture_names
+    b = scenario.bounds
+    lo = np.array([b.final_orientation[0] if s == "theta_g" else b.goal_angle[0] for s in names])
+    hi = np.array([b.final_orientation[1] if s == "theta_g" else b.goal_angle[1] for s in names])
+    if len(names) == 1:  # a dense grid, as the paper's theta_g
+        posture = np.linspace(lo, hi, 3601)
+    else:  # a fixed quasi-random draw (deterministic)
+        posture = lo + (hi - lo) * np.random.default_rng(0).random((_REACH_SAMPLES, len(names)))
+    if len(names) == 0:
+        posture = np.empty((1, 0))
+    if not goal_ik.solve(goal, posture).reachable.any():
+        wrist, rlo, rhi = goal_ik.reach(goal, posture[0])
+        where = f"goal (for every {' '.join(names)} within the gene bounds)" if names else "goal"
+        if scenario.goal.orientation is not None:
+            where += f" at orientation {scenario.goal.orientation:g} rad"
+        raise UnreachableError(where, wrist, float(np.hypot(*wrist)), (rlo, rhi))
 
 
 def build_problem(scenario: Scenario, num_threads: int | None = None) -> Problem:

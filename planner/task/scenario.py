@@ -26,6 +26,7 @@ from typing import Any
 from planner.exceptions import ScenarioError
 
 __all__ = [
+    "ConstraintsSpec",
     "GASpec",
     "GeneBounds",
     "GoalSpec",
@@ -108,35 +109,83 @@ class RobotSpec:
 
 @dataclass(frozen=True)
 class StartSpec:
-    """Start pose of the end effector.
+    """Start of the motion: a configuration, or an end-effector pose.
+
+    Exactly one of the two forms: ``configuration`` (any arm), or
+    ``position`` with ``orientation`` for a 3-joint arm (the paper's form,
+    solved by inverse kinematics on the elbow branch ``robot.elbow``), or
+    ``position`` alone for a 2-joint arm.
 
     Attributes:
         position: E at t = 0, paper plane (x, y) [m].
-        orientation: theta_g, absolute angle of the last link at t = 0 [rad].
+        orientation: theta_g, absolute angle of the end-effector frame at t = 0 [rad].
+        configuration: Joint angles at t = 0, one per joint [rad].
     """
 
-    position: tuple[float, float] = (0.686, 2.268)
-    orientation: float = math.radians(40.0)
+    position: tuple[float, float] | None = None
+    orientation: float | None = None
+    configuration: tuple[float, ...] | None = None
 
     def __post_init__(self) -> None:
+        if self.configuration is not None:
+            if self.position is not None or self.orientation is not None:
+                raise ScenarioError(
+                    "start",
+                    "give either 'configuration' or 'position' (with 'orientation'), not both",
+                )
+            if len(self.configuration) == 0:
+                raise ScenarioError("start.configuration", "must not be empty")
+            for v in self.configuration:
+                _finite("start.configuration", v)
+            return
+        if self.position is None:
+            raise ScenarioError(
+                "start",
+                "needs 'configuration' (joint angles [rad]) or 'position' [m] "
+                "(with 'orientation' [rad] for a 3-joint arm)",
+            )
         for v in self.position:
             _finite("start.position", v)
-        _finite("start.orientation", self.orientation)
+        if self.orientation is not None:
+            _finite("start.orientation", self.orientation)
+
+
+#: The paper's start: E at (0.686, 2.268) m, the last link at 40 degrees.
+PAPER_START = StartSpec(position=(0.686, 2.268), orientation=math.radians(40.0))
 
 
 @dataclass(frozen=True)
 class GoalSpec:
-    """Goal position of the end effector; its orientation is searched.
+    """Goal of the end effector: a position, and optionally its orientation.
 
     Attributes:
         position: E at the final time, paper plane (x, y) [m].
+        orientation: Absolute angle of the end-effector frame at the final
+            time [rad]; None (the default) leaves it to the search (the
+            paper's theta_g gene).  Needs an arm of 3 joints or more.
     """
 
     position: tuple[float, float] = (-2.0, -0.5)
+    orientation: float | None = None
 
     def __post_init__(self) -> None:
         for v in self.position:
             _finite("goal.position", v)
+        if self.orientation is not None:
+            _finite("goal.orientation", self.orientation)
+
+
+@dataclass(frozen=True)
+class ConstraintsSpec:
+    """Constraints beyond the paper's (which prices torques and checks joint positions).
+
+    Attributes:
+        velocity_limits: Every sample's joint speed must stay within the
+            URDF's velocity limits [rad/s] (a sample above zeroes the fitness,
+            like a collision).  Off for the paper's scenario.
+    """
+
+    velocity_limits: bool = False
 
 
 @dataclass(frozen=True)
@@ -198,19 +247,24 @@ class GeneBounds:
         via_angle: Joint angle at a via point [rad].
         via_velocity: Joint velocity at a via point [rad/s].
         segment_time: Duration of each segment [s].
-        final_orientation: theta_g at the goal [rad].
+        final_orientation: theta_g, the end effector's orientation at the goal [rad].
+        goal_angle: The posture genes ``theta{i}_goal`` of arms with more
+            than 3 joints: joint i's angle at the goal, for the first n - 3
+            joints [rad].
     """
 
     via_angle: tuple[float, float] = (-math.pi, math.pi)
     via_velocity: tuple[float, float] = (-3.0, 3.0)
     segment_time: tuple[float, float] = (0.5, 4.0)
     final_orientation: tuple[float, float] = (-math.pi, math.pi)
+    goal_angle: tuple[float, float] = (-math.pi, math.pi)
 
     def __post_init__(self) -> None:
         _interval("bounds.via_angle", self.via_angle)
         _interval("bounds.via_velocity", self.via_velocity)
         _interval("bounds.segment_time", self.segment_time, positive=True)
         _interval("bounds.final_orientation", self.final_orientation)
+        _interval("bounds.goal_angle", self.goal_angle)
 
 
 @dataclass(frozen=True)
@@ -309,24 +363,26 @@ class Scenario:
 
     Attributes:
         robot: Robot model and collision geometry.
-        start: Start pose of the end effector.
-        goal: Goal position of the end effector.
+        start: Start configuration, or pose of the end effector.
+        goal: Goal position (and optional orientation) of the end effector.
         obstacles: Circular obstacles.
         trajectory: Trajectory structure and sampling.
         bounds: Gene ranges.
         weights: Penalty weights.
         ga: GA settings.
+        constraints: Constraints beyond the paper's.
         base_dir: Folder that relative paths (the URDF) are resolved against.
     """
 
     robot: RobotSpec = field(default_factory=RobotSpec)
-    start: StartSpec = field(default_factory=StartSpec)
+    start: StartSpec = PAPER_START
     goal: GoalSpec = field(default_factory=GoalSpec)
     obstacles: tuple[Obstacle, ...] = ()
     trajectory: SamplingSpec = field(default_factory=SamplingSpec)
     bounds: GeneBounds = field(default_factory=GeneBounds)
     weights: Weights = field(default_factory=Weights)
     ga: GASpec = field(default_factory=GASpec)
+    constraints: ConstraintsSpec = field(default_factory=ConstraintsSpec)
     base_dir: str | None = None
 
     def urdf_path(self) -> Path:
@@ -358,7 +414,8 @@ class Scenario:
 
 
 def _plain(d: dict[str, Any]) -> dict[str, Any]:
-    return {k: list(v) if isinstance(v, tuple) else v for k, v in d.items()}
+    """TOML-able form: tuples as lists, unset (None) keys left out."""
+    return {k: list(v) if isinstance(v, tuple) else v for k, v in d.items() if v is not None}
 
 
 # TOML section name -> dataclass (obstacles are an array of tables).
@@ -370,6 +427,7 @@ _SECTIONS: dict[str, type] = {
     "bounds": GeneBounds,
     "weights": Weights,
     "ga": GASpec,
+    "constraints": ConstraintsSpec,
 }
 _TOP_KEYS = [*_SECTIONS, "obstacles"]
 
@@ -388,9 +446,19 @@ def _convert(key: str, value: Any, annotation: str) -> Any:
         if isinstance(value, bool) or not isinstance(value, (int, float)):
             raise ScenarioError(key, f"must be a number, got {type(value).__name__}", value)
         return float(value)
+    if annotation.endswith(" | None"):
+        return _convert(key, value, annotation[: -len(" | None")])
+    if annotation == "bool":
+        if not isinstance(value, bool):
+            raise ScenarioError(key, f"must be true or false, got {type(value).__name__}", value)
+        return value
     if annotation == "tuple[float, float]":
         if not isinstance(value, list) or len(value) != 2:
             raise ScenarioError(key, "must be a list of two numbers", value)
+        return tuple(_convert(key, v, "float") for v in value)
+    if annotation == "tuple[float, ...]":
+        if not isinstance(value, list):
+            raise ScenarioError(key, "must be a list of numbers", value)
         return tuple(_convert(key, v, "float") for v in value)
     raise AssertionError(f"unhandled annotation {annotation}")  # pragma: no cover
 
