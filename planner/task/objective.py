@@ -10,9 +10,11 @@ For a trajectory sampled at b time samples (j = 1..b) with a joints:
 * f_ob = 1 if no link touches an obstacle at any sample, else 0  (eq. 44)
 * F_fit = f_ob / F_penalty                               (eq. 43)
 
-Two more conditions zero the fitness like a collision does: a goal
-orientation theta_g whose wrist point is out of reach (no configuration
-exists), and a joint leaving its URDF position limits at a sample.
+Two more conditions zero the fitness like a collision does: posture genes
+for which the goal is out of reach (no configuration exists), and a joint
+leaving its URDF position limits at a sample; with
+``constraints.velocity_limits``, so does a joint faster than its URDF
+velocity limit (its excess [rad/s] adds to the violation).
 
 How far an infeasible individual is from feasibility is its *violation*
 (:attr:`BatchEvaluation.violation`, 0 exactly when F_fit > 0): summed over
@@ -54,7 +56,8 @@ class BatchEvaluation:
         fitness: F_fit = f_ob / F_penalty (0 where infeasible).
         collision_free: f_ob == 1.
         reachable: The goal orientation admits a configuration.
-        within_joint_limits: Every sample within the URDF position limits.
+        within_joint_limits: Every sample within the URDF position limits
+            (and velocity limits, with ``constraints.velocity_limits``).
         max_abs_torque: ``(B, n)`` peak |tau| per joint [N·m].
         violation: How far from feasible (0 where F_fit > 0; see the module
             docstring): contact samples and depths [m] plus joint-limit
@@ -168,9 +171,14 @@ def indices(
     )
     collision_free = ~collides.any(axis=1)
     within = ((q >= robot.lower_limits) & (q <= robot.upper_limits)).all(axis=(1, 2))
+    speeding = velocity_excess(problem, samples.qd)
+    if speeding is not None:
+        within &= speeding == 0
     ok = reachable & collision_free & within
     if violation is None:
         violation = _violation(problem, q, collides, reachable, points_xy)
+    if speeding is not None:
+        violation = violation + speeding
     penalty = np.where(reachable, penalty, np.inf)
     fitness = np.where(ok, 1.0 / np.where(ok, penalty, 1.0), 0.0)
     return BatchEvaluation(
@@ -186,6 +194,22 @@ def indices(
         max_abs_torque=np.where(reachable[:, None], abs_tau.max(axis=1), np.nan),
         violation=violation,
     )
+
+
+def velocity_excess(problem: Problem, qd: np.ndarray) -> np.ndarray | None:
+    """``(B,)`` joint speed above the URDF velocity limits, summed over samples [rad/s].
+
+    None when the scenario does not constrain velocities
+    (``constraints.velocity_limits = false``, the paper's case).
+
+    Args:
+        problem: The problem.
+        qd: ``(B, N, n)`` sampled joint velocities [rad/s].
+    """
+    if not problem.scenario.constraints.velocity_limits:
+        return None
+    over = np.abs(qd) - problem.robot.velocity_limits
+    return np.asarray(np.maximum(over, 0.0).sum(axis=(1, 2)))
 
 
 #: Violation of one sample in contact, on top of its penetration depth [m].

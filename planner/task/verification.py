@@ -19,7 +19,7 @@ from planner.model.certification import certify
 from planner.task.objective import sample_genes
 from planner.task.problem import Problem
 
-__all__ = ["Contact", "TorqueExcess", "Verification", "verify", "violations"]
+__all__ = ["Contact", "TorqueExcess", "VelocityExcess", "Verification", "verify", "violations"]
 
 
 @dataclass(frozen=True)
@@ -62,6 +62,28 @@ class TorqueExcess:
 
 
 @dataclass(frozen=True)
+class VelocityExcess:
+    """The worst joint-velocity-limit violation.
+
+    Attributes:
+        joint: Joint index, 1-based.
+        time: Time from the start [s].
+        velocity: The joint velocity there [rad/s].
+        limit: The joint's URDF velocity limit [rad/s].
+    """
+
+    joint: int
+    time: float
+    velocity: float
+    limit: float
+
+    @property
+    def excess(self) -> float:
+        """|velocity| - limit [rad/s]."""
+        return abs(self.velocity) - self.limit
+
+
+@dataclass(frozen=True)
 class Verification:
     """Outcome of the dense check.
 
@@ -83,6 +105,11 @@ class Verification:
         torque_limits: The limits [N·m].
         first_contact: Earliest contact, if any.
         worst_torque: Largest torque excess, if any.
+        velocity_checked: The scenario constrains joint velocities
+            (``constraints.velocity_limits``).
+        within_velocity_limits: |dq_i/dt| <= the URDF velocity limit at every
+            dense sample (True when not checked).
+        worst_velocity: Largest velocity excess, if any (checked only).
     """
 
     samples_per_segment: int
@@ -99,6 +126,9 @@ class Verification:
     torque_limits: tuple[float, ...]
     first_contact: Contact | None
     worst_torque: TorqueExcess | None
+    velocity_checked: bool = False
+    within_velocity_limits: bool = True
+    worst_velocity: VelocityExcess | None = None
 
     @property
     def passed(self) -> bool:
@@ -108,6 +138,7 @@ class Verification:
             and self.collision_free
             and self.within_torque_limits
             and self.within_joint_limits
+            and self.within_velocity_limits
         )
 
 
@@ -146,6 +177,8 @@ def verify(problem: Problem, genes: np.ndarray, factor: int | None = None) -> Ve
             torque_limits=tuple(float(v) for v in limits),
             first_contact=None,
             worst_torque=None,
+            velocity_checked=problem.scenario.constraints.velocity_limits,
+            within_velocity_limits=False,
         )
     t, q = s.t[0], s.q[0]
     tau = problem.dynamics.torques(s.q, s.qd, s.qdd)[0]
@@ -166,6 +199,15 @@ def verify(problem: Problem, genes: np.ndarray, factor: int | None = None) -> Ve
         worst = TorqueExcess(int(i) + 1, float(t[j]), float(tau[j, i]), float(limits[i]))
     robot = problem.robot
     within_q = bool(((q >= robot.lower_limits) & (q <= robot.upper_limits)).all())
+    checked = problem.scenario.constraints.velocity_limits
+    worst_v = None
+    if checked:
+        over = np.abs(s.qd[0]) - robot.velocity_limits
+        if (over > 0).any():
+            j, i = np.unravel_index(int(np.argmax(over)), over.shape)
+            worst_v = VelocityExcess(
+                int(i) + 1, float(t[j]), float(s.qd[0, j, i]), float(robot.velocity_limits[i])
+            )
     return Verification(
         samples_per_segment=k,
         n_samples=int(t.shape[0]),
@@ -181,6 +223,9 @@ def verify(problem: Problem, genes: np.ndarray, factor: int | None = None) -> Ve
         torque_limits=tuple(float(v) for v in limits),
         first_contact=first_contact,
         worst_torque=worst,
+        velocity_checked=checked,
+        within_velocity_limits=worst_v is None,
+        worst_velocity=worst_v,
     )
 
 
@@ -188,7 +233,7 @@ def violations(v: Verification) -> list[str]:
     """What a failed verification breaks, one phrase each (empty when it passed)."""
     out = []
     if not v.reachable:
-        out.append("the goal orientation theta_g has no configuration (out of reach)")
+        out.append("the goal is out of reach for the plan's posture genes (no configuration)")
         return out
     if v.first_contact is not None:
         c = v.first_contact
@@ -206,4 +251,10 @@ def violations(v: Verification) -> list[str]:
         )
     if not v.within_joint_limits:
         out.append("a joint leaves its position limits")
+    if v.worst_velocity is not None:
+        w2 = v.worst_velocity
+        out.append(
+            f"joint {w2.joint} exceeds its velocity limit by {w2.excess:.3f} rad/s "
+            f"({w2.velocity:.3f} rad/s, limit {w2.limit:g}) at t = {w2.time:.3f} s"
+        )
     return out
