@@ -12,8 +12,13 @@ and, the trajectory being polynomial, the integral is bounded in closed form:
 with dq_i/dt(tau0 + s) = sum_p e_p s^p (Taylor coefficients at the interval
 start), integral_0^h |dq_i/dt| <= sum_p |e_p| h^(p+1) / (p + 1).
 
-The distance between a moving rigid capsule and a fixed obstacle changes no
-faster than the capsule's points move, so an interval [a, b] with midpoint m
+Here rho bounds the distance from joint i's axis to the *core* of link k's
+collision geometry (:meth:`planner.model.collision.CollisionModel.link_reach`):
+for a capsule, its axis segment, so rho is the chain length; for boxes and
+cylinders, their corners and rims.  A capsule's Coal distance (when positive)
+is its segment's distance minus its radius, so it changes no faster than the
+segment's points move; the distance of any other rigid shape changes no
+faster than its farthest point moves.  So an interval [a, b] with midpoint m
 is free of contact when, for every link, d(a) > B([a, m]) and d(b) > B([m, b])
 (d: Coal distance to the nearest obstacle).  Intervals that fail are bisected,
 with a new distance query at the midpoint, until they pass or a contact is
@@ -129,7 +134,7 @@ def certify(
     if collision.n_obstacles == 0:
         return Certificate(True, None, None, float("inf"), 0, 0)
     d = distances.min(axis=2)  # (N, links)
-    rho = chain_reach(collision.robot.segments)
+    rho = collision.link_reach()
     coeffs_all = trajectory.coefficients[0]  # (S, n, 6)
     durations = trajectory.durations[0]
     starts = trajectory.segment_starts[0]

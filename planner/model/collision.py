@@ -1,23 +1,45 @@
 """Collision geometry and checks, by Coal through Pinocchio.
 
-Each link is a capsule around its axis (from its joint to the next joint, or
-to the end effector) and each obstacle a cylinder whose axis is the paper's
-plane normal (model Y): the paper's circle, extruded across the plane by
-``OBSTACLE_HALF_DEPTH`` on each side.  Only link-obstacle pairs are checked
-(the paper has no self-collision).
+Each obstacle is a cylinder whose axis is the paper's plane normal (model Y):
+the paper's circle, extruded across the plane by ``OBSTACLE_HALF_DEPTH`` on
+each side.  Only link-obstacle pairs are checked (the paper has no
+self-collision).
+
+Link geometry, link i being everything joint i moves (its child link and the
+links fixed to it):
+
+* **URDF collisions win where present**: the ``<collision>`` elements (boxes,
+  cylinders, spheres, meshes) of the links joint i moves, read by
+  ``pinocchio.buildGeomFromUrdf``, each attached to joint i with its placement.
+  A link may have several.  ``<collision>`` on the fixed base is ignored (it
+  never moves; :func:`planner.task.problem.build_problem` checks the base
+  against the obstacles).
+* **``robot.link_radius`` applies to links with none**: a capsule of that
+  radius around the link's axis, from joint i to the next joint (or to the end
+  effector), :attr:`Robot.segments <planner.model.robot.Robot.segments>`.
+  This is the whole geometry of a URDF without ``<collision>`` (the paper's arm).
+
+URDF has no capsule: urdfdom (Pinocchio 4.1) drops a ``<collision>`` holding
+a ``<capsule>`` with a message on stderr and loads the rest, so such a file is
+refused here, naming the link.  A ``<cylinder>`` along a link is not a capsule
+(flat ends): the closed-form planar clearances
+(:mod:`planner.planar.clearance`) hold only when :attr:`CollisionModel.analytic_capsules`
+is not None.
 """
 
 from __future__ import annotations
 
 import os
 import warnings
+import xml.etree.ElementTree as ET
 from collections.abc import Sequence
+from dataclasses import dataclass
 
 import coal
 import numpy as np
 import pinocchio as pin
 
-from planner.exceptions import ScenarioError
+from planner.exceptions import ModelError, ScenarioError
 from planner.model.robot import Robot, to_model_point
 from planner.parallel import default_num_threads, threads_here
 from planner.task.scenario import Obstacle
@@ -67,19 +89,167 @@ def _configure(gdata: pin.GeometryData) -> pin.GeometryData:
     return gdata
 
 
+#: Geometry tags that urdfdom reads inside ``<collision><geometry>``.
+_URDF_GEOMETRIES = ("box", "cylinder", "sphere", "mesh")
+
+
+def _urdf_collision_tags(path: str) -> dict[str, list[str]] | None:
+    """Geometry tag of each ``<collision>`` of each link, from the XML (None: unreadable)."""
+    try:
+        root = ET.parse(path).getroot()
+    except (ET.ParseError, OSError, ValueError):
+        return None
+    out: dict[str, list[str]] = {}
+    for link in root.findall("link"):
+        tags = []
+        for col in link.findall("collision"):
+            geom = col.find("geometry")
+            kids = [] if geom is None else [el.tag for el in geom]
+            tags.append(kids[0] if kids else "")
+        out[link.get("name", "")] = tags
+    return out
+
+
+def _urdf_link_geometries(robot: Robot) -> list[list[pin.GeometryObject]]:
+    """The URDF's ``<collision>`` objects of each link (by moving joint), ``n`` lists.
+
+    Raises:
+        ModelError: A ``<collision>`` that urdfdom would drop (a ``<capsule>``,
+            an empty ``<geometry>``), or one that Pinocchio cannot load (a
+            missing mesh file).
+    """
+    path = str(robot.urdf_path)
+    out: list[list[pin.GeometryObject]] = [[] for _ in range(robot.nq)]
+    tags = _urdf_collision_tags(path)
+    if tags is None or not any(tags.values()):
+        return out
+    for link, kinds in tags.items():
+        for kind in kinds:
+            if kind not in _URDF_GEOMETRIES:
+                what = f"a <{kind}>" if kind else "no shape"
+                raise ModelError(
+                    path,
+                    f"link '{link}' has a <collision> with {what}, which is not URDF "
+                    f"(urdfdom drops it): use {', '.join(f'<{g}>' for g in _URDF_GEOMETRIES)}, "
+                    "or give the link no <collision> to get a capsule of robot.link_radius",
+                )
+    model = robot.model
+    try:
+        gm = pin.buildGeomFromUrdf(
+            model, path, pin.GeometryType.COLLISION, package_dirs=[str(robot.urdf_path.parent)]
+        )
+    except Exception as exc:  # Pinocchio raises ValueError/RuntimeError
+        raise ModelError(path, f"cannot load its <collision> geometry: {exc}") from exc
+    found: dict[str, int] = {}
+    for obj in gm.geometryObjects:
+        link = model.frames[obj.parentFrame].name
+        found[link] = found.get(link, 0) + 1
+        if obj.parentJoint > 0:
+            out[obj.parentJoint - 1].append(obj)
+    for link, kinds in tags.items():
+        if found.get(link, 0) != len(kinds):
+            raise ModelError(
+                path,
+                f"link '{link}' has {len(kinds)} <collision> elements but Pinocchio "
+                f"loaded {found.get(link, 0)}",
+            )
+    return out
+
+
+@dataclass(frozen=True)
+class _Bound:
+    """Extent of one link geometry, in its joint's frame.
+
+    Attributes:
+        origin: Max distance from the joint's origin to the geometry's core [m].
+        swept: Radius swept around the core (capsule, sphere; 0 otherwise) [m].
+        segment: Max distance from the link's segment to any point of the
+            geometry, swept radius included [m].
+    """
+
+    origin: float
+    swept: float
+    segment: float
+
+
+def _segment_distance(points: np.ndarray, seg: np.ndarray) -> np.ndarray:
+    """Distance of ``(m, 3)`` points from the segment [0, seg]."""
+    L2 = float(seg @ seg)
+    t = np.clip(points @ seg / L2, 0.0, 1.0) if L2 > 0 else np.zeros(len(points))
+    return np.linalg.norm(points - t[:, None] * seg, axis=1)
+
+
+def _geometry_bound(obj: pin.GeometryObject, seg: np.ndarray) -> _Bound:
+    """The :class:`_Bound` of a geometry object attached to the joint whose link is ``seg``.
+
+    Distances from a point or a segment are convex functions, so their maximum
+    over a box is at a corner and over a segment at an end.  A capsule is its
+    axis segment swept by a ball, a sphere its centre swept by a ball; a
+    cylinder's farthest points from a point lie on its rim circles; any other
+    shape (mesh, convex) is bounded by the corners of its local AABB.
+    """
+    shape = obj.geometry
+    M = obj.placement
+    R, p = np.asarray(M.rotation), np.asarray(M.translation)
+    if isinstance(shape, coal.Capsule | coal.Cylinder):
+        ends = p + np.outer([-1.0, 1.0], R[:, 2] * shape.halfLength)
+        r = float(shape.radius)
+        to_seg = float(_segment_distance(ends, seg).max()) + r  # the capsule contains it
+        if isinstance(shape, coal.Capsule):
+            return _Bound(float(np.linalg.norm(ends, axis=1).max()), r, to_seg)
+        # cylinder: max over each rim of |e + r w| = sqrt(|e|^2 + r^2 + 2 r |e_perp|)
+        axial = ends @ R[:, 2]
+        perp = np.sqrt(np.maximum((ends * ends).sum(axis=1) - axial**2, 0.0))
+        far = np.sqrt((ends * ends).sum(axis=1) + r * r + 2.0 * r * perp).max()
+        return _Bound(float(far), 0.0, to_seg)
+    if isinstance(shape, coal.Sphere):
+        r = float(shape.radius)
+        d = float(_segment_distance(p[None], seg)[0]) + r
+        return _Bound(float(np.linalg.norm(p)), r, d)
+    if isinstance(shape, coal.Box):
+        lo, hi = -np.asarray(shape.halfSide), np.asarray(shape.halfSide)
+    else:
+        shape.computeLocalAABB()
+        lo, hi = np.asarray(shape.aabb_local.min_), np.asarray(shape.aabb_local.max_)
+    corners = np.array([[(lo, hi)[b >> k & 1][k] for k in range(3)] for b in range(8)])
+    pts = corners @ R.T + p
+    return _Bound(
+        float(np.linalg.norm(pts, axis=1).max()), 0.0, float(_segment_distance(pts, seg).max())
+    )
+
+
 class CollisionModel:
-    """Link capsules against obstacle cylinders.
+    """Link geometry against obstacle cylinders.
 
     Args:
         robot: The robot.
         obstacles: The obstacles.
-        link_radius: Capsule radius of every link [m]; 0 makes the links segments.
+        link_radius: Capsule radius of every link without URDF ``<collision>``
+            [m]; 0 makes those links segments.
         num_threads: OpenMP threads of the batched check.
 
+    Raises:
+        ScenarioError: ``link_radius`` is out of range.
+        ModelError: The URDF's ``<collision>`` elements cannot be used (see
+            the module docstring).
+
     Attributes:
-        geometry_model: The ``pinocchio.GeometryModel``: link capsules
-            ``link{i}`` first, then obstacles ``obstacle{k}``.
-        pair_index: ``(n_links, n_obstacles)`` index of each collision pair.
+        geometry_model: The ``pinocchio.GeometryModel``: the link geometries
+            first, link by link (``link{i}`` for link i's first,
+            ``link{i}_{g}`` for its g-th, g >= 2), then the obstacles
+            ``obstacle{k}``.
+        link_geometries: Geometry object ids of each link, ``n`` tuples.
+        geometry_link: Link index (0-based; joint ``i + 1`` moves it) of each
+            link geometry object id.
+        urdf_links: Whether each link's geometry comes from the URDF
+            (False: the capsule of ``link_radius``).
+        pair_index: ``(n_links, n_obstacles)`` index of the collision pair of
+            each link's first geometry and each obstacle.  The pairs are
+            ordered by link, then obstacle, then geometry, so the pairs of
+            link i and obstacle k are ``pair_index[i, k]`` and the next
+            ``len(link_geometries[i]) - 1``.
+        pair_link: ``(n_pairs,)`` link index of each pair.
+        pair_obstacle: ``(n_pairs,)`` obstacle index of each pair.
     """
 
     def __init__(
@@ -99,13 +269,30 @@ class CollisionModel:
         self.num_threads = num_threads or default_num_threads()
         gm = pin.GeometryModel()
         n = robot.nq
-        link_ids = []
+        from_urdf = _urdf_link_geometries(robot)
+        link_ids: list[tuple[int, ...]] = []
+        bounds: list[list[_Bound]] = []
         for i in range(n):
             seg = robot.segments[i]
+            if from_urdf[i]:
+                added = []
+                for g, obj in enumerate(from_urdf[i]):
+                    obj.name = f"link{i + 1}" if g == 0 else f"link{i + 1}_{g + 1}"
+                    added.append(gm.addGeometryObject(obj))
+                link_ids.append(tuple(added))
+                bounds.append([_geometry_bound(obj, seg) for obj in from_urdf[i]])
+                continue
             shape = coal.Capsule(self.link_radius, float(np.linalg.norm(seg)))
             placement = pin.SE3(_align_z(seg), 0.5 * seg)
             obj = pin.GeometryObject(f"link{i + 1}", i + 1, placement, shape)
-            link_ids.append(gm.addGeometryObject(obj))
+            link_ids.append((gm.addGeometryObject(obj),))
+            # its core is the segment itself: exactly the chain's link length
+            length = float(np.linalg.norm(seg))
+            bounds.append([_Bound(length, self.link_radius, self.link_radius)])
+        self.link_geometries = tuple(link_ids)
+        self.geometry_link = {g: i for i, ids in enumerate(link_ids) for g in ids}
+        self.urdf_links = tuple(bool(objs) for objs in from_urdf)
+        self._bounds = bounds
         obst_ids = []
         for k, ob in enumerate(self.obstacles):
             shape = coal.Cylinder(float(ob.radius), 2.0 * OBSTACLE_HALF_DEPTH)
@@ -114,11 +301,22 @@ class CollisionModel:
             obj = pin.GeometryObject(f"obstacle{k + 1}", 0, placement, shape)
             obst_ids.append(gm.addGeometryObject(obj))
         self.pair_index = np.zeros((n, len(obst_ids)), dtype=int)
-        for i, li in enumerate(link_ids):
+        pair_link, pair_obstacle = [], []
+        for i, geoms in enumerate(link_ids):
             for k, oi in enumerate(obst_ids):
                 self.pair_index[i, k] = len(gm.collisionPairs)
-                gm.addCollisionPair(pin.CollisionPair(li, oi))
+                for li in geoms:
+                    gm.addCollisionPair(pin.CollisionPair(li, oi))
+                    pair_link.append(i)
+                    pair_obstacle.append(k)
+        self.pair_link = np.array(pair_link, dtype=int)
+        self.pair_obstacle = np.array(pair_obstacle, dtype=int)
+        self._one_per_link = all(len(ids) == 1 for ids in link_ids)
         self.geometry_model = gm
+        # broad phase: every point of link i lies within _margins[i] of its segment
+        self._margins = np.array([max(b.segment for b in bs) for bs in bounds]).reshape(n, 1)
+        if self.analytic_capsules is not None:
+            self._margins = np.full((n, 1), self.analytic_capsules)
         centers = np.array([o.center for o in self.obstacles], dtype=float).reshape(-1, 2)
         radii = np.array([o.radius for o in self.obstacles], dtype=float)
         # inflated by a hair so that rounding never discards a touching pair
@@ -138,6 +336,79 @@ class CollisionModel:
     def n_obstacles(self) -> int:
         """Number of obstacles."""
         return len(self.obstacles)
+
+    @property
+    def analytic_capsules(self) -> float | None:
+        """The common capsule radius [m] if the closed-form planar clearances apply.
+
+        That is when every link's geometry is exactly one capsule, all of one
+        radius, whose axis runs from its joint to the next joint (or the end
+        effector): what :mod:`planner.planar.clearance` computes.  None
+        otherwise (URDF boxes, cylinders, spheres, meshes, several geometries
+        on a link).  Without URDF ``<collision>`` it is ``link_radius``.
+        """
+        gm = self.geometry_model
+        radii = set()
+        for i, ids in enumerate(self.link_geometries):
+            if not self.urdf_links[i]:
+                radii.add(self.link_radius)
+                continue
+            if len(ids) != 1:
+                return None
+            obj = gm.geometryObjects[ids[0]]
+            if not isinstance(obj.geometry, coal.Capsule):
+                return None
+            seg = self.robot.segments[i]
+            M = obj.placement
+            ends = np.asarray(M.translation) + np.outer(
+                [-1.0, 1.0], np.asarray(M.rotation)[:, 2] * obj.geometry.halfLength
+            )
+            tol = 1e-9 * max(1.0, float(np.linalg.norm(seg)))
+            along = np.abs(ends - np.array([np.zeros(3), seg])).max()
+            against = np.abs(ends - np.array([seg, np.zeros(3)])).max()
+            if min(along, against) > tol:
+                return None
+            radii.add(float(obj.geometry.radius))
+        if len(radii) != 1:
+            return None
+        return radii.pop()
+
+    def link_reach(self, surface: bool = False) -> np.ndarray:
+        """``(n, n)`` rho[i, k]: how far link k's geometry reaches from joint i's axis [m].
+
+        rho[i, k] (0 for i > k: joint i does not move link k) bounds the
+        distance from joint i's axis of every point of link k's geometry
+        *core*: the geometry less the radius swept around it (a capsule's
+        axis segment, a sphere's centre; boxes, cylinders and meshes are their
+        own core).  Through the chain,
+
+            rho[i, k] = |seg_i| + ... + |seg_(k-1)| + max_{p in core of link k} |p - o_k|
+
+        (o_k: joint k's origin; a distance from the origin bounds the distance
+        from the axis through it).  For a rigid body moving by joint rates
+        dq_i, every core point moves at most sum_i rho[i, k] |dq_i|, so the
+        Coal distance of link k to an obstacle changes no faster: for a
+        sphere-swept shape the Coal distance (when positive) *is* the core's
+        distance minus the swept radius.  This is the bound of
+        :mod:`planner.model.certification`; for the default capsules it equals
+        :func:`planner.model.certification.chain_reach` of the segments, bit
+        for bit.
+
+        Args:
+            surface: Add the swept radius: then rho bounds the distance of
+                every point of the geometry (its surface included), not only
+                of its core.
+        """
+        n = self.robot.nq
+        lengths = np.linalg.norm(np.asarray(self.robot.segments, dtype=float), axis=1)
+        tail = np.array(
+            [max(b.origin + (b.swept if surface else 0.0) for b in bs) for bs in self._bounds]
+        )
+        rho = np.zeros((n, n))
+        for i in range(n):
+            for k in range(i, n):
+                rho[i, k] = np.concatenate([lengths[i:k], tail[k : k + 1]]).sum()
+        return rho
 
     def collides(self, q: np.ndarray, points_xy: np.ndarray | None = None) -> np.ndarray:
         """Whether any link touches any obstacle, per configuration.
@@ -211,10 +482,11 @@ class CollisionModel:
     def broad_phase(self, points_xy: np.ndarray) -> np.ndarray:
         """Configurations where some link's bounding box reaches some obstacle.
 
-        Each link's capsule lies in its axis-aligned bounding box (the
-        segment's box grown by the capsule radius); a configuration is
-        discarded when every obstacle circle is farther than its radius from
-        every link's box.
+        Each link's geometry lies in its axis-aligned bounding box (the
+        segment's box grown by the capsule radius, or, for URDF geometry, by
+        the farthest any of its points lies from the segment); a
+        configuration is discarded when every obstacle circle is farther than
+        its radius from every link's box.
 
         Args:
             points_xy: ``(..., n + 1, 2)`` joint origins and end effector of a
@@ -225,7 +497,7 @@ class CollisionModel:
         """
         x = points_xy[..., 0]
         y = points_xy[..., 1]
-        r = self.link_radius
+        r = self._margins  # (n, 1)
         lox = np.minimum(x[..., :-1], x[..., 1:])[..., None] - r  # (..., n, 1)
         hix = np.maximum(x[..., :-1], x[..., 1:])[..., None] + r
         loy = np.minimum(y[..., :-1], y[..., 1:])[..., None] - r
@@ -242,8 +514,8 @@ class CollisionModel:
             q: ``(..., n)`` joint angles [rad].
 
         Returns:
-            ``(..., n_links, n_obstacles)`` Coal distances between each capsule
-            and each cylinder.
+            ``(..., n_links, n_obstacles)`` Coal distances between each link
+            and each obstacle cylinder: the least over the link's geometries.
         """
         q = np.asarray(q, dtype=float)
         flat = q.reshape(-1, self.robot.nq)
@@ -256,5 +528,8 @@ class CollisionModel:
         for s, qs in enumerate(flat):
             pin.computeDistances(model, data, gm, gd, qs)
             d[:] = [r.min_distance for r in results]
-            out[s] = d[order]
+            if self._one_per_link:
+                out[s] = d[order]
+            elif order.size:
+                out[s] = np.minimum.reduceat(d, order)
         return out.reshape(q.shape[:-1] + (n, m))

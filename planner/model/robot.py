@@ -9,11 +9,29 @@ Frame convention (documented once, here, and used by every module):
   towards +Z: the paper's counter-clockwise positive angle.
 
 The :class:`Robot` reads everything the planner needs from the URDF (link
-geometry, masses, torque limits); nothing assumes three links.
+geometry, masses, torque and velocity limits); nothing assumes three links.
+
+What :meth:`Robot.from_urdf` accepts: a single serial chain of ``revolute``
+joints (``fixed`` joints anywhere).  Every other joint type is rejected with a
+:class:`~planner.exceptions.ModelError` naming the joint.  How Pinocchio 4.1
+(urdfdom) reads the other URDF joint types, for the record:
+
+* ``continuous`` becomes an unbounded revolute joint (``JointModelRUBX`` ...,
+  ``JointModelRevoluteUnboundedUnaligned``) with nq = 2 (cos, sin), nv = 1;
+* ``prismatic`` becomes ``JointModelPX`` ... / ``JointModelPrismaticUnaligned``;
+* ``floating`` is kept, as a ``JointModelFreeFlyer`` (nq = 7, nv = 6), even
+  without ``root_joint``; ``planar`` becomes ``JointModelPlanar`` (nq = 4);
+* ``spherical`` is no URDF type: urdfdom refuses the whole file;
+* a ``revolute`` joint without ``<limit>``, or a ``<limit>`` without
+  ``effort`` or ``velocity``, makes urdfdom refuse the whole file too.
+
+The file is therefore read twice: first as plain XML, to name the offending
+joint where urdfdom would only say "not a valid URDF model", then by Pinocchio.
 """
 
 from __future__ import annotations
 
+import xml.etree.ElementTree as ET
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -60,10 +78,15 @@ class Robot:
         link_lengths: ``(n,)`` norms of ``segments`` [m].
         masses: ``(n,)`` mass carried by each joint's body [kg].
         torque_limits: ``(n,)`` URDF effort limits [N·m].
+        velocity_limits: ``(n,)`` URDF velocity limits [rad/s], as read
+            (``model.velocityLimit``).  URDF requires the attribute, but 0 or a
+            negative value loads: a constraint that uses these limits must call
+            :meth:`require_velocity_limits` first.
         lower_limits: ``(n,)`` lower position limits [rad].
         upper_limits: ``(n,)`` upper position limits [rad].
         planar: Every joint turns about the paper's plane normal (model -Y)
-            and every link lies in the plane Y = 0.
+            and every link lies in the plane Y = 0 (:meth:`require_planar`
+            says why not).
     """
 
     model: pin.Model
@@ -76,6 +99,7 @@ class Robot:
     link_lengths: np.ndarray
     masses: np.ndarray
     torque_limits: np.ndarray
+    velocity_limits: np.ndarray
     lower_limits: np.ndarray
     upper_limits: np.ndarray
     planar: bool
@@ -84,6 +108,39 @@ class Robot:
     def nq(self) -> int:
         """Number of joints."""
         return int(self.model.nq)
+
+    def require_planar(self) -> None:
+        """Check that the arm suits the planar planner.
+
+        Raises:
+            ModelError: The arm has fewer than 2 joints, or is not planar
+                (:attr:`planar`): the message names the first joint whose axis
+                is not model -Y in the world at q = 0 (and gives the axis it
+                has), or the first joint or link that leaves the plane Y = 0.
+        """
+        if self.nq < 2:
+            raise ModelError(
+                str(self.urdf_path),
+                f"a planar arm needs at least 2 revolute joints, got {self.nq}",
+            )
+        if not self.planar:
+            reason = _planar_violation(self.model, self.axes, self.segments, self.joint_names)
+            raise ModelError(str(self.urdf_path), reason or "the arm is not planar")
+
+    def require_velocity_limits(self) -> None:
+        """Check that every joint has a positive, finite velocity limit.
+
+        Raises:
+            ModelError: Naming the first joint whose ``<limit velocity=...>``
+                is not a positive finite number [rad/s].
+        """
+        for name, v in zip(self.joint_names, self.velocity_limits, strict=True):
+            if not (np.isfinite(v) and v > 0):
+                raise ModelError(
+                    str(self.urdf_path),
+                    f"joint '{name}' needs a positive finite velocity limit "
+                    f'(<limit velocity="..."/>, rad/s), got {float(v):g}',
+                )
 
     @classmethod
     def from_urdf(cls, path: str | Path, end_effector: str = "tool") -> Robot:
@@ -95,31 +152,28 @@ class Robot:
 
         Raises:
             ModelError: The file is missing or malformed, or the model is not a
-                serial revolute chain with positive link lengths, masses and
-                torque limits.
+                serial chain of revolute joints with positive link lengths,
+                masses and torque limits (the message names the joint: a
+                prismatic, continuous, floating, planar or spherical joint, a
+                link where the chain branches).
             FrameNotFound: No frame is called ``end_effector``.
         """
         path = Path(path)
         if not path.is_file():
             raise ModelError(str(path), "no such file")
+        tree = _UrdfTree.read(path)
+        if tree is not None:
+            tree.check_joints(str(path))
         try:
             model = pin.buildModelFromUrdf(str(path))
         except Exception as exc:  # Pinocchio raises ValueError/RuntimeError
             raise ModelError(str(path), f"cannot be parsed: {exc}") from exc
+        _check_joint_types(str(path), model)
+        _check_chain(str(path), model, tree)
         n = model.nq
         if n < 1 or model.nv != n or model.njoints != n + 1:
-            raise ModelError(str(path), "needs at least one joint and only 1-DoF joints")
+            raise ModelError(str(path), "needs at least one revolute joint")
         names = tuple(model.names[1:])
-        for j in range(1, model.njoints):
-            short = model.joints[j].shortname()
-            if not short.startswith("JointModelR"):
-                raise ModelError(
-                    str(path),
-                    f"joint '{model.names[j]}' is {short}; only revolute joints are "
-                    "supported (a 'continuous' joint must be 'revolute' with limits)",
-                )
-            if model.parents[j] != j - 1:
-                raise ModelError(str(path), "the joints must form a single serial chain")
         if not model.existFrame(end_effector):
             raise FrameNotFound(str(path), end_effector, [f.name for f in model.frames])
         ee_id = model.getFrameId(end_effector)
@@ -156,35 +210,257 @@ class Robot:
             link_lengths=lengths,
             masses=masses,
             torque_limits=limits,
+            velocity_limits=np.array(model.velocityLimit, dtype=float),
             lower_limits=np.array(model.lowerPositionLimit, dtype=float),
             upper_limits=np.array(model.upperPositionLimit, dtype=float),
-            planar=_is_planar(model, axes, segments),
+            planar=_planar_violation(model, axes, segments, names) is None,
         )
         return robot
+
+
+#: Why each non-revolute joint type is refused (completes "joint 'NAME' ...").
+_REFUSED = {
+    "prismatic": "is prismatic; only revolute joints are supported",
+    "continuous": (
+        "is continuous (an unbounded revolute joint); only revolute joints with "
+        'position limits are supported: make it type="revolute" with '
+        '<limit lower="..." upper="..." effort="..." velocity="..."/>'
+    ),
+    "floating": (
+        "is floating (a free-flying 6-DoF base); only revolute joints are "
+        "supported: fix the arm to the world with a 'fixed' joint, or remove "
+        "the joint and make its child the root link"
+    ),
+    "planar": (
+        "is planar (a 3-DoF joint: two translations and a rotation); only "
+        "revolute joints are supported"
+    ),
+    "spherical": (
+        "is spherical (a 3-DoF ball joint, not a URDF joint type); only "
+        "revolute joints are supported"
+    ),
+}
+
+#: The joint types of the URDF specification.
+_URDF_TYPES = ("revolute", "continuous", "prismatic", "fixed", "floating", "planar")
+
+
+def _joint_kind(shortname: str) -> str:
+    """URDF-like kind of a Pinocchio joint model, from its ``shortname()``."""
+    if shortname in ("JointModelRX", "JointModelRY", "JointModelRZ"):
+        return "revolute"
+    if shortname == "JointModelRevoluteUnaligned":
+        return "revolute"
+    if shortname.startswith("JointModelRUB") or shortname.startswith(
+        "JointModelRevoluteUnbounded"
+    ):
+        return "continuous"
+    if shortname == "JointModelFreeFlyer":
+        return "floating"
+    if shortname == "JointModelPlanar":
+        return "planar"
+    if shortname.startswith("JointModelSpherical"):
+        return "spherical"
+    if shortname in ("JointModelPX", "JointModelPY", "JointModelPZ"):
+        return "prismatic"
+    if shortname == "JointModelPrismaticUnaligned":
+        return "prismatic"
+    return shortname
+
+
+def _check_joint_types(path: str, model: pin.Model) -> None:
+    """Refuse every joint of ``model`` that is not a bounded revolute joint.
+
+    Raises:
+        ModelError: Naming the first such joint and what it is.
+    """
+    for j in range(1, model.njoints):
+        kind = _joint_kind(model.joints[j].shortname())
+        if kind == "revolute":
+            continue
+        why = _REFUSED.get(kind, f"is a {kind}; only revolute joints are supported")
+        raise ModelError(path, f"joint '{model.names[j]}' {why}")
+
+
+def _check_chain(path: str, model: pin.Model, tree: _UrdfTree | None = None) -> None:
+    """Refuse a kinematic tree: the moving joints must form one serial chain.
+
+    Args:
+        path: The URDF (for the message).
+        model: Its Pinocchio model.
+        tree: Its XML, to name the link where the chain branches (through
+            fixed joints); without it, the link moved by the common parent joint.
+
+    Raises:
+        ModelError: Naming the branching link and two joints hanging from it.
+    """
+    for j in range(1, model.njoints):
+        p = model.parents[j]
+        if p == j - 1:
+            continue
+        # depth-first numbering: the first child of joint p is joint p + 1
+        a, b = model.names[p + 1], model.names[j]
+        link = tree.branch_link(a, b) if tree is not None else None
+        if link is None:
+            link = "the base" if p == 0 else f"the link of joint '{model.names[p]}'"
+        else:
+            link = f"link '{link}'"
+        raise ModelError(
+            path,
+            f"{link} branches: joints '{a}' and '{b}' both hang from it; the planner "
+            "needs a single serial chain (remove one branch or make its joints fixed)",
+        )
+
+
+@dataclass(frozen=True)
+class _UrdfJoint:
+    name: str
+    type: str
+    parent: str
+    child: str
+    limit: dict[str, str] | None
+
+
+@dataclass(frozen=True)
+class _UrdfTree:
+    """The joints of a URDF, read as plain XML (names where urdfdom has none)."""
+
+    joints: tuple[_UrdfJoint, ...]
+
+    @classmethod
+    def read(cls, path: Path) -> _UrdfTree | None:
+        """The file's joints, or None if it is not well-formed XML (Pinocchio then says why)."""
+        try:
+            root = ET.parse(path).getroot()
+        except (ET.ParseError, OSError, ValueError):
+            return None
+        joints = []
+        for el in root.findall("joint"):  # direct children: not <transmission><joint>
+            parent = el.find("parent")
+            child = el.find("child")
+            limit = el.find("limit")
+            joints.append(
+                _UrdfJoint(
+                    name=el.get("name", "?"),
+                    type=el.get("type", ""),
+                    parent="" if parent is None else parent.get("link", ""),
+                    child="" if child is None else child.get("link", ""),
+                    limit=None if limit is None else dict(limit.attrib),
+                )
+            )
+        return cls(tuple(joints))
+
+    def check_joints(self, path: str) -> None:
+        """Refuse non-revolute joints and revolute joints without full limits, by name."""
+        for jt in self.joints:
+            if jt.type == "fixed":
+                continue
+            if jt.type != "revolute":
+                why = _REFUSED.get(
+                    jt.type,
+                    f"has the unknown type '{jt.type}' (URDF joint types are "
+                    f"{', '.join(_URDF_TYPES)}); only revolute joints are supported",
+                )
+                raise ModelError(path, f"joint '{jt.name}' {why}")
+            if jt.limit is None:
+                raise ModelError(
+                    path,
+                    f"joint '{jt.name}' is revolute but has no <limit>; URDF requires "
+                    '<limit lower="..." upper="..." effort="..." velocity="..."/>',
+                )
+            for attr, unit in (("effort", "N·m"), ("velocity", "rad/s")):
+                if attr not in jt.limit:
+                    raise ModelError(
+                        path,
+                        f"joint '{jt.name}': its <limit> has no {attr} attribute "
+                        f"({unit}), which URDF requires",
+                    )
+                try:
+                    value = float(jt.limit[attr])
+                except ValueError:
+                    value = float("nan")
+                if not value >= 0:  # Pinocchio refuses negative limits without a name
+                    raise ModelError(
+                        path,
+                        f"joint '{jt.name}': <limit {attr}=\"{jt.limit[attr]}\"> must be "
+                        f"a number >= 0 ({unit})",
+                    )
+
+    def branch_link(self, a: str, b: str) -> str | None:
+        """The link where the paths from the root to joints ``a`` and ``b`` part."""
+        by_child = {jt.child: jt for jt in self.joints}
+        by_name = {jt.name: jt for jt in self.joints}
+
+        def ancestors(joint: str) -> list[str]:
+            out: list[str] = []
+            jt = by_name.get(joint)
+            while jt is not None and jt.parent not in out:
+                out.append(jt.parent)
+                jt = by_child.get(jt.parent)
+            return out
+
+        above_a = ancestors(a)
+        for link in ancestors(b):
+            if link in above_a:
+                return link
+        return None
 
 
 def _joint_axes(model: pin.Model) -> np.ndarray:
     """Unit axis of each revolute joint in its own joint frame, ``(n, 3)``."""
     data = model.createData()
     q = pin.neutral(model)
-    J = pin.computeJointJacobians(model, data, q)
+    # (6, nv); the binding hands a one-joint model's Jacobian back as a (6,) vector
+    J = np.asarray(pin.computeJointJacobians(model, data, q)).reshape(6, model.nv)
     axes = np.zeros((model.nq, 3))
     for j in range(1, model.njoints):
         axes[j - 1] = data.oMi[j].rotation.T @ J[3:, j - 1]
     return axes
 
 
-def _is_planar(model: pin.Model, axes: np.ndarray, segments: np.ndarray) -> bool:
-    """Every joint turns about the plane normal and every link lies in Y = 0."""
+def _fmt(v: np.ndarray) -> str:
+    """A 3-vector as "(x, y, z)", rounded, without negative zeros."""
+    r = np.round(np.asarray(v, dtype=float), 6) + 0.0
+    return "(" + ", ".join(f"{x:g}" for x in r) + ")"
+
+
+def _planar_violation(
+    model: pin.Model, axes: np.ndarray, segments: np.ndarray, names: tuple[str, ...]
+) -> str | None:
+    """Why the arm is not planar (None if it is).
+
+    Planar: every joint turns about the plane normal (model -Y) and every joint
+    and link lies in Y = 0.  Checked at q = 0 (which suffices: turning about -Y
+    through points of Y = 0 keeps both properties), then at three random
+    configurations.
+    """
     data = model.createData()
     rng = np.random.default_rng(0)
-    for _ in range(3):
-        q = rng.uniform(-np.pi, np.pi, model.nq)
+    configs = [np.zeros(model.nq)] + [rng.uniform(-np.pi, np.pi, model.nq) for _ in range(3)]
+    fix = (
+        "; planar arms turn every joint about the paper's plane normal, model -Y "
+        '(axis xyz="0 -1 0"), and keep every joint and link in the plane Y = 0'
+    )
+    for c, q in enumerate(configs):
+        at = "" if c == 0 else f" at q = {np.round(q, 4).tolist()}"
         pin.forwardKinematics(model, data, q)
         for j in range(1, model.njoints):
+            name = names[j - 1]
             R = data.oMi[j].rotation
-            if not np.allclose(R @ axes[j - 1], PLANE_NORMAL, atol=1e-9):
-                return False
-            if abs(data.oMi[j].translation[1]) > 1e-9 or abs((R @ segments[j - 1])[1]) > 1e-9:
-                return False
-    return True
+            axis = R @ axes[j - 1]
+            if not np.allclose(axis, PLANE_NORMAL, atol=1e-9):
+                return (
+                    f"joint '{name}' turns about {_fmt(axis)} in the world{at}; planar "
+                    "arms turn every joint about the paper's plane normal, model -Y "
+                    '(axis xyz="0 -1 0")'
+                )
+            y = data.oMi[j].translation[1]
+            if abs(y) > 1e-9:
+                return f"joint '{name}' sits at Y = {y:.6g} m{at}, off the paper's plane" + fix
+            dy = (R @ segments[j - 1])[1]
+            if abs(dy) > 1e-9:
+                return (
+                    f"the link after joint '{name}' leaves the paper's plane{at}: it "
+                    f"runs from Y = {y:.6g} m to Y = {y + dy:.6g} m" + fix
+                )
+    return None

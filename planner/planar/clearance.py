@@ -42,7 +42,10 @@ class PlanarClearance:
         self._cx = centers[:, 0]
         self._cy = centers[:, 1]
         self._reach = np.array([o.radius for o in obstacles], dtype=float)
-        self._reach = self._reach + problem.collision.link_radius
+        radius = problem.collision.analytic_capsules
+        if radius is None:
+            raise ValueError("analytic clearances need every link to be one capsule on its axis")
+        self._reach = self._reach + radius
         lengths = np.asarray(problem.robot.link_lengths, dtype=float)
         self._inv_len2 = (1.0 / np.maximum(lengths, 1e-300) ** 2)[:, None]
         self.n_obstacles = len(obstacles)

@@ -220,8 +220,14 @@ UNKNOWN_DEPTH_VIOLATION = 1e-3
 
 @lru_cache(maxsize=16)
 def planar_clearance(problem: Problem) -> PlanarClearance | None:
-    """The analytic clearance of a problem's arm, or None if it is not planar."""
-    return PlanarClearance(problem) if problem.robot.planar else None
+    """The analytic clearance of a problem's arm, or None where it does not apply.
+
+    It applies to planar arms whose links are capsules along their segments
+    (:attr:`planner.model.collision.CollisionModel.analytic_capsules`).
+    """
+    if not problem.robot.planar or problem.collision.analytic_capsules is None:
+        return None
+    return PlanarClearance(problem)
 
 
 def _violation(
