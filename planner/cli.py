@@ -69,7 +69,8 @@ def build_parser() -> argparse.ArgumentParser:
         "--scenario",
         type=Path,
         default=None,
-        help="scenario TOML (default: the paper's, see 'planner scenario')",
+        help="scenario TOML, or builtin:NAME.toml for a packaged one "
+        "(default: the paper's, see 'planner scenario')",
     )
     p.add_argument("--seed", type=_seed, default=None, help="GA seed (default: ga.seed)")
     p.add_argument(
@@ -130,7 +131,14 @@ def build_parser() -> argparse.ArgumentParser:
         help="start playing at once, without waiting for a browser to connect",
     )
 
-    sub.add_parser("scenario", help="print the paper's scenario as TOML")
+    s = sub.add_parser("scenario", help="print a packaged scenario (the paper's) as TOML")
+    s.add_argument(
+        "name",
+        nargs="?",
+        default="paper",
+        help="packaged scenario: paper (default) or planar5r; plan it with "
+        "--scenario builtin:NAME.toml",
+    )
     return parser
 
 
@@ -278,9 +286,10 @@ def _cmd_replay(args: argparse.Namespace) -> int:
 
 
 def _cmd_scenario(args: argparse.Namespace) -> int:
-    from planner.task.scenario import default_scenario_text
+    from planner.task.scenario import BUILTIN_PREFIX, default_scenario_text
 
-    sys.stdout.write(default_scenario_text())
+    name = args.name.removeprefix(BUILTIN_PREFIX)
+    sys.stdout.write(default_scenario_text(name if name.endswith(".toml") else name + ".toml"))
     return EXIT_OK
 
 

@@ -1,9 +1,11 @@
 #!/usr/bin/env python3
-"""Compare the optimizers on the paper's scenario and on random obstacle layouts.
+"""Compare the optimizers on the paper's scenario, random obstacle layouts and more.
 
-For every scenario (the packaged paper scenario and ``--layouts`` random ones
+For every scenario (the packaged paper scenario, ``--layouts`` random ones
 drawn reproducibly from ``--layout-seed``, each with a start and a goal that
-admit a plan: one is found and verified before the layout is kept) it runs
+admit a plan: one is found and verified before the layout is kept, the
+packaged 5R arm's scenario ``planar5r``, and the paper's scenario with 2 and 3
+via points, ``paper_mp2`` and ``paper_mp3``; ``--scenarios`` picks some) it runs
 every optimizer for ``--seeds`` seeds at the scenario's budget (population x
 generations = 10,000 chromosome evaluations) through :func:`planner.plan`, and
 finds a best known plan with a budget ``--best-factor`` times larger (every
@@ -15,9 +17,15 @@ ratio to the best known, and the time per run; as a Markdown table
 (``compare.md``), a box plot (``compare.png``) and JSON (``compare.json``).
 
 Runs go to ``--processes`` worker processes with ``PLANNER_NUM_THREADS=1``.
+``--merge OLD.json`` keeps the runs of an earlier compare.json for every
+(scenario, optimizer) pair this run does not redo, so a run restricted with
+``--scenarios`` and ``--optimizers`` still reports every row (best known is
+then the best of old and new runs).
 
 Usage:
     python scripts/compare_optimizers.py [--out docs] [--seeds 20] [--layouts 5]
+    python scripts/compare_optimizers.py --optimizers default \
+        --scenarios paper,planar5r,paper_mp2,paper_mp3 --merge docs/compare.json --out docs
     python scripts/compare_optimizers.py --quick --out /tmp/cmp   # seconds, for tests
 """
 
@@ -41,6 +49,12 @@ import numpy as np
 
 OPTIMIZERS = ("default", "paper", "cmaes", "de")
 PAPER_PENALTY = 42.217  # the paper's Table 2: 2*0 + 11.177 + 3*6.180 + 4*3.125
+#: Scenarios beyond the paper's and the random layouts (``--scenarios``).
+EXTRA_SCENARIOS = ("planar5r", "paper_mp2", "paper_mp3")
+#: Targets of the issue for the default optimizer beyond the general ones.
+PAPER_MEDIAN_TARGET = 24.30
+PLANAR5R_RATIO_TARGET = 1.02
+TIME_RATIO_TARGET = 2.0
 
 
 # -- scenarios -----------------------------------------------------------------------------
@@ -90,6 +104,19 @@ def with_optimizer(scenario: Any, name: str, budget_factor: int = 1) -> Any:
         scenario.ga, optimizer=name, generations=scenario.ga.generations * budget_factor
     )
     return scenario.replace(ga=ga)
+
+
+def extra_scenario(name: str, paper: Any, quick: bool) -> Any:
+    """One of :data:`EXTRA_SCENARIOS`: the packaged 5R scenario, or the paper's with m_p vias."""
+    import planner
+
+    if name == "planar5r":
+        sc = planner.load_scenario("builtin:planar5r.toml")
+        if quick:  # the budget of --quick, as the paper's scenario gets
+            sc = sc.replace(ga=paper.ga, trajectory=paper.trajectory)
+        return sc
+    via_points = int(name.removeprefix("paper_mp"))
+    return paper.replace(trajectory=dataclasses.replace(paper.trajectory, via_points=via_points))
 
 
 def make_layouts(count: int, seed: int, base: Any, quick: bool) -> list[tuple[str, Any]]:
@@ -254,12 +281,19 @@ def quantile(values: Sequence[float], q: float) -> float:
     return v[lo] + (v[hi] - v[lo]) * (pos - lo)
 
 
+def _optimizer_order(runs: list[dict]) -> list[str]:
+    """The optimizers of ``runs``, in :data:`OPTIMIZERS` order (then any others)."""
+    names = dict.fromkeys(r["optimizer"] for r in runs)
+    rank = {o: i for i, o in enumerate(OPTIMIZERS)}
+    return sorted(names, key=lambda o: rank.get(o, len(rank)))
+
+
 def summarize(runs: list[dict], best: dict[str, float]) -> list[dict]:
     """Per scenario and optimizer: feasible share, median/IQR, ratio, time."""
     rows = []
     scenarios = list(dict.fromkeys(r["scenario"] for r in runs))
     for sc in scenarios:
-        for opt in dict.fromkeys(r["optimizer"] for r in runs):
+        for opt in _optimizer_order(runs):
             rs = [r for r in runs if r["scenario"] == sc and r["optimizer"] == opt]
             if not rs:
                 continue
@@ -288,7 +322,10 @@ def _fmt(x: float, digits: int = 3) -> str:
 
 def markdown(rows: list[dict], meta: dict) -> str:
     """The comparison as a Markdown table, with the targets checked."""
-    lines = [
+    lines = []
+    if meta.get("command"):
+        lines += [f"Made by `{meta['command']}`.", ""]
+    lines += [
         "| scenario | best known | optimizer | verified feasible | median F_penalty "
         "| IQR | median / best known | time per run [s] |",
         "|---|---|---|---|---|---|---|---|",
@@ -309,6 +346,21 @@ def markdown(rows: list[dict], meta: dict) -> str:
         f"{meta['processes']} processes, PLANNER_NUM_THREADS=1, {meta['machine']}; "
         f"total {meta['total_seconds'] / 60:.1f} min."
     )
+    if meta.get("kept"):
+        lines.append("")
+        lines.append(
+            f"Rerun in this run: {', '.join(meta['rerun'])}. Kept from the earlier "
+            f"{meta['merged_from']} (same settings; its times come from that run): "
+            f"{', '.join(meta['kept'])}."
+        )
+    ratio = meta.get("time_ratio_planar5r_paper")
+    if ratio is not None:
+        lines.append("")
+        lines.append(
+            f"Search time of `default`, median per run in this run: planar5r "
+            f"{meta['seconds_default']['planar5r']:.2f} s, paper "
+            f"{meta['seconds_default']['paper']:.2f} s: ratio {ratio:.2f}."
+        )
     lines.append("")
     lines.append("Targets for `default`:")
     for name, ok in meta["targets"].items():
@@ -316,7 +368,7 @@ def markdown(rows: list[dict], meta: dict) -> str:
     return "\n".join(lines) + "\n"
 
 
-def targets(rows: list[dict]) -> dict[str, bool]:
+def targets(rows: list[dict], time_ratio: float | None = None) -> dict[str, bool]:
     """The issue's targets for the default optimizer."""
     by = {(r["scenario"], r["optimizer"]): r for r in rows}
     scen = list(dict.fromkeys(r["scenario"] for r in rows))
@@ -336,6 +388,18 @@ def targets(rows: list[dict]) -> dict[str, bool]:
         out[f"median below the paper's own {PAPER_PENALTY} on the paper's scenario"] = (
             d["paper"]["median"] < PAPER_PENALTY
         )
+        out[f"median <= {PAPER_MEDIAN_TARGET} on the paper's scenario"] = (
+            d["paper"]["median"] <= PAPER_MEDIAN_TARGET
+        )
+    if "planar5r" in d:
+        out["planar5r: 100 % of runs verified feasible"] = d["planar5r"]["feasible_share"] == 1
+        out[f"planar5r: median F_penalty <= {PLANAR5R_RATIO_TARGET} x best known"] = (
+            d["planar5r"]["median_ratio"] <= PLANAR5R_RATIO_TARGET
+        )
+    if time_ratio is not None:
+        out[f"planar5r's search time <= {TIME_RATIO_TARGET:g} x the paper scenario's"] = (
+            time_ratio <= TIME_RATIO_TARGET
+        )
     return out
 
 
@@ -351,7 +415,7 @@ def box_plot(runs: list[dict], best: dict[str, float], path: Path) -> None:
     top = 2.0
     for ax, sc in zip(axes, scenarios, strict=True):
         data, labels, failed = [], [], []
-        for opt in dict.fromkeys(r["optimizer"] for r in runs):
+        for opt in _optimizer_order(runs):
             rs = [r for r in runs if r["scenario"] == sc and r["optimizer"] == opt]
             if not rs:
                 continue
@@ -364,13 +428,15 @@ def box_plot(runs: list[dict], best: dict[str, float], path: Path) -> None:
             if f:
                 ax.text(i + 1, top * 0.985, f"{f}\nfailed", ha="center", va="top", fontsize=6.5)
         ax.axhline(1.05, color="tab:red", lw=0.8, ls="--")
+        if sc == "planar5r":
+            ax.axhline(PLANAR5R_RATIO_TARGET, color="tab:orange", lw=0.8, ls=":")
         ax.set_title(f"{sc}\nbest known {best[sc]:.3f}", fontsize=9)
         ax.tick_params(axis="x", labelrotation=45, labelsize=8)
         ax.set_ylim(0.98, top)
     axes[0].set_ylabel("F_penalty / best known (clipped at 2)")
     fig.suptitle(
         "Verified plans per optimizer and scenario; runs without one counted above the boxes "
-        "(dashed: 1.05 x best known)",
+        "(dashed: 1.05 x best known; dotted: planar5r's 1.02)",
         fontsize=10,
     )
     fig.savefig(path, dpi=120)
@@ -391,6 +457,20 @@ def main(argv: list[str] | None = None) -> int:
         "--optimizers", default=",".join(OPTIMIZERS), help="comma-separated subset to run"
     )
     parser.add_argument(
+        "--scenarios",
+        default=None,
+        metavar="NAMES",
+        help="comma-separated subset: paper, layouts (all random ones) or layout1, ..., "
+        f"{', '.join(EXTRA_SCENARIOS)} (default: all; with --quick: paper,layouts)",
+    )
+    parser.add_argument(
+        "--merge",
+        type=Path,
+        default=None,
+        metavar="OLD.json",
+        help="keep this earlier compare.json's runs of the (scenario, optimizer) pairs not rerun",
+    )
+    parser.add_argument(
         "--ablation",
         default=None,
         metavar="SCENARIOS",
@@ -403,6 +483,9 @@ def main(argv: list[str] | None = None) -> int:
         help="tiny budgets (population 10, 6 generations, 2 seeds, 1 layout), for tests",
     )
     args = parser.parse_args(argv)
+    command = " ".join(
+        ["python scripts/compare_optimizers.py", *(sys.argv[1:] if argv is None else argv)]
+    )
     if args.seeds < 1 or args.layouts < 0 or args.best_factor < 1 or args.processes < 1:
         parser.error("--seeds, --best-factor and --processes must be >= 1, --layouts >= 0")
     os.environ["PLANNER_NUM_THREADS"] = "1"
@@ -421,22 +504,58 @@ def main(argv: list[str] | None = None) -> int:
         parser.error(f"--optimizers: choose among {', '.join(OPTIMIZERS)}")
     # the paper's scenario with the obstacle layouts' easy version in --quick
     paper = base if not args.quick else base.replace(obstacles=base.obstacles[:1])
-    scenarios = [
-        ("paper", paper),
-        *make_layouts(args.layouts, args.layout_seed, paper, args.quick),
-    ]
+    if args.scenarios is None:
+        wanted = ["paper", "layouts"] + ([] if args.quick else list(EXTRA_SCENARIOS))
+    else:
+        wanted = [n for n in args.scenarios.split(",") if n]
+    known = {"paper", "layouts", *EXTRA_SCENARIOS}
+    bad = [n for n in wanted if n not in known and not n.startswith("layout")]
+    if bad:
+        parser.error(f"--scenarios: unknown {', '.join(bad)}")
+    layouts = []
+    if args.ablation or any(n.startswith("layout") for n in wanted):
+        layouts = make_layouts(args.layouts, args.layout_seed, paper, args.quick)
+    scenarios = [("paper", paper), *layouts]
+    if not args.ablation:
+        scenarios = [
+            (n, sc) for n, sc in scenarios if n in wanted or (n != "paper" and "layouts" in wanted)
+        ]
+        scenarios += [
+            (n, extra_scenario(n, paper, args.quick)) for n in wanted if n in EXTRA_SCENARIOS
+        ]
     if args.ablation:
         wanted = args.ablation.split(",")
         chosen_sc = [(n, sc) for n, sc in scenarios if n in wanted]
         ablation(chosen_sc, args.seeds, args.processes, args.out)
         return 0
     data = {name: sc.to_dict() for name, sc in scenarios}
+    scenario_of = dict(scenarios)
 
     jobs = [
         (n, data[n], o, s, 1) for n, _ in scenarios for o in optimizers for s in range(args.seeds)
     ]
     jobs += [(n, data[n], o, 1000, args.best_factor) for n, _ in scenarios for o in optimizers]
     results = run_all(jobs, args.processes)
+    rerun = [f"{n}/{o}" for n, _ in scenarios for o in optimizers]
+    kept: list[str] = []
+    if args.merge is not None:
+        old = json.loads(args.merge.read_text())
+        new_pairs = {(n, o) for n, _ in scenarios for o in optimizers}
+
+        def restore(r: dict) -> dict:
+            return {k: (math.inf if v == "inf" else v) for k, v in r.items()}
+
+        old_runs = [restore(r) for r in old["runs"] + old["best_known_runs"]]
+        old_runs = [r for r in old_runs if (r["scenario"], r["optimizer"]) not in new_pairs]
+        kept = list(dict.fromkeys(f"{r['scenario']}/{r['optimizer']}" for r in old_runs))
+        # old scenarios first, in their order, then the new ones
+        names = list(old["scenarios"]) + [n for n, _ in scenarios if n not in old["scenarios"]]
+        for n, sc in scenarios:
+            old["scenarios"][n] = sc.to_dict()
+        data = {n: old["scenarios"][n] for n in names}
+        scenarios = [(n, scenario_of.get(n)) for n in names]
+        rank = {n: i for i, n in enumerate(names)}
+        results = sorted(old_runs + results, key=lambda r: rank[r["scenario"]])
     runs = [r for r in results if r["budget_factor"] == 1]
     long_runs = [r for r in results if r["budget_factor"] > 1]
     best: dict[str, float] = {}
@@ -448,6 +567,21 @@ def main(argv: list[str] | None = None) -> int:
         if name not in best:  # pragma: no cover - every layout admits a verified plan
             best[name] = math.nan
     rows = summarize(runs, best)
+    # the time per run of the default optimizer, from this run only (not merged)
+    seconds_default = {
+        n: statistics.median(
+            r["seconds"]
+            for r in results
+            if r["scenario"] == n and r["optimizer"] == "default" and r["budget_factor"] == 1
+        )
+        for n in ("paper", "planar5r")
+        if f"{n}/default" in rerun
+    }
+    time_ratio = (
+        seconds_default["planar5r"] / seconds_default["paper"]
+        if len(seconds_default) == 2
+        else None
+    )
     total = time.perf_counter() - t_start
     budget = base.ga.population * base.ga.generations
     meta = {
@@ -459,8 +593,14 @@ def main(argv: list[str] | None = None) -> int:
         "machine": f"{os.cpu_count()} CPUs, {platform.platform()}",
         "total_seconds": total,
         "quick": args.quick,
+        "command": command,
+        "rerun": rerun,
+        "kept": kept,
+        "merged_from": str(args.merge) if args.merge is not None else None,
+        "seconds_default": seconds_default,
+        "time_ratio_planar5r_paper": time_ratio,
     }
-    meta["targets"] = targets(rows)
+    meta["targets"] = targets(rows, time_ratio)
     args.out.mkdir(parents=True, exist_ok=True)
     (args.out / "compare.md").write_text(markdown(rows, meta))
     box_plot(runs, best, args.out / "compare.png")

@@ -352,7 +352,12 @@ class ReplayScene:
         )
         dense_t = np.linspace(0.0, result.duration, 401)
         self.path = self.ee_positions(self.q_at(dense_t))
-        self.start_marker = to_model_point(np.asarray(sc.start.position))
+        # the scenario's start position, or (a start configuration) E at t = 0
+        self.start_marker = (
+            to_model_point(np.asarray(sc.start.position))
+            if sc.start.position is not None
+            else self.path[0].copy()
+        )
         self.goal_marker = to_model_point(np.asarray(sc.goal.position))
         self.via_markers = self.ee_positions(self.q_at(result.via_times))
         self.camera = self._fit_camera(q)

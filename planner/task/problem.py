@@ -190,8 +190,13 @@ def _check_task(
     q_start: np.ndarray,
     goal_ik: PlanarGoalIK,
 ) -> None:
-    """Reject tasks that no plan can solve, naming the reason."""
-    r = scenario.robot.link_radius
+    """Reject tasks that no plan can solve, naming the reason.
+
+    The base and goal checks grow the obstacles by the links' capsule radius
+    where the links are capsules, else by nothing (URDF geometry: the exact
+    checks are Coal's, at the start here and along the plan in the search).
+    """
+    r = collision.analytic_capsules or 0.0
     base = point_positions_xy(robot, q_start)[0]
     goal = np.asarray(scenario.goal.position, dtype=float)
     for k, ob in enumerate(scenario.obstacles):

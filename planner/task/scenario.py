@@ -36,6 +36,7 @@ __all__ = [
     "Scenario",
     "StartSpec",
     "Weights",
+    "builtin_scenario_names",
     "default_scenario_text",
     "load_scenario",
     "scenario_from_dict",
@@ -506,16 +507,35 @@ def scenario_from_dict(data: Mapping[str, Any], base_dir: str | None = None) -> 
     return Scenario(**kwargs, base_dir=base_dir)
 
 
-def default_scenario_text() -> str:
-    """The packaged paper scenario, as TOML text with its comments."""
-    return resources.files("planner.scenarios").joinpath("paper.toml").read_text("utf-8")
+def builtin_scenario_names() -> tuple[str, ...]:
+    """File names of the packaged scenarios (``paper.toml``, ...), for ``builtin:NAME``."""
+    files = resources.files("planner.scenarios").iterdir()
+    return tuple(sorted(f.name for f in files if f.name.endswith(".toml")))
+
+
+def default_scenario_text(name: str = "paper.toml") -> str:
+    """A packaged scenario (the paper's by default), as TOML text with its comments.
+
+    Raises:
+        ScenarioError: No packaged scenario has that name.
+    """
+    names = builtin_scenario_names()
+    if name not in names:
+        raise ScenarioError(
+            "<file>",
+            f"no packaged scenario '{BUILTIN_PREFIX}{name}' "
+            f"(packaged: {', '.join(BUILTIN_PREFIX + n for n in names)})",
+            name,
+        )
+    return resources.files("planner.scenarios").joinpath(name).read_text("utf-8")
 
 
 def load_scenario(path: str | Path | None = None) -> Scenario:
     """Load a scenario from a TOML file, or the packaged paper scenario.
 
     Args:
-        path: TOML file; ``None`` for the paper's scenario.
+        path: TOML file; ``"builtin:NAME"`` for a packaged scenario
+            (``builtin:planar5r.toml``); ``None`` for the paper's scenario.
 
     Returns:
         The validated scenario.
@@ -526,6 +546,9 @@ def load_scenario(path: str | Path | None = None) -> Scenario:
     if path is None:
         text, base = default_scenario_text(), None
         where = "builtin:paper.toml"
+    elif str(path).startswith(BUILTIN_PREFIX):
+        where = str(path)
+        text, base = default_scenario_text(where[len(BUILTIN_PREFIX) :]), None
     else:
         p = Path(path)
         where = str(p)
