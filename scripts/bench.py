@@ -2,14 +2,19 @@
 """Benchmark the default planning run against two baselines, side by side.
 
 (a) ``planner.plan`` on the default scenario at the paper's budget (50 x 200
-    = 10,000 chromosome evaluations), as shipped: the default optimizer (coarse
+    = 10,000 chromosome evaluations), as shipped (the planar backend of the
+    search evaluator, ``PLANNER_BACKEND=auto``): the default optimizer (coarse
     screening of every child, full evaluation of the promising ones with
     Pinocchio's ``rneaInParallel`` at every search sample, the between-sample
     clearance check for the children that enter the population, compiled
     kernels for sampling, kinematics and clearances), then the final plan's
     dense (10x) and certified verification; and (a') the same with the
     paper's GA (``ga.optimizer = "paper"``: broad phase, pruning, evaluation
-    memory, batched Pinocchio).
+    memory, batched Pinocchio); and (a-general) the default run on the general
+    backend (``PLANNER_BACKEND=general``: RNEA for the gravity too, Coal for
+    every clearance below the margin after the compiled broad phase of
+    ``planner.model.distance``, the general between-sample check), whose plan
+    is compared with (a)'s.
 (b) The paper GA's 10,000 requested chromosome evaluations, in its order, by a
     straightforward per-sample Python loop: ``pinocchio.rnea`` and
     ``pinocchio.computeCollisions`` one configuration at a time.
@@ -20,9 +25,11 @@
 
 All three give the same collision answer at every search sample (checked);
 the planner's final plan is moreover certified between samples.  Reports the
-median of ``--runs`` runs each, the ratios, evaluations per second, the
-default optimizer's work counts, where the default run's time goes (a timer
-around each compiled kernel, RNEA and the verification), the peak memory
+median of ``--runs`` runs each, the ratios (``planar / (c)`` and
+``general / (c)`` among them), evaluations per second, the default
+optimizer's work counts, where the default run's time goes on each backend
+(a timer around each compiled kernel, RNEA, the Coal calls and the
+verification), the peak memory
 (RSS) of the default run in a fresh process and the wall time of the whole
 ``planner plan`` command (figures included), and writes JSON.
 
@@ -33,6 +40,7 @@ Usage:
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import os
 import platform
@@ -58,7 +66,24 @@ TARGETS = {
     "ratio_loop": 20.0,
     "ratio_brute": 2.0,
     "peak_rss_mb": 300.0,
+    "general_over_brute_force": 0.5,
 }
+
+
+@contextlib.contextmanager
+def backend(name: str):  # type: ignore[no-untyped-def]
+    """Run the search evaluator on backend ``name`` (``PLANNER_BACKEND``) inside."""
+    from planner.search.backend import ENV_VAR
+
+    old = os.environ.get(ENV_VAR)
+    os.environ[ENV_VAR] = name
+    try:
+        yield
+    finally:
+        if old is None:
+            del os.environ[ENV_VAR]
+        else:
+            os.environ[ENV_VAR] = old
 
 
 def record_batches(problem: Problem, seed: int) -> tuple[float, list[np.ndarray]]:
@@ -119,22 +144,40 @@ PROFILE_PARTS = {
     ],
     "verification": [("planner.planning", "verify")],
 }
+#: The same for the general backend's default run.
+PROFILE_PARTS_GENERAL = {
+    "rnea": [("planner.model.dynamics:Dynamics", "torques")],
+    "broad_phase": [
+        ("planner.model.distance", "pair_bounds_into"),
+        ("planner.model.distance", "pair_bounds_parallel"),
+    ],
+    "coal_distances": [("planner.model.collision:CollisionModel", "pair_distances")],
+    "coal_collisions": [("planner.model.collision:CollisionModel", "collides")],
+    "repair_and_indices": [("planner.planar.kernels", "search_values_into")],
+    "between_samples": [("planner.search.evaluator:SearchEvaluator", "_between_general")],
+    "verification": [("planner.planning", "verify")],
+}
 
 
-def profile_default_run(problem: Problem, seed: int, runs: int) -> dict[str, float]:
-    """Where the default run's time goes: median per run [ms] of each of ``PROFILE_PARTS``.
+def profile_default_run(
+    problem: Problem, seed: int, runs: int, parts: dict | None = None
+) -> dict[str, float]:
+    """Where the default run's time goes: median per run [ms] of each of ``parts``.
 
-    A timer wraps each function (RNEA inside the verification counts as
-    verification, the final polish's as RNEA); ``rest`` is the run's time
-    outside them: the optimizer's and the evaluator's Python and numpy, the
-    Coal calls near contact, the rest of the polish.
+    ``parts`` is ``PROFILE_PARTS`` (the default) or ``PROFILE_PARTS_GENERAL``.
+    A timer wraps each function; a call inside another timed one counts in
+    the outer one only (RNEA inside the verification counts as verification,
+    the final polish's as RNEA, the Coal calls of the general between-sample
+    check as between samples).  ``rest`` is the run's time outside them: the
+    optimizer's and the evaluator's Python and numpy, the rest of the polish.
     """
     import importlib
 
-    spent = dict.fromkeys(PROFILE_PARTS, 0.0)
-    inside = {"verification": 0}
+    parts = PROFILE_PARTS if parts is None else parts
+    spent = dict.fromkeys(parts, 0.0)
+    depth = [0]
     patched = []
-    for part, targets in PROFILE_PARTS.items():
+    for part, targets in parts.items():
         for where, name in targets:
             module, _, cls = where.partition(":")
             owner = importlib.import_module(module)
@@ -142,19 +185,19 @@ def profile_default_run(problem: Problem, seed: int, runs: int) -> dict[str, flo
             original = getattr(owner, name)
 
             def timed(*a, _f=original, _part=part, **k):  # type: ignore[no-untyped-def]
-                if _part != "verification" and inside["verification"]:
+                if depth[0]:
                     return _f(*a, **k)
-                inside[_part] = inside.get(_part, 0) + 1
+                depth[0] += 1
                 t0 = time.perf_counter()
                 try:
                     return _f(*a, **k)
                 finally:
                     spent[_part] += time.perf_counter() - t0
-                    inside[_part] -= 1
+                    depth[0] -= 1
 
             setattr(owner, name, timed)
             patched.append((owner, name, original))
-    per_run: dict[str, list[float]] = {part: [] for part in [*PROFILE_PARTS, "rest", "total"]}
+    per_run: dict[str, list[float]] = {part: [] for part in [*parts, "rest", "total"]}
     try:
         for _ in range(runs):
             for part in spent:
@@ -298,7 +341,13 @@ def main(argv: list[str] | None = None) -> int:
             ga=dataclasses.replace(scenario.ga, population=10, generations=10)
         )
     default = planner.build_problem(scenario)
-    work = default_work(default, args.seed)  # also the warm-up (imports, caches, threads)
+    with backend("auto"):
+        work = default_work(default, args.seed)  # also the warm-up (imports, caches, threads)
+    with backend("general"):
+        work_general = default_work(default, args.seed)  # and the general backend's
+        general_plan = planner.plan(default, seed=args.seed)
+    with backend("auto"):
+        planar_plan = planner.plan(default, seed=args.seed)
     default_scenario = scenario
     import dataclasses as _dc
 
@@ -306,12 +355,17 @@ def main(argv: list[str] | None = None) -> int:
     problem = planner.build_problem(scenario)
     planner.plan(problem, seed=args.seed)
 
-    plan_times, paper_times, loop_times, brute_times = [], [], [], []
+    plan_times, general_times, paper_times, loop_times, brute_times = [], [], [], [], []
     batches: list[np.ndarray] = []
     for _ in range(args.runs):
-        t0 = time.perf_counter()
-        planner.plan(default, seed=args.seed)
-        plan_times.append(time.perf_counter() - t0)
+        with backend("auto"):
+            t0 = time.perf_counter()
+            planner.plan(default, seed=args.seed)
+            plan_times.append(time.perf_counter() - t0)
+        with backend("general"):
+            t0 = time.perf_counter()
+            planner.plan(default, seed=args.seed)
+            general_times.append(time.perf_counter() - t0)
         t_paper, batches = record_batches(problem, args.seed)
         paper_times.append(t_paper)
         t_b, ev_b = time_replay(brute_force, problem, batches)
@@ -339,12 +393,18 @@ def main(argv: list[str] | None = None) -> int:
         k: statistics.median(v)
         for k, v in (
             ("plan", plan_times),
+            ("general", general_times),
             ("paper", paper_times),
             ("loop", loop_times),
             ("brute", brute_times),
         )
     }
-    profile = profile_default_run(default, args.seed, max(args.runs, 5))
+    with backend("auto"):
+        profile = profile_default_run(default, args.seed, max(args.runs, 5))
+    with backend("general"):
+        profile_general = profile_default_run(
+            default, args.seed, max(args.runs, 5), PROFILE_PARTS_GENERAL
+        )
     cmd = [] if args.quick else command_seconds(max(3, min(args.runs, 5)))
     rss = peak_rss_of_default_run(args.seed)
     result = {
@@ -366,6 +426,7 @@ def main(argv: list[str] | None = None) -> int:
         "runs": args.runs,
         "seconds": {
             "plan": plan_times,
+            "plan_general_backend": general_times,
             "plan_paper_optimizer": paper_times,
             "per_sample_loop": loop_times,
             "brute_force_batched": brute_times,
@@ -374,6 +435,7 @@ def main(argv: list[str] | None = None) -> int:
         },
         "median_seconds": {
             "plan": med["plan"],
+            "plan_general_backend": med["general"],
             "plan_paper_optimizer": med["paper"],
             "per_sample_loop": med["loop"],
             "brute_force_batched": med["brute"],
@@ -383,6 +445,16 @@ def main(argv: list[str] | None = None) -> int:
         "ratio": {
             "per_sample_loop_over_plan": med["loop"] / med["plan"],
             "brute_force_over_plan": med["brute"] / med["plan"],
+            "planar_over_brute_force": med["plan"] / med["brute"],
+            "general_over_brute_force": med["general"] / med["brute"],
+            "general_over_planar": med["general"] / med["plan"],
+        },
+        "plans": {
+            "planar_penalty": planar_plan.evaluation.penalty,
+            "general_penalty": general_plan.evaluation.penalty,
+            "planar_feasible": planar_plan.feasible,
+            "general_feasible": general_plan.feasible,
+            "max_gene_difference": float(np.abs(planar_plan.genes - general_plan.genes).max()),
         },
         "evaluations_per_second": {
             "plan": evaluations / med["plan"],
@@ -390,7 +462,9 @@ def main(argv: list[str] | None = None) -> int:
             "brute_force_batched": evaluations / med["brute"],
         },
         "default_optimizer_work": work,
+        "default_optimizer_work_general_backend": work_general,
         "default_run_profile_ms": profile,
+        "default_run_profile_ms_general_backend": profile_general,
         "peak_rss_mb_default_run": rss["peak"],
         "peak_rss_mb_after_imports": rss["after_imports"],
         "plan_allocations_peak_mb": rss["plan_allocations"],
@@ -402,6 +476,8 @@ def main(argv: list[str] | None = None) -> int:
         "ratio_loop": result["ratio"]["per_sample_loop_over_plan"] >= TARGETS["ratio_loop"],
         "ratio_brute": result["ratio"]["brute_force_over_plan"] >= TARGETS["ratio_brute"],
         "peak_rss_mb": rss["peak"] <= TARGETS["peak_rss_mb"],
+        "general_over_brute_force": result["ratio"]["general_over_brute_force"]
+        <= TARGETS["general_over_brute_force"],
     }
     if cmd:
         checks["command_seconds"] = statistics.median(cmd) <= TARGETS["command_seconds"]
@@ -411,25 +487,37 @@ def main(argv: list[str] | None = None) -> int:
         f"{result['budget']['samples_per_chromosome']} samples, {args.runs} runs, "
         f"{result['machine']['affinity']} CPUs, {problem.dynamics.num_threads} threads"
     )
-    print(f"{'':32}{'median [s]':>12}{'evals/s':>12}{'x plan':>9}")
+    print(f"{'':36}{'median [s]':>12}{'evals/s':>12}{'x plan':>9}{'/ (c)':>9}")
     for label, key in (
-        ("(a) planner.plan (default)", "plan"),
+        ("(a) planner.plan (default, planar)", "plan"),
+        ("(a-general) the same, general", "general"),
         ("(a') planner.plan, paper GA", "paper"),
         ("(b) per-sample Python loop", "loop"),
         ("(c) brute-force batched", "brute"),
     ):
         print(
-            f"{label:32}{med[key]:12.3f}{evaluations / med[key]:12.0f}"
-            f"{med[key] / med['plan']:9.1f}"
+            f"{label:36}{med[key]:12.3f}{evaluations / med[key]:12.0f}"
+            f"{med[key] / med['plan']:9.1f}{med[key] / med['brute']:9.3f}"
         )
     label = "(a) on 1 thread"
-    print(f"{label:32}{statistics.median(one_thread):12.3f}")
+    print(f"{label:36}{statistics.median(one_thread):12.3f}")
     if cmd:
-        print(f"{'planner plan command (figures)':32}{statistics.median(cmd):12.3f}")
+        print(f"{'planner plan command (figures)':36}{statistics.median(cmd):12.3f}")
+    plans = result["plans"]
+    print(
+        f"plans, seed {args.seed}: F_penalty planar {plans['planar_penalty']!r} "
+        f"(feasible {plans['planar_feasible']}), general {plans['general_penalty']!r} "
+        f"(feasible {plans['general_feasible']}), genes differ by at most "
+        f"{plans['max_gene_difference']:.1e}"
+    )
     print("default optimizer: " + ", ".join(f"{k.replace('_', ' ')} {v}" for k, v in work.items()))
     print(
         "where the default run's time goes [ms, median of runs]: "
         + ", ".join(f"{k.replace('_', ' ')} {v:.1f}" for k, v in profile.items())
+    )
+    print(
+        "the same on the general backend: "
+        + ", ".join(f"{k.replace('_', ' ')} {v:.1f}" for k, v in profile_general.items())
     )
     print(
         f"peak RSS of the default run: {rss['peak']:.0f} MB ({rss['after_imports']:.0f} MB "

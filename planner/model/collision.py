@@ -533,3 +533,28 @@ class CollisionModel:
             elif order.size:
                 out[s] = np.minimum.reduceat(d, order)
         return out.reshape(q.shape[:-1] + (n, m))
+
+    def pair_distances(self, q: np.ndarray, sample: np.ndarray, pair: np.ndarray) -> np.ndarray:
+        """Coal distances of chosen (configuration, collision pair) entries [m].
+
+        One placement update per configuration, then one ``computeDistance``
+        per entry (Pinocchio has no batched distance query): for the few
+        pairs a broad phase leaves (:mod:`planner.model.distance`).
+
+        Args:
+            q: ``(M, n)`` joint angles [rad].
+            sample: ``(E,)`` row of ``q`` of each entry (entries of one row together).
+            pair: ``(E,)`` collision pair of each entry.
+
+        Returns:
+            ``(E,)`` signed distances (negative: penetration depth).
+        """
+        model, data, gm, gd = self.robot.model, self._data, self.geometry_model, self._gdata
+        out = np.empty(len(sample))
+        last = -1
+        for e, (s, p) in enumerate(zip(sample.tolist(), pair.tolist(), strict=True)):
+            if s != last:
+                pin.updateGeometryPlacements(model, data, gm, gd, q[s])
+                last = s
+            out[e] = pin.computeDistance(gm, gd, p).min_distance
+        return out

@@ -25,14 +25,14 @@ Search violation (0: the plan counts as feasible for selection), summed over
 the samples:
 
 * clearance margin: sum over samples and links of max(0, delta - d) [m], with
-  d the analytic clearance of the link to its nearest obstacle
-  (:mod:`planner.planar.clearance`) and delta = ``clearance_margin``;
+  d the clearance of the link to its nearest obstacle (closed form or Coal's,
+  by backend: below) and delta = ``clearance_margin``;
 * between samples: the sampled check sees nothing between two samples, and
   good plans pass within millimetres of obstacles at speed.  A link whose
   points move at most B between two samples (B from the joint increments and
   the chain lengths, as in :mod:`planner.model.certification`) keeps a clearance of
   at least (d_a + d_b - B) / 2 there.  Intervals where that bound falls below
-  delta are cut into ``2 ** refine_levels`` pieces with analytic clearances;
+  delta are cut into ``2 ** refine_levels`` pieces with new clearances;
   what remains below delta is a violation (computed lazily, for the
   individuals that could enter the population: :meth:`SearchEvaluator.refine`);
 * joint-limit excess [rad]; torque excess after repair, relative to the limit;
@@ -40,21 +40,50 @@ the samples:
 
 Search penalty: F_penalty of the repaired chromosome (inf where torques were
 not computed), with the torques of Pinocchio's RNEA at every sample.
-Contacts are decided exactly as by Coal: for planar arms the analytic
-clearances decide samples farther than ``coal_band`` from contact (they agree
-with Coal to ~1e-6 m) and Coal decides the others; other arms go to Coal with
-the bounding-box broad phase.  For planar arms one compiled pass
-(:func:`planner.planar.kernels.search_samples`) samples a batch and computes its
-kinematics, clearances, gravity torques and sums; for every arm, once RNEA
-has given the torques, one more (:func:`planner.planar.kernels.search_values_into`)
-does the repair and computes every index and search value.
+
+Two backends compute all of this (:mod:`planner.search.backend`: the
+``PLANNER_BACKEND`` environment variable or :attr:`SearchSettings.backend`;
+``auto`` takes ``planar`` where it applies):
+
+* **general**, any arm the package accepts: the samples of
+  :meth:`~planner.task.trajectory.Trajectory.sample`; one compiled broad phase
+  (:mod:`planner.model.distance`: forward kinematics, every collision geometry
+  in a sphere-swept segment, a lower bound of every link-obstacle distance);
+  Coal's distance for the pairs whose bound is below delta, so every
+  clearance below delta (each margin term, each penetration depth) is Coal's;
+  contacts from Coal (a distance below ``-coal_band``, Coal's batched
+  collision query ``computeCollisionsInParallel`` within ``coal_band`` of 0);
+  torques and, for the repair, gravity from ``rneaInParallel``; the
+  between-sample check level by level in numpy (:meth:`SearchEvaluator._between_general`),
+  the chain reach of :meth:`~planner.model.collision.CollisionModel.link_reach`.
+  Measured on the paper's scenario (seed 0, the 322,000 samples of its 3,192
+  full evaluations): 2.9 % of the samples have a pair within the bound;
+  numpy for the bounds was several times slower than the whole planar run,
+  a Coal ``security_margin`` query after an axis-aligned box test had to
+  query 18 % of the samples.
+* **planar**, its specialization for planar arms among circles whose links
+  are the analytic capsules: one compiled pass
+  (:func:`planner.planar.kernels.search_samples`) samples a batch and
+  computes its kinematics, closed-form clearances (:mod:`planner.planar.clearance`,
+  equal to Coal's to ~1e-6 m), closed-form gravity torques and sums; Coal
+  decides the samples within ``coal_band`` of contact; the between-sample
+  check is compiled (:func:`planner.planar.kernels.between_samples`).
+
+For every arm, once RNEA has given the torques, one more compiled pass
+(:func:`planner.planar.kernels.search_values_into`, shape-agnostic) does the
+repair and computes every index and search value.  Both backends give the same
+exact evaluation and search values (tests/test_backends.py: to 1e-9 where they
+are defined the same way, penetration depths and between-sample sums to
+1e-5 m) and the same default plan per seed; the general one takes about
+three times as long.
 
 Coarse screening (:meth:`SearchEvaluator.screen`) evaluates the same values on
 a sub-grid (every ``samples_per_segment / coarse_samples_per_segment``-th
-sample, no Coal, no refinement, not cached, torques from the closed-form
-:class:`~planner.planar.dynamics.PlanarDynamics` where the arm is planar): a cheap
-predictor that lets the optimizer skip the full evaluation of children that
-cannot win.
+sample, no refinement, not cached; contact where a clearance is below 0): a
+cheap predictor that lets the optimizer skip the full evaluation of children
+that cannot win.  On the planar backend in one compiled pass with the
+closed-form torques (:class:`~planner.planar.dynamics.PlanarDynamics`), on the
+general one with Coal's distances and RNEA.
 """
 
 from __future__ import annotations
@@ -65,16 +94,17 @@ from dataclasses import dataclass
 import numpy as np
 
 from planner.model.certification import chain_reach
-from planner.model.kinematics import planar_chain, point_positions_xy
-from planner.model.robot import Robot
+from planner.model.distance import pair_bounds
+from planner.model.kinematics import planar_chain
+from planner.model.robot import Robot, to_plane_point
 from planner.parallel import KERNEL_LOCK, parallel_kernels
 from planner.planar import kernels
 from planner.planar.dynamics import PlanarDynamics
+from planner.search.backend import check_backend, select_backend
 from planner.search.base import OptimizerResult, Progress, feasibility_first_order
 from planner.task.chromosome import Chromosome
 from planner.task.objective import (
     CONTACT_VIOLATION,
-    UNKNOWN_DEPTH_VIOLATION,
     BatchEvaluation,
     CachedEvaluator,
     genes_trajectory,
@@ -119,8 +149,12 @@ class SearchSettings:
             below delta.
         coarse_samples_per_segment: Density of :meth:`SearchEvaluator.screen`
             (a divisor of the scenario's density keeps its samples a subset).
-        coal_band: Analytic clearances within this distance of 0 go to Coal [m].
+        coal_band: Clearances within this distance of 0 go to Coal's collision
+            query [m].
         repair: Apply the time-scaling repair.
+        backend: ``"auto"``, ``"planar"`` or ``"general"``
+            (:mod:`planner.search.backend`); the environment variable
+            ``PLANNER_BACKEND``, when set, wins over it.
     """
 
     clearance_margin: float = 1e-3
@@ -129,6 +163,7 @@ class SearchSettings:
     coarse_samples_per_segment: int = 5
     coal_band: float = 1e-4
     repair: bool = True
+    backend: str = "auto"
 
     def __post_init__(self) -> None:
         if not 0 <= self.clearance_margin < 0.1:
@@ -143,6 +178,7 @@ class SearchSettings:
             raise ValueError("coarse_samples_per_segment must be >= 1")
         if not self.coal_band > 0:
             raise ValueError(f"coal_band must be > 0, got {self.coal_band}")
+        check_backend(self.backend, "SearchSettings.backend")
 
 
 @dataclass(frozen=True, eq=False)
@@ -244,12 +280,13 @@ class SearchEvaluator(CachedEvaluator):
 
     Args:
         problem: The built problem.
-        settings: Margins, densities and switches.
-        analytic: Use analytic clearances (planar arms only); False falls back
-            to Coal with the bounding-box broad phase and a contact-count
-            violation, as for non-planar arms.
+        settings: Margins, densities, switches and the backend.
+        analytic: False forces the general backend whatever the settings
+            and ``PLANNER_BACKEND`` say.
 
     Attributes:
+        backend: ``"planar"`` or ``"general"``, the one it runs
+            (:func:`planner.search.backend.select_backend`).
         screened: Chromosomes passed to :meth:`screen`.
         refined: Individuals given the between-sample check.
     """
@@ -259,13 +296,16 @@ class SearchEvaluator(CachedEvaluator):
     ) -> None:
         super().__init__(problem)
         self.settings = settings or SearchSettings()
-        self.clearance = planar_clearance(problem) if analytic else None
-        if self.clearance is not None and self.clearance.n_obstacles == 0:
-            self.clearance = None
+        self.backend = select_backend(problem, self.settings.backend) if analytic else "general"
+        planar = self.backend == "planar"
+        self.clearance = planar_clearance(problem) if planar else None
+        self._bounds = None if planar else pair_bounds(problem.collision)
         robot = problem.robot
         self._limits = robot.torque_limits
         self._target = robot.torque_limits * (1.0 - self.settings.torque_margin)
-        self._rho = chain_reach(problem.collision.robot.segments)
+        # how far link points reach from each joint axis (the capsule chain for planar)
+        collision = problem.collision
+        self._rho = chain_reach(collision.robot.segments) if planar else collision.link_reach()
         try:
             self._planar: PlanarDynamics | None = PlanarDynamics(robot)
         except ValueError:
@@ -381,37 +421,17 @@ class SearchEvaluator(CachedEvaluator):
     def _pass(self, genes: np.ndarray, k: int, exact: bool) -> _Pass:
         """Sample, check and reduce ``(B, size)`` chromosomes at k intervals per segment.
 
-        Planar arms take one :func:`planner.planar.kernels.search_samples` pass (Coal
-        decides the samples within ``coal_band`` of contact when ``exact``);
-        other arms, or ``analytic=False``, go through numpy and Coal.
+        The planar backend takes one :func:`planner.planar.kernels.search_samples`
+        pass (Coal decides the samples within ``coal_band`` of contact when
+        ``exact``); the general one :meth:`_general_pass`.
         """
+        if self.clearance is None:
+            return self._general_pass(genes, k, exact)
         problem = self.problem
         robot = problem.robot
         traj, reachable = genes_trajectory(problem, genes)
         durations = traj.durations
         b, n = len(genes), robot.nq
-        if self.clearance is None:
-            s = traj.sample(k)
-            points = point_positions_xy(robot, s.q)
-            per_sample = problem.collision.collides(s.q, points)
-            excess = _joint_excess(robot, s.q)
-            f_theta, f_traj = path_indices(s.q, points[..., -1, :])
-            count = per_sample.sum(axis=1)
-            contact = UNKNOWN_DEPTH_VIOLATION * count
-            gravity = self._planar.gravity(s.q) if self._planar is not None else None
-            return _Pass(
-                traj,
-                s,
-                reachable,
-                excess,
-                f_theta,
-                f_traj,
-                count,
-                excess + contact,
-                excess + contact,
-                gravity,
-                None,
-            )
         shape = (b, durations.shape[1] * k + 1, n)
         t = np.empty(shape[:2])
         q, qd, qdd, gravity, link = (np.empty(shape) for _ in range(5))
@@ -464,6 +484,58 @@ class SearchEvaluator(CachedEvaluator):
             search,
             excess + contact,
             gravity if self._planar is not None else None,
+            link,
+        )
+
+    def _general_pass(self, genes: np.ndarray, k: int, exact: bool) -> _Pass:
+        """:meth:`_pass` of the general backend: Pinocchio, Coal and numpy.
+
+        The samples of :meth:`Trajectory.sample`; the end effector and a lower
+        bound of every link-obstacle distance from one compiled broad phase,
+        Coal's distances for the pairs whose bound is below delta
+        (:meth:`planner.model.distance.PairBounds.distances`), so every
+        clearance below delta is Coal's.  Contacts, where ``exact``: a Coal
+        distance below ``-coal_band``, and Coal's collision query
+        (``computeCollisionsInParallel``) at the samples whose distance is
+        within ``coal_band`` of 0; else (the screening) a Coal distance below
+        0.  The gravity torques are left to RNEA.
+        """
+        problem, robot = self.problem, self.problem.robot
+        traj, reachable = genes_trajectory(problem, genes)
+        s = traj.sample(k)
+        delta = self.settings.clearance_margin
+        assert self._bounds is not None
+        ee, d, _ = self._bounds.distances(s.q, delta)
+        link = d.min(axis=-1) if d.shape[-1] else np.full(s.q.shape, np.inf)
+        nearest = link.min(axis=-1)
+        if exact:
+            band = self.settings.coal_band
+            count = (nearest < -band).sum(axis=1)
+            rows, cols = np.nonzero(np.abs(nearest) <= band)
+            if rows.size:
+                hit = problem.collision.collides(s.q[rows, cols])
+                np.add.at(count, rows[hit], 1)
+        else:
+            count = (nearest < 0.0).sum(axis=1)
+        excess = _joint_excess(robot, s.q)
+        margin = np.maximum(delta - link, 0.0).sum(axis=(1, 2))
+        depth = np.maximum(-link, 0.0).sum(axis=-1)
+        touching = depth > 0.0
+        depth_sum = (CONTACT_VIOLATION * touching + depth).sum(axis=1)
+        graze = CONTACT_VIOLATION  # Coal's contact without a negative distance
+        contact = np.where(count > 0, np.where(touching.any(axis=1), depth_sum, graze), 0.0)
+        f_theta, f_traj = path_indices(s.q, to_plane_point(ee))
+        return _Pass(
+            traj,
+            s,
+            reachable,
+            excess,
+            f_theta,
+            f_traj,
+            count,
+            excess + margin + CONTACT_VIOLATION * count,
+            excess + contact,
+            None,
             link,
         )
 
@@ -625,8 +697,11 @@ class SearchEvaluator(CachedEvaluator):
         near = self._x_violation[rows] <= NEAR_FEASIBLE * self.settings.clearance_margin
         free = self._x_ev["collision_free"][rows] & near
         todo = np.unique(rows[~self._x_refined[rows] & free])
-        if todo.size and self.clearance is not None and self.settings.refine_levels > 0:
-            self._x_violation[todo] += self._between_samples(todo)
+        if todo.size and self.settings.refine_levels > 0:
+            between = (
+                self._between_samples if self.clearance is not None else self._between_general
+            )
+            self._x_violation[todo] += between(todo)
             self.refined += todo.size
         self._x_refined[rows] = True
         return self._x_violation[rows].copy()
@@ -640,17 +715,7 @@ class SearchEvaluator(CachedEvaluator):
         """
         assert self.clearance is not None
         k = self.samples_per_segment
-        coefficients = durations = q = link = None
-        if self._stash is not None:  # the samples of the last batch, if they are these
-            base, traj, sq, sl = self._stash
-            local = rows - base
-            if local.min() >= 0 and local.max() < len(sq):
-                coefficients, durations = traj.coefficients[local], traj.durations[local]
-                q, link = sq[local], sl[local]
-        if q is None:
-            p = self._pass(self._genes[rows], k, exact=False)
-            coefficients, durations = p.traj.coefficients, p.traj.durations
-            q, link = p.samples.q, p.link
+        coefficients, durations, q, link = self._samples_of(rows)
         out = np.zeros(len(rows))
         args = (
             np.ascontiguousarray(coefficients),
@@ -673,6 +738,79 @@ class SearchEvaluator(CachedEvaluator):
             kernels.between_samples(*args)
         return out
 
+    def _samples_of(self, rows: np.ndarray) -> tuple[np.ndarray, ...]:
+        """Coefficients, durations, samples and link clearances of archive ``rows``.
+
+        From the last batch's if they are its rows, else sampled again.
+        """
+        if self._stash is not None:
+            base, traj, sq, sl = self._stash
+            local = rows - base
+            if local.min() >= 0 and local.max() < len(sq):
+                return traj.coefficients[local], traj.durations[local], sq[local], sl[local]
+        p = self._pass(self._genes[rows], self.samples_per_segment, exact=False)
+        assert p.link is not None
+        return p.traj.coefficients, p.traj.durations, p.samples.q, p.link
+
+    def _between_general(self, rows: np.ndarray) -> np.ndarray:
+        """:meth:`_between_samples` of the general backend [m].
+
+        The same cuts and sums as :func:`planner.planar.kernels.between_samples`,
+        level by level over all intervals at once (numpy), with the link
+        clearances of :meth:`planner.model.distance.PairBounds.distances` at
+        the samples and at the cuts: Coal's where below delta, elsewhere
+        lower bounds of at least delta (for a capsule against a cylinder
+        across its plane, the distance itself to 1e-7 m; conservative for
+        other shapes).
+        """
+        assert self._bounds is not None
+        k = self.samples_per_segment
+        coefficients, durations, q, link = self._samples_of(rows)
+        delta = self.settings.clearance_margin
+        rho = self._rho
+        total = np.zeros(len(rows))
+        low = _interval_low(q[:, :-1], q[:, 1:], link[:, :-1], link[:, 1:], rho)
+        row, r = np.nonzero((low < delta).any(axis=-1))
+        seg = r // k
+        lo = (r % k) * (durations[row, seg] / k)
+        hi = lo + durations[row, seg] / k
+        qa, qb, da, db = q[row, r], q[row, r + 1], link[row, r], link[row, r + 1]
+        low = low[row, r]
+        for m in self._levels:
+            if not row.size:
+                break
+            tau = lo[:, None] + (hi - lo)[:, None] * (np.arange(1, m) / m)  # (I, m - 1)
+            c = coefficients[row, seg][:, None]  # (I, 1, n, 6)
+            t = tau[..., None]
+            qc = c[..., 0] + t * (
+                c[..., 1] + t * (c[..., 2] + t * (c[..., 3] + t * (c[..., 4] + t * c[..., 5])))
+            )
+            _, dc, _ = self._bounds.distances(qc, delta)
+            lc = dc.min(axis=-1) if dc.shape[-1] else np.full(qc.shape, np.inf)
+            np.add.at(total, row, np.maximum(delta - lc, 0.0).sum(axis=(1, 2)))
+            ends_q = np.concatenate([qa[:, None], qc, qb[:, None]], axis=1)  # (I, m + 1, n)
+            ends_d = np.concatenate([da[:, None], lc, db[:, None]], axis=1)
+            pieces = _interval_low(
+                ends_q[:, :-1], ends_q[:, 1:], ends_d[:, :-1], ends_d[:, 1:], rho
+            )
+            ends: np.ndarray = np.asarray((ends_d >= delta).all(axis=-1))
+            keep = ends[:, :-1] & ends[:, 1:] & (pieces < delta).any(axis=-1)
+            i, piece = np.nonzero(keep)
+            width = (hi - lo)[i] / m
+            lo = lo[i] + piece * width
+            hi = lo + width
+            row, seg = row[i], seg[i]
+            qa, qb, da, db = (
+                ends_q[i, piece],
+                ends_q[i, piece + 1],
+                ends_d[i, piece],
+                ends_d[i, piece + 1],
+            )
+            low = pieces[i, piece]
+        # the pieces left below delta after the last level
+        np.add.at(total, row, np.maximum(delta - low, 0.0).sum(axis=-1))
+        return total
+
 
 @dataclass(frozen=True, eq=False)
 class _Pass:
@@ -688,7 +826,9 @@ class _Pass:
         search: Search violation before torques (margins, contacts, excess).
         fit: :attr:`BatchEvaluation.violation` (for reachable rows).
         gravity: ``(B, N, n)`` gravity torques, or None (RNEA computes them).
-        link: ``(B, N, n)`` link clearances [m], or None (no analytic clearance).
+        link: ``(B, N, n)`` link clearances [m]: analytic (planar backend), or
+            Coal's below delta and lower bounds of at least delta elsewhere
+            (general backend).
     """
 
     traj: Trajectory
@@ -702,6 +842,18 @@ class _Pass:
     fit: np.ndarray
     gravity: np.ndarray | None
     link: np.ndarray | None
+
+
+def _interval_low(
+    qa: np.ndarray, qb: np.ndarray, da: np.ndarray, db: np.ndarray, rho: np.ndarray
+) -> np.ndarray:
+    """Lower bounds ``(..., n)`` of each link's clearance between two samples [m].
+
+    min(d_a, d_b, (d_a + d_b - B) / 2), B = sum_i |q_b,i - q_a,i| rho[i, link]
+    (:func:`planner.planar.kernels.between_samples`'s bound, for arrays).
+    """
+    travel = np.abs(qb - qa) @ rho
+    return np.minimum(np.minimum(da, db), 0.5 * (da + db - travel))
 
 
 def _joint_excess(robot: Robot, q: np.ndarray) -> np.ndarray:

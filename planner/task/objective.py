@@ -18,9 +18,11 @@ velocity limit (its excess [rad/s] adds to the violation).
 
 How far an infeasible individual is from feasibility is its *violation*
 (:attr:`BatchEvaluation.violation`, 0 exactly when F_fit > 0): summed over
-the samples, for planar arms 1e-6 per sample in contact plus each link's
-penetration depth into its nearest obstacle [m] (:mod:`planner.planar.clearance`),
-for other arms 1e-3 per contact found; plus the joint-limit excess [rad];
+the samples, 1e-6 per sample in contact plus each link's penetration depth
+into its nearest obstacle [m] (closed form for planar arms among circles,
+:mod:`planner.planar.clearance`; Coal's for any other geometry); plus the
+joint-limit excess [rad] (and the velocity excess [rad/s] with
+``constraints.velocity_limits``);
 infinite when the goal is unreachable.  Torque excess is not a violation
 here: the paper prices it in F_penalty (w1 f_torque).  Constraint-handling optimizers rank by it
 (:mod:`planner.search`).
@@ -33,6 +35,7 @@ from functools import lru_cache
 
 import numpy as np
 
+from planner.model.distance import pair_bounds
 from planner.model.kinematics import end_effector_xy, point_positions_xy
 from planner.planar.clearance import PlanarClearance
 from planner.planar.kernels import genes_trajectory_into
@@ -214,8 +217,6 @@ def velocity_excess(problem: Problem, qd: np.ndarray) -> np.ndarray | None:
 
 #: Violation of one sample in contact, on top of its penetration depth [m].
 CONTACT_VIOLATION = 1e-6
-#: Violation of one contact sample whose depth is unknown (non-planar arms) [m].
-UNKNOWN_DEPTH_VIOLATION = 1e-3
 
 
 @lru_cache(maxsize=16)
@@ -239,8 +240,11 @@ def _violation(
 ) -> np.ndarray:
     """``(B,)`` violation measure (module docstring) from sampled quantities.
 
-    The same whether ``collides`` is per sample or per trajectory: for planar
-    arms the depths of colliding trajectories are measured at every sample.
+    The same whether ``collides`` is per sample or per trajectory: the depths
+    of colliding trajectories are measured at every sample, for planar arms
+    among circles in closed form (:mod:`planner.planar.clearance`), for any
+    other arm by Coal after the broad phase of :mod:`planner.model.distance`
+    (only pairs that may penetrate are queried).
     """
     robot = problem.robot
     excess = np.maximum(robot.lower_limits - q, 0.0) + np.maximum(q - robot.upper_limits, 0.0)
@@ -248,15 +252,18 @@ def _violation(
     hit = np.flatnonzero(collides.any(axis=1))
     if hit.size:
         clearance = planar_clearance(problem)
-        if clearance is None:
-            total[hit] += UNKNOWN_DEPTH_VIOLATION * collides[hit].sum(axis=1)
+        if clearance is None or clearance.n_obstacles == 0:
+            # Coal's distances where the broad phase cannot rule a penetration out
+            _, pairs, _ = pair_bounds(problem.collision).distances(q[hit], 0.0)
+            links = pairs.min(axis=-1) if pairs.shape[-1] else np.full(q[hit].shape, np.inf)
         else:
             pts = points_xy[hit] if points_xy is not None else point_positions_xy(robot, q[hit])
-            depth = np.maximum(-clearance.links(pts), 0.0).sum(axis=-1)  # (H, N)
-            touching = depth > 0
-            contact = (CONTACT_VIOLATION * touching + depth).sum(axis=1)
-            # Coal's contact with no analytic penetration (a graze at rounding level)
-            total[hit] += np.where(touching.any(axis=1), contact, CONTACT_VIOLATION)
+            links = clearance.links(pts)
+        depth = np.maximum(-links, 0.0).sum(axis=-1)  # (H, N)
+        touching = depth > 0
+        contact = (CONTACT_VIOLATION * touching + depth).sum(axis=1)
+        # Coal's contact with no penetration measured (a graze at rounding level)
+        total[hit] += np.where(touching.any(axis=1), contact, CONTACT_VIOLATION)
     return np.where(reachable, total, np.inf)
 
 

@@ -1,0 +1,391 @@
+"""Link-obstacle distances for any arm: a compiled broad phase, then Coal.
+
+The general search path (:mod:`planner.search.evaluator`, backend ``general``)
+needs, at every sample, which links come within the clearance margin delta
+of which obstacles, and by how much.  Coal answers that exactly, but only one
+configuration at a time (Pinocchio has batched collision queries,
+``computeCollisionsInParallel``, and no batched distance query), at about
+3 us per link-obstacle pair and 35 us per sample of the paper's arm (12
+pairs) from Python.  So the distances come in two stages:
+
+1. **Broad phase** (:class:`PairBounds`, one compiled pass over a batch): the
+   forward kinematics of the serial chain (the composition of
+   :func:`planner.model.kinematics.forward_kinematics`: joint placements, then
+   the rotation about each joint's axis), each collision geometry enclosed in
+   a sphere-swept segment (a capsule: exact for capsules, the axis and radius
+   of a cylinder, the centre of a sphere, the longest axis of the local AABB
+   and the half diagonal across it for any other shape), and for every
+   collision pair the segment-segment distance minus both radii, less
+   ``SLACK``: a lower bound of the Coal distance.  It also gives the end
+   effector, for the path length.
+2. **Coal** (:meth:`planner.model.collision.CollisionModel.pair_distances`):
+   exact distances for the pairs whose bound is below the margin, one
+   ``computeDistance`` per pair after one placement update per sample.
+
+A pair whose bound is at least delta is at least delta away: it adds nothing
+to a clearance-margin sum, so those sums are Coal's exactly.  Measured on the
+paper's scenario (seed 0, the 322,000 samples of the 3,192 full evaluations),
+2.9 % of the samples have a pair within the bound, and the bound of a
+capsule against a cylinder crossing its plane is the plane distance itself.
+Tried and measured before this: numpy for the same bounds (about 10 ms per
+elementwise operation over the 3.9 million pairs of a run, several seconds
+in all) and a Coal collision query with ``security_margin`` = delta on the
+samples an axis-aligned box test keeps (18 % of them, about 3 us each); the
+compiled pass costs about 0.1 us per pair.
+"""
+
+from __future__ import annotations
+
+import math
+from functools import lru_cache
+
+import coal
+import numpy as np
+from numba import njit, prange
+
+from planner.model.collision import CollisionModel
+from planner.parallel import KERNEL_LOCK, parallel_kernels
+
+__all__ = ["SLACK", "PairBounds", "pair_bounds", "pair_bounds_into", "pair_bounds_parallel"]
+
+#: Subtracted from every bound [m]: rounding in the bound and Coal's own
+#: tolerance (GJK 1e-9) can never make a pair the bound clears closer than delta.
+SLACK = 1e-7
+
+_jit = njit(cache=True, nogil=True, error_model="numpy")
+_par = njit(cache=True, nogil=True, error_model="numpy", parallel=True)
+_inner = njit(cache=True, nogil=True, error_model="numpy", inline="always")
+
+
+@_inner
+def _segment_distance(p: np.ndarray, d: np.ndarray, dd: np.ndarray, g1: int, g2: int) -> float:
+    """Distance between segments p[g] + s d[g], s in [0, 1], of rows g1 and g2.
+
+    ``dd`` holds each |d[g]|^2.  C. Ericson, Real-Time Collision Detection
+    (2005), 5.1.9.
+    """
+    r0, r1, r2 = p[g1, 0] - p[g2, 0], p[g1, 1] - p[g2, 1], p[g1, 2] - p[g2, 2]
+    u0, u1, u2 = d[g1, 0], d[g1, 1], d[g1, 2]
+    v0, v1, v2 = d[g2, 0], d[g2, 1], d[g2, 2]
+    a, e = dd[g1], dd[g2]
+    f = v0 * r0 + v1 * r1 + v2 * r2
+    s = t = 0.0
+    if a <= 0.0 and e <= 0.0:
+        pass
+    elif a <= 0.0:
+        t = min(max(f / e, 0.0), 1.0)
+    else:
+        c = u0 * r0 + u1 * r1 + u2 * r2
+        if e <= 0.0:
+            s = min(max(-c / a, 0.0), 1.0)
+        else:
+            b = u0 * v0 + u1 * v1 + u2 * v2
+            denom = a * e - b * b
+            if denom > 0.0:
+                s = min(max((b * f - c * e) / denom, 0.0), 1.0)
+            t = (b * s + f) / e
+            if t < 0.0:
+                t = 0.0
+                s = min(max(-c / a, 0.0), 1.0)
+            elif t > 1.0:
+                t = 1.0
+                s = min(max((b - c) / a, 0.0), 1.0)
+    x = r0 + u0 * s - v0 * t
+    y = r1 + u1 * s - v1 * t
+    z = r2 + u2 * s - v2 * t
+    return math.sqrt(x * x + y * y + z * z)
+
+
+@_jit
+def _pair_bounds_part(
+    q: np.ndarray,
+    joint_rotation: np.ndarray,
+    joint_translation: np.ndarray,
+    axes: np.ndarray,
+    ee: np.ndarray,
+    geometry_joint: np.ndarray,
+    geometry_center: np.ndarray,
+    geometry_half: np.ndarray,
+    geometry_radius: np.ndarray,
+    pairs: np.ndarray,
+    slack: float,
+    ee_out: np.ndarray,
+    bound_out: np.ndarray,
+    first: int,
+    stop: int,
+) -> None:
+    """Configurations ``first .. stop - 1`` of :func:`pair_bounds_into`."""
+    n = q.shape[1]
+    g_count = geometry_joint.shape[0]
+    rot = np.empty((n + 1, 3, 3))
+    pos = np.zeros((n + 1, 3))
+    tmp = np.empty((3, 3))
+    turn = np.empty((3, 3))
+    start = np.empty((g_count, 3))
+    full = np.empty((g_count, 3))
+    length2 = np.empty(g_count)
+    for i in range(3):
+        for j in range(3):
+            rot[0, i, j] = 1.0 if i == j else 0.0
+    for g in range(g_count):  # lengths are frame-free; world geometry is placed once
+        length2[g] = 0.0
+        for i in range(3):
+            length2[g] += 4.0 * geometry_half[g, i] * geometry_half[g, i]
+            if geometry_joint[g] == 0:
+                start[g, i] = geometry_center[g, i] - geometry_half[g, i]
+                full[g, i] = 2.0 * geometry_half[g, i]
+    for b in range(first, stop):
+        for j in range(n):
+            # p_j = p_{j-1} + R_{j-1} t_j;  R_j = R_{j-1} M_j Rot(axis_j, q_j)
+            for i in range(3):
+                acc = pos[j, i]
+                for c in range(3):
+                    acc += rot[j, i, c] * joint_translation[j, c]
+                pos[j + 1, i] = acc
+            for i in range(3):
+                for c in range(3):
+                    acc = 0.0
+                    for k in range(3):
+                        acc += rot[j, i, k] * joint_rotation[j, k, c]
+                    tmp[i, c] = acc
+            ax, ay, az = axes[j, 0], axes[j, 1], axes[j, 2]
+            sn, cs = math.sin(q[b, j]), math.cos(q[b, j])
+            v = 1.0 - cs
+            turn[0, 0] = cs + ax * ax * v
+            turn[0, 1] = ax * ay * v - az * sn
+            turn[0, 2] = ax * az * v + ay * sn
+            turn[1, 0] = ay * ax * v + az * sn
+            turn[1, 1] = cs + ay * ay * v
+            turn[1, 2] = ay * az * v - ax * sn
+            turn[2, 0] = az * ax * v - ay * sn
+            turn[2, 1] = az * ay * v + ax * sn
+            turn[2, 2] = cs + az * az * v
+            for i in range(3):
+                for c in range(3):
+                    acc = 0.0
+                    for k in range(3):
+                        acc += tmp[i, k] * turn[k, c]
+                    rot[j + 1, i, c] = acc
+        for i in range(3):
+            acc = pos[n, i]
+            for c in range(3):
+                acc += rot[n, i, c] * ee[c]
+            ee_out[b, i] = acc
+        for g in range(g_count):
+            jt = geometry_joint[g]
+            if jt == 0:
+                continue
+            for i in range(3):
+                acc_c = pos[jt, i]
+                acc_h = 0.0
+                for c in range(3):
+                    acc_c += rot[jt, i, c] * geometry_center[g, c]
+                    acc_h += rot[jt, i, c] * geometry_half[g, c]
+                start[g, i] = acc_c - acc_h
+                full[g, i] = 2.0 * acc_h
+        for p in range(pairs.shape[0]):
+            g1, g2 = pairs[p, 0], pairs[p, 1]
+            d = _segment_distance(start, full, length2, g1, g2)
+            bound_out[b, p] = d - geometry_radius[g1] - geometry_radius[g2] - slack
+
+
+@_jit
+def pair_bounds_into(
+    q: np.ndarray,
+    joint_rotation: np.ndarray,
+    joint_translation: np.ndarray,
+    axes: np.ndarray,
+    ee: np.ndarray,
+    geometry_joint: np.ndarray,
+    geometry_center: np.ndarray,
+    geometry_half: np.ndarray,
+    geometry_radius: np.ndarray,
+    pairs: np.ndarray,
+    slack: float,
+    ee_out: np.ndarray,
+    bound_out: np.ndarray,
+) -> None:
+    """End effector and collision-pair distance bounds of M configurations.
+
+    Args:
+        q: ``(M, n)`` joint angles [rad].
+        joint_rotation, joint_translation: ``(n, 3, 3)``, ``(n, 3)`` each
+            joint's placement in its parent's frame.
+        axes: ``(n, 3)`` unit joint axes in the joint frames.
+        ee: ``(3,)`` end effector in the last joint's frame [m].
+        geometry_joint: ``(G,)`` parent joint of each geometry (0: the world).
+        geometry_center, geometry_half: ``(G, 3)`` centre and half axis of its
+            sphere-swept segment in the parent joint's frame [m].
+        geometry_radius: ``(G,)`` its radius [m].
+        pairs: ``(P, 2)`` geometry indices of each collision pair.
+        slack: Subtracted from each bound [m].
+        ee_out: Output ``(M, 3)`` world end effector [m].
+        bound_out: Output ``(M, P)`` lower bounds of the pair distances [m].
+    """
+    _pair_bounds_part(
+        q, joint_rotation, joint_translation, axes, ee, geometry_joint, geometry_center,
+        geometry_half, geometry_radius, pairs, slack, ee_out, bound_out, 0, q.shape[0],
+    )  # fmt: skip
+
+
+@_par
+def pair_bounds_parallel(
+    q: np.ndarray,
+    joint_rotation: np.ndarray,
+    joint_translation: np.ndarray,
+    axes: np.ndarray,
+    ee: np.ndarray,
+    geometry_joint: np.ndarray,
+    geometry_center: np.ndarray,
+    geometry_half: np.ndarray,
+    geometry_radius: np.ndarray,
+    pairs: np.ndarray,
+    slack: float,
+    ee_out: np.ndarray,
+    bound_out: np.ndarray,
+    parts: int,
+) -> None:
+    """:func:`pair_bounds_into` with the configurations cut into ``parts`` parallel blocks."""
+    m = q.shape[0]
+    for part in prange(parts):
+        _pair_bounds_part(
+            q, joint_rotation, joint_translation, axes, ee, geometry_joint, geometry_center,
+            geometry_half, geometry_radius, pairs, slack, ee_out, bound_out,
+            part * m // parts, (part + 1) * m // parts,
+        )  # fmt: skip
+
+
+def _swept_segment(geometry: coal.CollisionGeometry) -> tuple[np.ndarray, np.ndarray, float]:
+    """Centre, half axis [m] and radius [m] of a capsule containing a Coal shape (local frame)."""
+    if isinstance(geometry, coal.Capsule | coal.Cylinder):
+        return (
+            np.zeros(3),
+            np.array([0.0, 0.0, float(geometry.halfLength)]),
+            float(geometry.radius),
+        )
+    if isinstance(geometry, coal.Sphere):
+        return np.zeros(3), np.zeros(3), float(geometry.radius)
+    geometry.computeLocalAABB()
+    lo = np.array(geometry.aabb_local.min_, dtype=float)
+    hi = np.array(geometry.aabb_local.max_, dtype=float)
+    center, extent = 0.5 * (lo + hi), 0.5 * (hi - lo)
+    axis = int(np.argmax(extent))
+    half = np.zeros(3)
+    half[axis] = extent[axis]
+    return center, half, float(np.linalg.norm(np.delete(extent, axis)))
+
+
+class PairBounds:
+    """The compiled broad phase of a collision model (module docstring).
+
+    Args:
+        collision: Link and obstacle geometry (any serial revolute arm).
+
+    Link i's distance to obstacle k is the least over its geometries' pairs
+    with k (:attr:`planner.model.collision.CollisionModel.pair_index`).
+    """
+
+    def __init__(self, collision: CollisionModel) -> None:
+        self.collision = collision
+        robot = collision.robot
+        model = robot.model
+        n = robot.nq
+        #: first pair of each (link, obstacle) group: the pairs are ordered by
+        #: link, obstacle, then geometry
+        self._groups = np.ascontiguousarray(collision.pair_index.reshape(-1))
+        self._shape = collision.pair_index.shape
+        self._one_per_pair = len(collision.geometry_model.collisionPairs) == self._groups.size
+        self._chain = (
+            np.ascontiguousarray([model.jointPlacements[j].rotation for j in range(1, n + 1)]),
+            np.ascontiguousarray([model.jointPlacements[j].translation for j in range(1, n + 1)]),
+            np.ascontiguousarray(robot.axes, dtype=float),
+            np.ascontiguousarray(model.frames[robot.ee_frame_id].placement.translation),
+        )
+        gm = collision.geometry_model
+        joint, center, half, radius = [], [], [], []
+        for obj in gm.geometryObjects:
+            c, h, r = _swept_segment(obj.geometry)
+            R, t = np.asarray(obj.placement.rotation), np.asarray(obj.placement.translation)
+            joint.append(int(obj.parentJoint))
+            center.append(t + R @ c)
+            half.append(R @ h)
+            radius.append(r)
+        self._geometry = (
+            np.array(joint, dtype=np.int64).reshape(-1),
+            np.array(center, dtype=float).reshape(-1, 3),
+            np.array(half, dtype=float).reshape(-1, 3),
+            np.array(radius, dtype=float).reshape(-1),
+        )
+        self._pairs = np.array(
+            [(p.first, p.second) for p in gm.collisionPairs], dtype=np.int64
+        ).reshape(-1, 2)
+
+    def pair_bounds(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """End effector and collision-pair distance bounds at configurations ``(M, n)``.
+
+        Returns:
+            ``(M, 3)`` world end effector [m] and ``(M, n_pairs)`` lower bounds
+            of the Coal distance of each collision pair [m].
+        """
+        flat = np.ascontiguousarray(q, dtype=float)
+        ee = np.empty((flat.shape[0], 3))
+        out = np.empty((flat.shape[0], len(self._pairs)))
+        args = (flat, *self._chain, *self._geometry, self._pairs, SLACK, ee, out)
+        threads = parallel_kernels(self.collision.num_threads)
+        if threads > 1 and flat.shape[0] >= 64 * threads:
+            with KERNEL_LOCK:
+                pair_bounds_parallel(*args, threads)
+        else:
+            pair_bounds_into(*args)
+        return ee, out
+
+    def _links(self, pairs: np.ndarray) -> np.ndarray:
+        """``(M, n_pairs)`` pair values -> ``(M, n_links * n_obstacles)``, least per group."""
+        if self._one_per_pair:
+            return pairs
+        if not self._groups.size:
+            return np.empty((pairs.shape[0], 0))
+        return np.minimum.reduceat(pairs, self._groups, axis=1)
+
+    def bounds(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """End effector and link-obstacle distance bounds at configurations ``(..., n)``.
+
+        Returns:
+            ``(..., 3)`` world end effector [m] and ``(..., n_links,
+            n_obstacles)`` lower bounds of the Coal distances [m].
+        """
+        q = np.asarray(q, dtype=float)
+        lead = q.shape[:-1]
+        ee, pairs = self.pair_bounds(q.reshape(-1, q.shape[-1]))
+        return ee.reshape(lead + (3,)), self._links(pairs).reshape(lead + self._shape)
+
+    def distances(self, q: np.ndarray, delta: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Link-obstacle distances, exact (Coal) wherever they are below ``delta``.
+
+        Args:
+            q: ``(..., n)`` configurations [rad].
+            delta: Pairs whose bound is below it get Coal's distance [m].
+
+        Returns:
+            ``(..., 3)`` end effector [m]; ``(..., n_links, n_obstacles)``
+            distances [m]: Coal's where the bound is below ``delta``, the
+            bound (>= delta) elsewhere; ``(...)`` whether a sample had a
+            pair sent to Coal.
+        """
+        q = np.asarray(q, dtype=float)
+        lead = q.shape[:-1]
+        qf = q.reshape(-1, q.shape[-1])
+        ee, pairs = self.pair_bounds(qf)
+        sample, pair = np.nonzero(pairs < delta)
+        if sample.size:
+            pairs[sample, pair] = self.collision.pair_distances(qf, sample, pair)
+        queried = np.zeros(pairs.shape[0], dtype=bool)
+        queried[sample] = True
+        d = self._links(pairs).reshape(lead + self._shape)
+        return ee.reshape(lead + (3,)), d, queried.reshape(lead)
+
+
+@lru_cache(maxsize=16)
+def pair_bounds(collision: CollisionModel) -> PairBounds:
+    """The :class:`PairBounds` of a collision model (built once)."""
+    return PairBounds(collision)
