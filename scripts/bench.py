@@ -67,6 +67,7 @@ TARGETS = {
     "ratio_brute": 2.0,
     "peak_rss_mb": 300.0,
     "general_over_brute_force": 0.5,
+    "planar5r_over_paper": 2.0,
 }
 
 
@@ -348,6 +349,11 @@ def main(argv: list[str] | None = None) -> int:
         general_plan = planner.plan(default, seed=args.seed)
     with backend("auto"):
         planar_plan = planner.plan(default, seed=args.seed)
+    # the shipped 5R scenario at the same budget (issue: at most 2x the paper's time)
+    five = planner.load_scenario("builtin:planar5r.toml")
+    five = five.replace(ga=scenario.ga)
+    five_problem = planner.build_problem(five)
+    five_plan = planner.plan(five_problem, seed=args.seed)
     default_scenario = scenario
     import dataclasses as _dc
 
@@ -356,6 +362,7 @@ def main(argv: list[str] | None = None) -> int:
     planner.plan(problem, seed=args.seed)
 
     plan_times, general_times, paper_times, loop_times, brute_times = [], [], [], [], []
+    five_times: list[float] = []
     batches: list[np.ndarray] = []
     for _ in range(args.runs):
         with backend("auto"):
@@ -366,6 +373,10 @@ def main(argv: list[str] | None = None) -> int:
             t0 = time.perf_counter()
             planner.plan(default, seed=args.seed)
             general_times.append(time.perf_counter() - t0)
+        with backend("auto"):
+            t0 = time.perf_counter()
+            planner.plan(five_problem, seed=args.seed)
+            five_times.append(time.perf_counter() - t0)
         t_paper, batches = record_batches(problem, args.seed)
         paper_times.append(t_paper)
         t_b, ev_b = time_replay(brute_force, problem, batches)
@@ -394,6 +405,7 @@ def main(argv: list[str] | None = None) -> int:
         for k, v in (
             ("plan", plan_times),
             ("general", general_times),
+            ("planar5r", five_times),
             ("paper", paper_times),
             ("loop", loop_times),
             ("brute", brute_times),
@@ -427,6 +439,7 @@ def main(argv: list[str] | None = None) -> int:
         "seconds": {
             "plan": plan_times,
             "plan_general_backend": general_times,
+            "plan_planar5r": five_times,
             "plan_paper_optimizer": paper_times,
             "per_sample_loop": loop_times,
             "brute_force_batched": brute_times,
@@ -436,6 +449,7 @@ def main(argv: list[str] | None = None) -> int:
         "median_seconds": {
             "plan": med["plan"],
             "plan_general_backend": med["general"],
+            "plan_planar5r": med["planar5r"],
             "plan_paper_optimizer": med["paper"],
             "per_sample_loop": med["loop"],
             "brute_force_batched": med["brute"],
@@ -448,12 +462,15 @@ def main(argv: list[str] | None = None) -> int:
             "planar_over_brute_force": med["plan"] / med["brute"],
             "general_over_brute_force": med["general"] / med["brute"],
             "general_over_planar": med["general"] / med["plan"],
+            "planar5r_over_paper": med["planar5r"] / med["plan"],
         },
         "plans": {
             "planar_penalty": planar_plan.evaluation.penalty,
             "general_penalty": general_plan.evaluation.penalty,
             "planar_feasible": planar_plan.feasible,
             "general_feasible": general_plan.feasible,
+            "planar5r_penalty": five_plan.evaluation.penalty,
+            "planar5r_feasible": five_plan.feasible,
             "max_gene_difference": float(np.abs(planar_plan.genes - general_plan.genes).max()),
         },
         "evaluations_per_second": {
@@ -478,6 +495,8 @@ def main(argv: list[str] | None = None) -> int:
         "peak_rss_mb": rss["peak"] <= TARGETS["peak_rss_mb"],
         "general_over_brute_force": result["ratio"]["general_over_brute_force"]
         <= TARGETS["general_over_brute_force"],
+        "planar5r_over_paper": result["ratio"]["planar5r_over_paper"]
+        <= TARGETS["planar5r_over_paper"],
     }
     if cmd:
         checks["command_seconds"] = statistics.median(cmd) <= TARGETS["command_seconds"]
@@ -491,6 +510,7 @@ def main(argv: list[str] | None = None) -> int:
     for label, key in (
         ("(a) planner.plan (default, planar)", "plan"),
         ("(a-general) the same, general", "general"),
+        ("(a-5R) default, shipped planar5r", "planar5r"),
         ("(a') planner.plan, paper GA", "paper"),
         ("(b) per-sample Python loop", "loop"),
         ("(c) brute-force batched", "brute"),

@@ -102,3 +102,20 @@ def test_start_configuration_round_trips_and_is_used(tmp_path):
     bad = scenario_from_dict({"start": {"configuration": [0.1, 0.2]}})
     with pytest.raises(ScenarioError, match="needs 3 joint angles"):
         build_problem(bad)
+
+
+@pytest.mark.parametrize("backend", ["planar", "general"])
+def test_search_plans_within_velocity_limits(tmp_path, monkeypatch, backend):
+    """With the constraint on, the search's repair slows plans to the velocity limits:
+    the plan passes the dense check, its peak speed sits at the limit (it binds),
+    and never above it at the verification's samples."""
+    monkeypatch.setenv("PLANNER_BACKEND", backend)
+    sc = scenario_with(tmp_path, True)
+    plan = planner.plan(sc, seed=0)
+    assert plan.feasible and plan.verification.velocity_checked
+    problem = build_problem(sc)
+    k = sc.trajectory.samples_per_segment * sc.trajectory.verify_factor
+    s, _, _ = sample_genes(problem, plan.genes[None], k)
+    peak = np.abs(s.qd).max()
+    assert peak <= LIMIT
+    assert peak > 0.99 * LIMIT  # the limit binds: without it the plan is faster

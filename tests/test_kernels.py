@@ -129,7 +129,7 @@ def test_repair_against_numpy(problem):
     max_abs, max_r, scaled = np.empty((b, 3)), np.empty((b, 3)), np.empty_like(genes)
     kernels.search_values_into(
         zero, zero, need, zero, zero, np.ones(b, dtype=bool), traj.durations, tau, at,
-        gravity, at, genes, (3, 6, 6, 8), bounds, limits, target, 1e-9, True,
+        gravity, at, genes, (3, 6, 6, 8), bounds, limits, target, 1e-9, True, zero,
         (1.0, 0.0, 0.0, 0.0), table, max_abs, max_r, scaled,
     )  # fmt: skip
     assert np.isnan(max_abs[~need]).all() and (scaled[~need] == genes[~need]).all()
@@ -150,6 +150,18 @@ def test_repair_against_numpy(problem):
     torque_violation = table[kernels.S_VIOLATION, rows]  # the search violation was 0
     assert inside.any() and (torque_violation[inside] == 0).all()
     assert (f1 > 0).any()  # some plans were too fast before the repair
+    # a floor (the velocity limits') raises the scale, within the gene bounds
+    floor = np.zeros(b)
+    floor[rows] = 1.5 * scale
+    slow = np.empty_like(genes)
+    kernels.search_values_into(
+        zero, zero, need, zero, zero, np.ones(b, dtype=bool), traj.durations, tau, at,
+        gravity, at, genes, (3, 6, 6, 8), bounds, limits, target, 1e-9, True, floor,
+        (1.0, 0.0, 0.0, 0.0), np.empty_like(table), np.empty((b, 3)), np.empty((b, 3)), slow,
+    )  # fmt: skip
+    expected = np.where(lo <= hi, np.clip(1.5 * scale, lo, hi), 1.0)
+    np.testing.assert_allclose(slow[rows, 6] / genes[rows, 6], expected, rtol=1e-13)
+    assert (expected > scale).any()
 
 
 def _ref_between(problem, traj, k, q, link, delta, levels):

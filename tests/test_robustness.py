@@ -263,7 +263,7 @@ def test_urdf_without_joints(tmp_path):
         "<joint name='j' type='fixed'><parent link='base_link'/>"
         "<child link='tool'/></joint></robot>"
     )
-    with pytest.raises(planner.ModelError, match="at least one joint"):
+    with pytest.raises(planner.ModelError, match="at least one revolute joint"):
         planner.build_problem(_with_urdf(path))
 
 

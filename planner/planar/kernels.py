@@ -908,6 +908,7 @@ def search_values_into(
     target: np.ndarray,
     rounding: float,
     repair: bool,
+    floor: np.ndarray,
     weights: tuple[float, float, float, float],
     table: np.ndarray,
     max_abs: np.ndarray,
@@ -937,6 +938,8 @@ def search_values_into(
         genes: ``(B, size)`` chromosomes; ``columns`` ``(v0, v1, t0, t1)``: the
             via-velocity columns ``v0:v1`` and the duration columns ``t0:t1``.
         bounds, limits, target, rounding, repair: As for :func:`_repair_row`.
+        floor: ``(B,)`` the smallest time scale of each row's repair
+            (:func:`_repair_row`).
         weights: (torque, joint distance, path length, time) of F_penalty.
         table: Output ``(SEARCH_VALUES, B)``: rows ``EV_*`` of the exact
             :class:`~planner.task.objective.BatchEvaluation` (f_theta, f_traj NaN
@@ -965,7 +968,7 @@ def search_values_into(
         if has_torques:
             _repair_row(
                 tau, tau_at[b], gravity, gravity_at[b], v, T, b, bounds, limits, target,
-                rounding, repair, max_abs, max_abs_repaired, rep, b,
+                rounding, repair, floor[b], max_abs, max_abs_repaired, rep, b,
             )  # fmt: skip
             scale, f1, f2 = rep[b, SCALE], rep[b, F_TORQUE], rep[b, F_TORQUE_REPAIRED]
             found = found + rep[b, TORQUE_VIOLATION]
@@ -1011,6 +1014,7 @@ def _repair_row(
     target: np.ndarray,
     rounding: float,
     repair: bool,
+    floor: float,
     max_abs: np.ndarray,
     max_abs_repaired: np.ndarray,
     out: np.ndarray,
@@ -1032,6 +1036,8 @@ def _repair_row(
         limits, target: ``(n,)`` torque limits and the repair's target [N·m].
         rounding: Relative tolerance of the repaired torques against the target.
         repair: Apply the repair (else s = 1).
+        floor: Smallest s the repair may choose (the joint-velocity limits':
+            peak |q'| / limit; 0 for none).
         max_abs, max_abs_repaired: Outputs, row i ``(n,)``: peak |tau| at s = 1
             and after the repair [N·m].
         out: Output, row i ``(REPAIR_SUMS,)``: s; f_torque at s = 1 and after the
@@ -1059,7 +1065,7 @@ def _repair_row(
     lo, hi = _scale_bounds(v, T, vb, bounds[0], bounds[1])
     if repair and lo <= hi:
         s = 1.0 / math.sqrt(u_min) if u_min > 0.0 else np.inf
-        s = min(max(s, lo), hi)
+        s = min(max(max(s, floor), lo), hi)
     inv = 1.0 / (s * s)
     f2 = viol = 0.0
     for j in range(nj):
@@ -1524,7 +1530,7 @@ def _screen_row(
     if found != 0.0:
         return
     _repair_row(
-        tau, 0, gravity, 0, v, T, b, bounds, limits, target, rounding, repair,
+        tau, 0, gravity, 0, v, T, b, bounds, limits, target, rounding, repair, 0.0,
         max_abs, max_abs_repaired, rep, 0,
     )  # fmt: skip
     violation[b] = found + rep[0, TORQUE_VIOLATION]

@@ -312,6 +312,8 @@ class SearchEvaluator(CachedEvaluator):
             self._planar = None
         zero = np.zeros(robot.nq)
         self._body = self._planar.body if self._planar else (zero, zero, zero, zero, 0.0)
+        #: joint speed limits [rad/s] with ``constraints.velocity_limits``, else None
+        self._speed = velocity_limits_of(problem)
         self._no_tau = np.empty((0, 0, robot.nq))
         ch = problem.chromosome
         self._velocities, self._durations = ch.velocity_columns, ch.time_columns
@@ -567,6 +569,10 @@ class SearchEvaluator(CachedEvaluator):
             gravity, gravity_at = np.ascontiguousarray(dyn.torques(q, zero, zero)), tau_at
         table = np.empty((kernels.SEARCH_VALUES, b))
         max_abs, max_abs_r, scaled = np.empty((b, n)), np.empty((b, n)), np.empty_like(genes)
+        if self._speed is None:
+            floor = np.zeros(b)
+        else:  # the slowest time scale that keeps every sampled speed within its limit
+            floor = (np.abs(s.qd) / self._speed).max(axis=(1, 2)) * _SPEED_ROUNDING
         kernels.search_values_into(
             np.ascontiguousarray(p.search),
             np.ascontiguousarray(p.fit),
@@ -582,12 +588,15 @@ class SearchEvaluator(CachedEvaluator):
             genes,
             self._columns,
             *self._repair_args,
+            floor,
             self._weights,
             table,
             max_abs,
             max_abs_r,
             scaled,
         )
+        if self._speed is not None:
+            _speed_values(table, s.qd, self._speed, genes, scaled, self._durations)
         return table, max_abs, max_abs_r, scaled
 
     def _evaluate_new(self, genes: np.ndarray) -> BatchEvaluation:
@@ -595,9 +604,17 @@ class SearchEvaluator(CachedEvaluator):
         reachable = p.reachable
         free = p.contacts == 0
         within = p.excess == 0
+        # torques (and the repair) for every plan within the position limits
         table, max_abs, max_abs_r, scaled = self._search_values(
             genes, p, reachable & free & within
         )
+        within_r = within
+        if self._speed is not None:  # as objective.indices: speeding zeroes the fitness
+            qd = np.abs(p.samples.qd)
+            s_fin = scaled[:, self._durations.start] / genes[:, self._durations.start]
+            within = within & (np.maximum(qd - self._speed, 0.0).sum(axis=(1, 2)) == 0)
+            fast = np.maximum(qd / s_fin[:, None, None] - self._speed, 0.0).sum(axis=(1, 2))
+            within_r = within_r & (fast == 0)
         ev = BatchEvaluation(
             t_total=table[kernels.EV_T_TOTAL],
             f_theta=table[kernels.EV_F_THETA],
@@ -621,7 +638,7 @@ class SearchEvaluator(CachedEvaluator):
             fitness=table[kernels.R_FITNESS],
             collision_free=ev.collision_free,
             reachable=reachable,
-            within_joint_limits=ev.within_joint_limits,
+            within_joint_limits=within_r & reachable,
             max_abs_torque=max_abs_r,
             violation=ev.violation,
         )
@@ -856,6 +873,51 @@ def _interval_low(
     return np.minimum(np.minimum(da, db), 0.5 * (da + db - travel))
 
 
+#: The velocity floor of the repair sits this far above the peak speed ratio.
+_SPEED_ROUNDING = 1.0 + 1e-9
+
+
+def velocity_limits_of(problem: Problem) -> np.ndarray | None:
+    """``(n,)`` URDF velocity limits [rad/s] when the scenario constrains them, else None."""
+    if not problem.scenario.constraints.velocity_limits:
+        return None
+    return np.asarray(problem.robot.velocity_limits, dtype=float)
+
+
+def _speed_values(
+    table: np.ndarray,
+    qd: np.ndarray,
+    limits: np.ndarray,
+    genes: np.ndarray,
+    scaled: np.ndarray,
+    times: slice,
+) -> None:
+    """Add the joint-velocity limits to a :func:`~planner.planar.kernels.search_values_into` table.
+
+    A time scale s divides every sampled joint speed by s.  The exact
+    evaluation's excess sum (|q'| - limit)^+ [rad/s] (s = 1) zeroes its
+    fitness and adds to its violation, as :func:`planner.task.objective.indices`
+    does; the repaired chromosome's (s from the repair, whose velocity floor
+    keeps it at or above the peak speed ratio where the gene bounds allow)
+    zeroes the repaired fitness and adds to the search violation.
+
+    Args:
+        table: The table, updated in place.
+        qd: ``(B, N, n)`` sampled joint velocities at s = 1 [rad/s].
+        limits: ``(n,)`` velocity limits [rad/s].
+        genes, scaled: ``(B, size)`` the chromosomes and their repaired form.
+        times: The duration columns.
+    """
+    s = scaled[:, times.start] / genes[:, times.start]
+    speed = np.abs(qd)
+    ex_raw = np.maximum(speed - limits, 0.0).sum(axis=(1, 2))
+    ex_rep = np.maximum(speed / s[:, None, None] - limits, 0.0).sum(axis=(1, 2))
+    table[kernels.EV_VIOLATION] += ex_raw
+    table[kernels.EV_FITNESS] = np.where(ex_raw > 0, 0.0, table[kernels.EV_FITNESS])
+    table[kernels.R_FITNESS] = np.where(ex_rep > 0, 0.0, table[kernels.R_FITNESS])
+    table[kernels.S_VIOLATION] += ex_rep
+
+
 def _joint_excess(robot: Robot, q: np.ndarray) -> np.ndarray:
     """``(B,)`` joint-limit excess summed over samples [rad]."""
     excess = np.maximum(robot.lower_limits - q, 0.0)
@@ -946,6 +1008,10 @@ def polish(evaluator: SearchEvaluator, genes: np.ndarray) -> np.ndarray:
     limits = problem.robot.torque_limits * (1.0 - DENSE_TORQUE_MARGIN)
     scale = repair_scale(problem, g, tau - gravity, gravity, limits)
     scale = np.where(reachable, np.maximum(scale, 1.0), 1.0)
+    speed = velocity_limits_of(problem)
+    if speed is not None:  # and no joint faster than its limit at the dense samples
+        peak = (np.abs(s.qd) / speed).max(axis=(1, 2)) * (1.0 + DENSE_TORQUE_MARGIN)
+        scale = np.where(reachable, np.maximum(scale, peak), scale)
     return scale_genes(problem, g, scale)
 
 

@@ -79,6 +79,8 @@ class Problem:
 def _build(scenario: Scenario, num_threads: int | None) -> Problem:
     robot = Robot.from_urdf(scenario.urdf_path(), scenario.robot.end_effector)
     _require_planar(robot)
+    if scenario.constraints.velocity_limits:
+        robot.require_velocity_limits()
     goal_ik = _goal_ik(scenario, robot)
     q_start = _start_configuration(scenario, robot)
     if np.any(q_start < robot.lower_limits) or np.any(q_start > robot.upper_limits):
