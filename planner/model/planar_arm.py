@@ -27,8 +27,6 @@ Units: m, kg, rad, rad/s, N·m.
 from __future__ import annotations
 
 import math
-import os
-import tempfile
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -36,6 +34,8 @@ from pathlib import Path
 import numpy as np
 import yourdfpy
 from lxml import etree
+
+from planner.files import write_text_atomic
 
 __all__ = ["PlanarArm", "paper_arm", "planar_arm_urdf", "write_planar_arm"]
 
@@ -394,18 +394,4 @@ def write_planar_arm(arm: PlanarArm, path: str | Path) -> Path:
     Returns:
         The path written.
     """
-    path = Path(path)
-    text = planar_arm_urdf(arm)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    umask = os.umask(0)
-    os.umask(umask)
-    os.chmod(tmp, 0o666 & ~umask)  # mkstemp makes it owner-only
-    try:
-        with os.fdopen(fd, "w", encoding="utf-8") as f:
-            f.write(text)
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
-    return path
+    return write_text_atomic(path, planar_arm_urdf(arm))

@@ -27,8 +27,6 @@ Example:
 from __future__ import annotations
 
 import math
-import os
-import secrets
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -41,6 +39,7 @@ from matplotlib.figure import Figure
 from matplotlib.lines import Line2D
 from matplotlib.patches import Circle
 
+from planner.files import write_atomic
 from planner.model.kinematics import point_positions_xy
 from planner.planning import Plan
 from planner.task.problem import Problem, build_problem
@@ -522,16 +521,7 @@ def render_figures(plan: Plan) -> dict[str, Figure]:
 
 def _save_atomic(fig: Figure, path: Path) -> None:
     """Save ``fig`` as PNG to a temporary file beside ``path``, then rename."""
-    # os.open with mode 0o666 (not mkstemp's 0o600) so the file gets the umask's mode.
-    tmp = path.parent / f".{path.name}.{secrets.token_hex(6)}.tmp"
-    fd = os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o666)
-    try:
-        with os.fdopen(fd, "wb") as f:
-            fig.savefig(f, format="png", dpi=DPI)
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
+    write_atomic(path, lambda f: fig.savefig(f, format="png", dpi=DPI), binary=True)
 
 
 def write_figures(plan: Plan, out_dir: Path, names: Sequence[str] | None = None) -> list[Path]:

@@ -14,10 +14,11 @@ import dataclasses
 import json
 import math
 from pathlib import Path
-from typing import Any, NamedTuple
+from typing import IO, Any, NamedTuple
 
 import numpy as np
 
+from planner.files import write_atomic
 from planner.planning import Plan
 from planner.task.objective import Evaluation
 from planner.task.problem import Problem, build_problem
@@ -233,21 +234,9 @@ def timing_dict(plan: Plan) -> dict[str, Any]:
 
 def write_json(data: dict[str, Any], path: str | Path) -> Path:
     """Write JSON atomically (temporary file in the same folder, then rename)."""
-    import os
-    import tempfile
 
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    umask = os.umask(0)
-    os.umask(umask)
-    os.chmod(tmp, 0o666 & ~umask)  # mkstemp makes it owner-only
-    try:
-        with os.fdopen(fd, "w", encoding="utf-8") as f:
-            json.dump(data, f, indent=2, allow_nan=False)
-            f.write("\n")
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
-    return path
+    def dump(f: IO[Any]) -> None:
+        json.dump(data, f, indent=2, allow_nan=False)
+        f.write("\n")
+
+    return write_atomic(path, dump)
