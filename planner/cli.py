@@ -164,7 +164,7 @@ def _cmd_plan(args: argparse.Namespace) -> int:
         scenario = scenario.replace(ga=dataclasses.replace(scenario.ga, **overrides))
     if not args.quiet and not kernels_cached():
         print(
-            "planner: compiling the kernels for this machine (once, about 30 s) ...",
+            "planner: compiling the kernels for this machine (once, 30-100 s) ...",
             file=sys.stderr,
         )
     bar = tqdm(

@@ -63,7 +63,7 @@ def _align_z(direction: np.ndarray) -> np.ndarray:
 #: capsule-cylinder collision query miss real contacts, rarely but deeply: on
 #: 900,000 sampled configurations of the paper's scenario it missed 5, with
 #: penetrations up to 0.18 m, while the distance query found them; with 1e-9 it
-#: missed none, at the same speed (tests/test_coal_regression.py).
+#: missed none, at the same speed (tests/test_collision.py).
 GJK_TOLERANCE = 1e-9
 
 
