@@ -145,6 +145,7 @@ def build_parser() -> argparse.ArgumentParser:
 def _cmd_plan(args: argparse.Namespace) -> int:
     from tqdm import tqdm
 
+    from planner.files import check_output_file, check_output_folder
     from planner.output.report import format_tables
     from planner.planar.kernels import cached as kernels_cached
     from planner.planning import plan
@@ -152,6 +153,10 @@ def _cmd_plan(args: argparse.Namespace) -> int:
     from planner.task.scenario import load_scenario
     from planner.task.verification import violations
 
+    # outputs first: nothing long runs for a plan that could not be saved
+    check_output_folder(args.out)
+    if args.html is not None:
+        check_output_file(args.html)
     scenario = load_scenario(args.scenario)
     overrides = {}
     if args.population is not None:
@@ -269,8 +274,11 @@ def _view(replay: object, speed: float, loop: bool, wait: bool) -> None:
 
 
 def _cmd_replay(args: argparse.Namespace) -> int:
+    from planner.files import check_output_file
     from planner.output.replay import load_result
 
+    if args.html is not None:
+        check_output_file(args.html)
     replay = load_result(args.result)
     if args.html is not None:
         from planner.output.viewer import write_html

@@ -16,6 +16,7 @@ __all__ = [
     "FrameNotFound",
     "GeneError",
     "ModelError",
+    "OutputError",
     "PlannerError",
     "ResultError",
     "ScenarioError",
@@ -144,6 +145,20 @@ class ResultError(PlannerError, ValueError):
         self.path = path
         self.reason = reason
         super().__init__(f"result '{path}': {reason}")
+
+
+class OutputError(PlannerError, ValueError):
+    """An output path cannot be written (checked before any long work starts).
+
+    Attributes:
+        path: The path asked for.
+        reason: Why it cannot be written.
+    """
+
+    def __init__(self, path: str, reason: str) -> None:
+        self.path = path
+        self.reason = reason
+        super().__init__(f"output '{path}': {reason}")
 
 
 class ViewerError(PlannerError, RuntimeError):

@@ -14,7 +14,9 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import IO, Any
 
-__all__ = ["write_atomic", "write_text_atomic"]
+from planner.exceptions import OutputError
+
+__all__ = ["check_output_file", "check_output_folder", "write_atomic", "write_text_atomic"]
 
 
 def write_atomic(
@@ -50,3 +52,48 @@ def write_atomic(
 def write_text_atomic(path: str | Path, text: str) -> Path:
     """Write ``text`` to ``path`` atomically (:func:`write_atomic`)."""
     return write_atomic(path, lambda f: f.write(text))
+
+
+def _writable_folder(folder: Path, asked: Path) -> None:
+    """``folder`` (or, if missing, its nearest existing ancestor) takes new files."""
+    probe = folder
+    while not probe.exists():
+        if probe.parent == probe:
+            break
+        probe = probe.parent
+    if not probe.is_dir():
+        raise OutputError(str(asked), f"'{probe}' is a file, not a folder")
+    try:  # a real probe: permission bits say nothing for root, nor for read-only mounts
+        fd, tmp = tempfile.mkstemp(prefix=".planner-probe.", dir=probe)
+    except OSError as exc:
+        raise OutputError(str(asked), f"cannot write in '{probe}': {exc.strerror}") from exc
+    os.close(fd)
+    os.unlink(tmp)
+
+
+def check_output_folder(path: str | Path) -> Path:
+    """Check, before any work, that ``path`` can be (or become) a folder that takes files.
+
+    Raises:
+        OutputError: ``path`` is an existing file, or it (or the folder it
+            would be made in) cannot be written.
+    """
+    path = Path(path)
+    if path.exists() and not path.is_dir():
+        raise OutputError(str(path), "is an existing file; --out takes a folder")
+    _writable_folder(path, path)
+    return path
+
+
+def check_output_file(path: str | Path) -> Path:
+    """Check, before any work, that the file ``path`` can be created or replaced.
+
+    Raises:
+        OutputError: ``path`` is a folder, or its folder (or the folder it
+            would be made in) cannot be written.
+    """
+    path = Path(path)
+    if path.is_dir():
+        raise OutputError(str(path), "is a folder; give a file name")
+    _writable_folder(path.parent, path)
+    return path
