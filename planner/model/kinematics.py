@@ -194,13 +194,7 @@ class PlanarGoalIK:
 
     def __post_init__(self) -> None:
         robot = self.robot
-        if not robot.planar:
-            raise ModelError(str(robot.urdf_path), "goal inverse kinematics needs a planar arm")
-        if robot.nq < 2:
-            raise ModelError(
-                str(robot.urdf_path),
-                f"a planar arm needs at least 2 revolute joints, got {robot.nq}",
-            )
+        robot.require_planar()
         if self.elbow not in ("up", "down"):
             raise ValueError(f"elbow must be 'up' or 'down', got {self.elbow!r}")
         if self.orientation is not None and robot.nq < 3:
@@ -273,14 +267,15 @@ class PlanarGoalIK:
         chain = planar_chain(self.robot)
         g = np.atleast_1d(np.asarray(posture, dtype=float))
         k = max(n - 3, 0)
-        p = np.array([chain.t_re[0], chain.t_im[0]])
-        theta = 0.0
-        for j in range(k):
-            theta += g[j] + chain.beta[j]
-            p = p + _rotate(theta, chain.t_re[j + 1], chain.t_im[j + 1])
+        q = np.zeros(n)
+        q[:k] = g[:k]  # joint k's origin depends on the k fixed joints only
+        p = point_positions_xy(self.robot, q)[k]
         if n >= 3:
             phi = self.orientation if self.orientation is not None else g[k]
-            tip = _rotate(phi - end_effector_angle(self.robot), chain.t_re[n], chain.t_im[n])
+            theta = phi - end_effector_angle(self.robot)
+            c, s = np.cos(theta), np.sin(theta)
+            t_re, t_im = chain.t_re[n], chain.t_im[n]
+            tip = np.array([c * t_re - s * t_im, s * t_re + c * t_im])
         else:
             tip = np.zeros(2)
         lu = float(np.hypot(chain.t_re[k + 1], chain.t_im[k + 1]))
@@ -296,11 +291,6 @@ def posture_gene_names(n: int, fixed_orientation: bool) -> tuple[str, ...]:
     """
     joints = tuple(f"theta{i + 1}_goal" for i in range(max(n - 3, 0)))
     return joints + (("theta_g",) if not fixed_orientation and n >= 3 else ())
-
-
-def _rotate(theta: float, re: float, im: float) -> np.ndarray:
-    c, s = np.cos(theta), np.sin(theta)
-    return np.array([c * re - s * im, s * re + c * im])
 
 
 def inverse_kinematics_batch(
@@ -357,8 +347,6 @@ def inverse_kinematics(
     """
     sol = inverse_kinematics_batch(robot, position, np.asarray([orientation]), elbow)
     if not sol.reachable[0]:
-        l1, l2, l3 = (float(v) for v in robot.link_lengths)
-        e = np.asarray(position, dtype=float)
-        p = e - l3 * np.array([np.cos(orientation), np.sin(orientation)])
-        raise UnreachableError(what, p, float(np.hypot(*p)), (abs(l1 - l2), l1 + l2))
+        wrist, lo, hi = PlanarGoalIK(robot, elbow).reach(position, np.array([orientation]))
+        raise UnreachableError(what, wrist, float(np.hypot(*wrist)), (lo, hi))
     return sol.q[0]

@@ -12,7 +12,7 @@ from functools import lru_cache
 
 import numpy as np
 
-from planner.exceptions import ModelError, ScenarioError, UnreachableError
+from planner.exceptions import ScenarioError, UnreachableError
 from planner.model.collision import CollisionModel
 from planner.model.dynamics import Dynamics
 from planner.model.kinematics import PlanarGoalIK, inverse_kinematics, point_positions_xy
@@ -78,7 +78,7 @@ class Problem:
 @lru_cache(maxsize=16)
 def _build(scenario: Scenario, num_threads: int | None) -> Problem:
     robot = Robot.from_urdf(scenario.urdf_path(), scenario.robot.end_effector)
-    _require_planar(robot)
+    robot.require_planar()  # the task (a goal in the plane, circles) is planar
     if scenario.constraints.velocity_limits:
         robot.require_velocity_limits()
     goal_ik = _goal_ik(scenario, robot)
@@ -89,13 +89,13 @@ def _build(scenario: Scenario, num_threads: int | None) -> Problem:
         )
     collision = CollisionModel(robot, scenario.obstacles, scenario.robot.link_radius, num_threads)
     goal = np.asarray(scenario.goal.position, dtype=float)
-    _check_task(scenario, robot, collision, q_start, goal_ik)
     chromosome = Chromosome(
         robot.nq,
         scenario.trajectory.via_points,
         scenario.bounds,
         fixed_orientation=scenario.goal.orientation is not None,
     )
+    _check_task(scenario, robot, collision, q_start, goal_ik, chromosome)
     return Problem(
         scenario=scenario,
         robot=robot,
@@ -106,23 +106,6 @@ def _build(scenario: Scenario, num_threads: int | None) -> Problem:
         goal=goal,
         goal_ik=goal_ik,
     )
-
-
-def _require_planar(robot: Robot) -> None:
-    """The scenario's task (goal in the plane, circles) needs a planar arm of >= 2 joints."""
-    check = getattr(robot, "require_planar", None)
-    if check is not None:
-        check()
-    elif not robot.planar:
-        raise ModelError(
-            str(robot.urdf_path),
-            "not a planar arm: every joint must turn about the paper's plane normal, model -Y "
-            '(axis xyz="0 -1 0"), and every link must lie in the plane Y = 0',
-        )
-    if robot.nq < 2:
-        raise ModelError(
-            str(robot.urdf_path), f"a planar arm needs at least 2 revolute joints, got {robot.nq}"
-        )
 
 
 def _goal_ik(scenario: Scenario, robot: Robot) -> PlanarGoalIK:
@@ -191,6 +174,7 @@ def _check_task(
     collision: CollisionModel,
     q_start: np.ndarray,
     goal_ik: PlanarGoalIK,
+    chromosome: Chromosome,
 ) -> None:
     """Reject tasks that no plan can solve, naming the reason.
 
@@ -226,16 +210,15 @@ def _check_task(
                 tuple(scenario.start.position or scenario.start.configuration or ()),
             )
     # some posture within the gene bounds must reach the goal
-    names = goal_ik.posture_names
-    b = scenario.bounds
-    lo = np.array([b.final_orientation[0] if s == "theta_g" else b.goal_angle[0] for s in names])
-    hi = np.array([b.final_orientation[1] if s == "theta_g" else b.goal_angle[1] for s in names])
-    if len(names) == 1:  # a dense grid, as the paper's theta_g
+    names = chromosome.posture_names
+    cols = chromosome.posture_columns
+    lo, hi = chromosome.lower[cols], chromosome.upper[cols]
+    if len(names) == 0:
+        posture = np.empty((1, 0))
+    elif len(names) == 1:  # a dense grid, as the paper's theta_g
         posture = np.linspace(lo, hi, 3601)
     else:  # a fixed quasi-random draw (deterministic)
         posture = lo + (hi - lo) * np.random.default_rng(0).random((_REACH_SAMPLES, len(names)))
-    if len(names) == 0:
-        posture = np.empty((1, 0))
     if not goal_ik.solve(goal, posture).reachable.any():
         wrist, rlo, rhi = goal_ik.reach(goal, posture[0])
         where = f"goal (for every {' '.join(names)} within the gene bounds)" if names else "goal"
