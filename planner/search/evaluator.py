@@ -93,7 +93,6 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from planner.model.certification import chain_reach
 from planner.model.distance import pair_bounds
 from planner.model.kinematics import planar_chain
 from planner.model.robot import Robot, to_plane_point
@@ -111,6 +110,7 @@ from planner.task.objective import (
     path_indices,
     planar_clearance,
     sample_genes,
+    velocity_excess,
 )
 from planner.task.problem import Problem
 from planner.task.scenario import GASpec
@@ -305,7 +305,7 @@ class SearchEvaluator(CachedEvaluator):
         self._target = robot.torque_limits * (1.0 - self.settings.torque_margin)
         # how far link points reach from each joint axis (the capsule chain for planar)
         collision = problem.collision
-        self._rho = chain_reach(collision.robot.segments) if planar else collision.link_reach()
+        self._rho = collision.link_reach()
         try:
             self._planar: PlanarDynamics | None = PlanarDynamics(robot)
         except ValueError:
@@ -543,7 +543,9 @@ class SearchEvaluator(CachedEvaluator):
 
     def _search_values(
         self, genes: np.ndarray, p: _Pass, need: np.ndarray
-    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    ) -> tuple[
+        np.ndarray, np.ndarray, np.ndarray, np.ndarray, tuple[np.ndarray, np.ndarray] | None
+    ]:
         """Torques of rows ``need`` of a pass, their repair, every index and search value.
 
         The torques are RNEA's, the gravity torques the pass's (closed form),
@@ -552,7 +554,9 @@ class SearchEvaluator(CachedEvaluator):
         Returns:
             ``(SEARCH_VALUES, B)`` table, ``(B, n)`` peak |tau| before and after
             the repair, ``(B, size)`` repaired genes
-            (:func:`planner.planar.kernels.search_values_into`).
+            (:func:`planner.planar.kernels.search_values_into`), and with
+            ``constraints.velocity_limits`` the ``(B,)`` velocity excess before
+            and after the repair [rad/s] (:func:`_speed_values`), else None.
         """
         dyn = self.problem.dynamics
         s = p.samples
@@ -595,9 +599,10 @@ class SearchEvaluator(CachedEvaluator):
             max_abs_r,
             scaled,
         )
+        speeding = None
         if self._speed is not None:
-            _speed_values(table, s.qd, self._speed, genes, scaled, self._durations)
-        return table, max_abs, max_abs_r, scaled
+            speeding = _speed_values(self.problem, table, s.qd, genes, scaled, self._durations)
+        return table, max_abs, max_abs_r, scaled, speeding
 
     def _evaluate_new(self, genes: np.ndarray) -> BatchEvaluation:
         p = self._pass(genes, self.samples_per_segment, exact=True)
@@ -605,16 +610,14 @@ class SearchEvaluator(CachedEvaluator):
         free = p.contacts == 0
         within = p.excess == 0
         # torques (and the repair) for every plan within the position limits
-        table, max_abs, max_abs_r, scaled = self._search_values(
+        table, max_abs, max_abs_r, scaled, speeding = self._search_values(
             genes, p, reachable & free & within
         )
         within_r = within
-        if self._speed is not None:  # as objective.indices: speeding zeroes the fitness
-            qd = np.abs(p.samples.qd)
-            s_fin = scaled[:, self._durations.start] / genes[:, self._durations.start]
-            within = within & (np.maximum(qd - self._speed, 0.0).sum(axis=(1, 2)) == 0)
-            fast = np.maximum(qd / s_fin[:, None, None] - self._speed, 0.0).sum(axis=(1, 2))
-            within_r = within_r & (fast == 0)
+        if speeding is not None:  # as objective.indices: speeding zeroes the fitness
+            raw, repaired_excess = speeding
+            within = within & (raw == 0)
+            within_r = within_r & (repaired_excess == 0)
         ev = BatchEvaluation(
             t_total=table[kernels.EV_T_TOTAL],
             f_theta=table[kernels.EV_F_THETA],
@@ -691,7 +694,7 @@ class SearchEvaluator(CachedEvaluator):
             return SearchBatch(genes=g, violation=violation, penalty=penalty)
         p = self._pass(g, self.coarse_samples_per_segment, exact=False)
         # torques only for plans clean at the samples (margins too), as in the compiled screen
-        table, _, _, _ = self._search_values(g, p, p.reachable & (p.search == 0))
+        table, _, _, _, _ = self._search_values(g, p, p.reachable & (p.search == 0))
         return SearchBatch(
             genes=g, violation=table[kernels.S_VIOLATION], penalty=table[kernels.S_PENALTY]
         )
@@ -885,37 +888,42 @@ def velocity_limits_of(problem: Problem) -> np.ndarray | None:
 
 
 def _speed_values(
+    problem: Problem,
     table: np.ndarray,
     qd: np.ndarray,
-    limits: np.ndarray,
     genes: np.ndarray,
     scaled: np.ndarray,
     times: slice,
-) -> None:
+) -> tuple[np.ndarray, np.ndarray]:
     """Add the joint-velocity limits to a :func:`~planner.planar.kernels.search_values_into` table.
 
     A time scale s divides every sampled joint speed by s.  The exact
-    evaluation's excess sum (|q'| - limit)^+ [rad/s] (s = 1) zeroes its
-    fitness and adds to its violation, as :func:`planner.task.objective.indices`
-    does; the repaired chromosome's (s from the repair, whose velocity floor
-    keeps it at or above the peak speed ratio where the gene bounds allow)
-    zeroes the repaired fitness and adds to the search violation.
+    evaluation's excess (:func:`planner.task.objective.velocity_excess` at
+    s = 1) zeroes its fitness and adds to its violation, as
+    :func:`planner.task.objective.indices` does; the repaired chromosome's (s
+    from the repair, whose velocity floor keeps it at or above the peak speed
+    ratio where the gene bounds allow) zeroes the repaired fitness and adds to
+    the search violation.
 
     Args:
+        problem: The problem (its scenario constrains velocities).
         table: The table, updated in place.
         qd: ``(B, N, n)`` sampled joint velocities at s = 1 [rad/s].
-        limits: ``(n,)`` velocity limits [rad/s].
         genes, scaled: ``(B, size)`` the chromosomes and their repaired form.
         times: The duration columns.
+
+    Returns:
+        ``(B,)`` velocity excess [rad/s] at s = 1 and after the repair.
     """
     s = scaled[:, times.start] / genes[:, times.start]
-    speed = np.abs(qd)
-    ex_raw = np.maximum(speed - limits, 0.0).sum(axis=(1, 2))
-    ex_rep = np.maximum(speed / s[:, None, None] - limits, 0.0).sum(axis=(1, 2))
+    ex_raw = velocity_excess(problem, qd)
+    ex_rep = velocity_excess(problem, qd / s[:, None, None])
+    assert ex_raw is not None and ex_rep is not None
     table[kernels.EV_VIOLATION] += ex_raw
     table[kernels.EV_FITNESS] = np.where(ex_raw > 0, 0.0, table[kernels.EV_FITNESS])
     table[kernels.R_FITNESS] = np.where(ex_rep > 0, 0.0, table[kernels.R_FITNESS])
     table[kernels.S_VIOLATION] += ex_rep
+    return ex_raw, ex_rep
 
 
 def _joint_excess(robot: Robot, q: np.ndarray) -> np.ndarray:
