@@ -7,7 +7,7 @@ Coal's collision and distance queries after a compiled broad phase,
 among circles (:mod:`planner.planar`: closed-form planar kinematics,
 capsule-circle clearances and dynamics, compiled).  Both give the same
 exact evaluation (tests/test_backends.py); the planar one is about
-four times faster.
+three times faster (scripts/bench.py: 2.8x).
 
 The backend is chosen by, in this order:
 
@@ -54,8 +54,9 @@ def planar_unavailable(problem: Problem) -> str | None:
     """Why the planar fast path does not apply to ``problem``, or None if it does.
 
     It needs a planar arm (:attr:`planner.model.robot.Robot.planar`), at least
-    one obstacle, every obstacle a circle (a cylinder across the plane), and
-    the collision model's links the analytic capsules.  (Without the
+    one obstacle (every obstacle is a circle, a cylinder across the plane), and
+    the collision model's links the analytic capsules
+    (:attr:`planner.model.collision.CollisionModel.analytic_capsules`).  (Without the
     closed-form dynamics, gravity not along -y, the planar path takes the
     repair's gravity from RNEA.)
     """
@@ -66,16 +67,7 @@ def planar_unavailable(problem: Problem) -> str | None:
         )
     if collision.n_obstacles == 0:
         return "there are no obstacles"
-    for k, ob in enumerate(collision.obstacles):
-        if getattr(ob, "shape", "circle") != "circle":
-            return f"obstacle {k + 1} is not a circle"
-    # CollisionModel.analytic_capsules: the capsule radius, None for other link geometry
-    capsules = (
-        collision.analytic_capsules
-        if hasattr(collision, "analytic_capsules")
-        else collision.link_radius
-    )
-    if capsules is None:
+    if collision.analytic_capsules is None:
         return "the collision model's links are not the analytic capsules"
     return None
 
