@@ -150,10 +150,12 @@ def _cmd_plan(args: argparse.Namespace) -> int:
     from planner.planar.kernels import cached as kernels_cached
     from planner.planning import plan
     from planner.search import GenerationStats
+    from planner.search.backend import requested_backend
     from planner.task.scenario import load_scenario
     from planner.task.verification import violations
 
-    # outputs first: nothing long runs for a plan that could not be saved
+    # settings and outputs first: nothing long runs for a plan that could not be saved
+    requested_backend()  # PLANNER_BACKEND, if set, names a backend
     check_output_folder(args.out)
     if args.html is not None:
         check_output_file(args.html)

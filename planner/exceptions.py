@@ -13,6 +13,7 @@ from difflib import get_close_matches
 import numpy as np
 
 __all__ = [
+    "BackendError",
     "FrameNotFound",
     "GeneError",
     "ModelError",
@@ -145,6 +146,18 @@ class ResultError(PlannerError, ValueError):
         self.path = path
         self.reason = reason
         super().__init__(f"result '{path}': {reason}")
+
+
+class BackendError(PlannerError, ValueError):
+    """An unknown evaluation backend, or one that does not apply to the problem.
+
+    Attributes:
+        reason: What is wrong, naming the setting or why the backend does not apply.
+    """
+
+    def __init__(self, reason: str) -> None:
+        self.reason = reason
+        super().__init__(f"backend: {reason}")
 
 
 class OutputError(PlannerError, ValueError):

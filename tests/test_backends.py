@@ -245,3 +245,34 @@ def test_general_evaluation_of_urdf_geometry_is_evaluate_batch(tmp_path, paper_s
     assert (~b.collision_free).any() and b.collision_free.any()
     for key in (*INDICES, "reachable"):
         _same(getattr(a, key), getattr(b, key), key)
+
+
+def test_cli_rejects_a_bad_backend_before_the_search(monkeypatch, tmp_path, capsys):
+    """An unknown PLANNER_BACKEND is bad input: exit 2, one line, no search, nothing written."""
+    import planner.planning
+    from planner.cli import main
+
+    def refuse(*args, **kwargs):
+        raise AssertionError("the search ran")
+
+    monkeypatch.setattr(planner.planning, "plan", refuse)
+    monkeypatch.setenv(ENV_VAR, "bogus")
+    out = tmp_path / "out"
+    assert main(["plan", "--out", str(out), "--quiet"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "PLANNER_BACKEND" in err[0] and "'bogus'" in err[0]
+    assert not out.exists()
+
+
+def test_cli_planar_where_it_does_not_apply_is_exit_2(monkeypatch, tmp_path, capsys):
+    scenario = tmp_path / "boxed.toml"
+    scenario.write_text(
+        f'[robot]\nurdf = "{_boxed_urdf(tmp_path)}"\n'
+        "[[obstacles]]\ncenter = [-0.4, 1.5]\nradius = 0.2\n[ga]\npopulation = 4\n"
+    )
+    from planner.cli import main
+
+    monkeypatch.setenv(ENV_VAR, "planar")
+    assert main(["plan", "--scenario", str(scenario), "--out", str(tmp_path / "o"), "-q"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "not the analytic capsules" in err[0]

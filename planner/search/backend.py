@@ -16,14 +16,15 @@ The backend is chosen by, in this order:
 
 each one of ``auto`` (the default), ``planar`` or ``general``.  ``auto`` is
 ``planar`` where the planar fast path applies (:func:`planar_unavailable`),
-else ``general``; ``planar`` where it does not apply is a ValueError saying
-why.
+else ``general``; ``planar`` where it does not apply is a
+:class:`~planner.exceptions.BackendError` (a ValueError) saying why.
 """
 
 from __future__ import annotations
 
 import os
 
+from planner.exceptions import BackendError
 from planner.task.problem import Problem
 
 __all__ = ["BACKENDS", "ENV_VAR", "planar_unavailable", "requested_backend", "select_backend"]
@@ -35,10 +36,10 @@ BACKENDS = ("auto", "planar", "general")
 
 
 def check_backend(value: str, where: str) -> str:
-    """``value`` if it names a backend, else a ValueError naming ``where``."""
+    """``value`` if it names a backend, else a BackendError naming ``where``."""
     if value not in BACKENDS:
         valid = ", ".join(repr(b) for b in BACKENDS)
-        raise ValueError(f"{where} must be one of {valid}, got {value!r}")
+        raise BackendError(f"{where} must be one of {valid}, got {value!r}")
     return value
 
 
@@ -76,13 +77,13 @@ def select_backend(problem: Problem, setting: str = "auto") -> str:
     """``"planar"`` or ``"general"`` for ``problem`` (module docstring).
 
     Raises:
-        ValueError: An unknown backend name, or ``planar`` where it does not
+        BackendError: An unknown backend name, or ``planar`` where it does not
             apply (the message says why).
     """
     want = requested_backend(setting)
     why = planar_unavailable(problem)
     if want == "planar" and why is not None:
-        raise ValueError(f"the planar backend does not apply: {why}; use 'general' or 'auto'")
+        raise BackendError(f"the planar backend does not apply: {why}; use 'general' or 'auto'")
     if want == "auto":
         return "planar" if why is None else "general"
     return want
