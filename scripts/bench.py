@@ -163,7 +163,10 @@ PROFILE_PARTS_GENERAL = {
 def profile_default_run(
     problem: Problem, seed: int, runs: int, parts: dict | None = None
 ) -> dict[str, float]:
-    """Where the default run's time goes: median per run [ms] of each of ``parts``.
+    """Where the default run's time goes [ms]: each of ``parts`` in the median run.
+
+    Of ``runs`` runs, the one whose total is the median (the lower one of
+    the middle two for an even count) is reported, part by part.
 
     ``parts`` is ``PROFILE_PARTS`` (the default) or ``PROFILE_PARTS_GENERAL``.
     A timer wraps each function; a call inside another timed one counts in
@@ -213,7 +216,11 @@ def profile_default_run(
     finally:
         for owner, name, original in reversed(patched):
             setattr(owner, name, original)
-    return {part: statistics.median(v) for part, v in per_run.items()}
+    # the parts of one run, the one with the median total: they add up to its total
+    # (medians taken part by part do not)
+    totals = per_run["total"]
+    middle = sorted(range(len(totals)), key=totals.__getitem__)[(len(totals) - 1) // 2]
+    return {part: v[middle] for part, v in per_run.items()}
 
 
 def brute_force(problem: Problem, genes: np.ndarray) -> BatchEvaluation:
@@ -532,7 +539,7 @@ def main(argv: list[str] | None = None) -> int:
     )
     print("default optimizer: " + ", ".join(f"{k.replace('_', ' ')} {v}" for k, v in work.items()))
     print(
-        "where the default run's time goes [ms, median of runs]: "
+        "where the default run's time goes [ms, the run of median total]: "
         + ", ".join(f"{k.replace('_', ' ')} {v:.1f}" for k, v in profile.items())
     )
     print(
