@@ -4,31 +4,31 @@ The batched calls (``rneaInParallel``, ``computeCollisionsInParallel``) take
 an explicit thread count: :func:`default_num_threads`, the
 ``PLANNER_NUM_THREADS`` environment variable when set, else the number of CPUs
 this process may run on (a problem built with ``num_threads`` uses that).
-The search's two main compiled kernels (:mod:`planner.planar.kernels`) use as many of
-numba's threads (:func:`parallel_kernels`), one batch at a time
-(:data:`KERNEL_LOCK`: numba's fallback threading layer, workqueue, must not
-run two at once).  Results do not depend on the thread count.  When many plans run at once in
-separate processes (a sweep over seeds or scenarios), set
+The search's main compiled kernels (:mod:`planner.planar.kernels`,
+:mod:`planner.model.distance`) release the GIL and take their rows as
+``range(start, stop, step)``; :func:`run_parts` deals a batch to as many
+Python threads (:func:`parallel_kernels`).  Results do not depend on the
+thread count, and one compiled variant serves every count.  When many plans
+run at once in separate processes (a sweep over seeds or scenarios), set
 ``PLANNER_NUM_THREADS=1`` in each: processes scale better than threads over
 batches this small (scripts/compare_optimizers.py does so).
 
-Fork: GNU OpenMP's thread pool does not survive ``fork()``; a parallel region
-in a child forked after the parent ran one hangs, and numba's OpenMP layer
-kills such a child.  So in a forked child (the default ``multiprocessing``
-start method on Linux) the default is one thread, problems built before the
-fork run their batched calls on one thread (:func:`threads_here`), and the
-kernels run serially.
+Fork: GNU OpenMP's thread pool (Pinocchio's batched calls) does not survive
+``fork()``, nor does a Python thread pool.  So in a forked child (the default
+``multiprocessing`` start method on Linux) the default is one thread,
+problems built before the fork run their batched calls on one thread
+(:func:`threads_here`), and the kernels run on the calling thread.
 """
 
 from __future__ import annotations
 
 import os
 import threading
+from collections.abc import Callable
+from concurrent.futures import ThreadPoolExecutor
+from typing import Any
 
-__all__ = ["KERNEL_LOCK", "default_num_threads", "parallel_kernels", "threads_here"]
-
-#: Held while a parallel kernel runs.
-KERNEL_LOCK = threading.Lock()
+__all__ = ["default_num_threads", "parallel_kernels", "run_parts", "threads_here"]
 
 #: The process that imported the planner; a different pid means a forked child.
 _PARENT = os.getpid()
@@ -63,29 +63,50 @@ def default_num_threads() -> int:
         return max(1, os.cpu_count() or 1)
 
 
-#: Per calling thread: (threads asked, numba threads set) of the last :func:`parallel_kernels`.
-_NUMBA_THREADS = threading.local()
-
-
 def parallel_kernels(num_threads: int) -> int:
-    """Threads for the parallel kernel variants; 1 means: run the serial ones.
+    """Threads :func:`run_parts` deals a kernel's rows to: ``num_threads``, 1 in a forked child."""
+    return max(1, int(num_threads)) if os.getpid() == _PARENT else 1
 
-    1 for one thread and in a forked child (see the module docstring); else
-    ``num_threads`` (at most numba's pool), set for the calling thread (numba's
-    thread count is per thread; it is set again only when the count asked
-    for changes, since reading it back costs microseconds per call, and
-    results do not depend on it).
+
+#: (pid, workers) -> the thread pool of :func:`run_parts` in that process.
+_POOLS: dict[tuple[int, int], ThreadPoolExecutor] = {}
+_POOLS_LOCK = threading.Lock()
+
+
+def _pool(workers: int) -> ThreadPoolExecutor:
+    key = (os.getpid(), workers)
+    with _POOLS_LOCK:
+        pool = _POOLS.get(key)
+        if pool is None:
+            pool = _POOLS[key] = ThreadPoolExecutor(workers, thread_name_prefix="planner-kernel")
+        return pool
+
+
+def run_parts(kernel: Callable[..., None], args: tuple[Any, ...], rows: int, threads: int) -> None:
+    """Run ``kernel(*args, start, stop, step)`` over ``rows`` rows on ``threads`` threads.
+
+    Part p computes rows ``p, p + parts, ...`` (``kernel(*args, p, rows,
+    parts)``), so every part gets rows from the whole batch; the calling
+    thread runs part 0 and a pool of ``parts - 1`` threads the others.  The
+    kernel must release the GIL and write only its own rows, so the result
+    is the one of ``kernel(*args, 0, rows, 1)``.  An exception in a part is
+    raised here, after every part has finished.
+
+    Args:
+        kernel: A compiled kernel taking ``start, stop, step`` last.
+        args: Its other arguments.
+        rows: Rows in the batch.
+        threads: Threads to use (:func:`parallel_kernels`); at most ``rows``.
     """
-    if num_threads <= 1 or os.getpid() != _PARENT:
-        return 1
-    last = getattr(_NUMBA_THREADS, "last", None)
-    if last is not None and last[0] == num_threads:
-        return int(last[1])
-    import numba
-
-    pool = int(numba.config.NUMBA_NUM_THREADS)  # type: ignore[attr-defined]
-    n = max(1, min(int(num_threads), pool))
-    if n > 1 and numba.get_num_threads() != n:
-        numba.set_num_threads(n)
-    _NUMBA_THREADS.last = (num_threads, n)
-    return n
+    parts = max(1, min(int(threads), int(rows)))
+    if parts == 1:
+        kernel(*args, 0, rows, 1)
+        return
+    futures = [_pool(parts - 1).submit(kernel, *args, p, rows, parts) for p in range(1, parts)]
+    try:
+        kernel(*args, 0, rows, parts)
+    finally:
+        for f in futures:
+            f.exception()  # wait for every part before raising
+    for f in futures:
+        f.result()

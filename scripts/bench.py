@@ -33,18 +33,26 @@ verification), the peak memory
 (RSS) of the default run in a fresh process and the wall time of the whole
 ``planner plan`` command (figures included), and writes JSON.
 
+``--fresh`` instead measures a first use: a new virtual environment with
+this tree installed, then the whole first ``planner plan`` command with a
+cold numba cache and a later one, side by side with (c) (issue 12's targets:
+at most 3x and 1x (c)).
+
 Usage:
     python scripts/bench.py [--runs 5] [--json docs/bench.json] [--quick]
+    python scripts/bench.py --fresh [--runs 3] [--json docs/bench_fresh.json]
 """
 
 from __future__ import annotations
 
 import argparse
 import contextlib
+import dataclasses
 import json
 import os
 import platform
 import resource
+import shutil
 import statistics
 import subprocess
 import sys
@@ -57,17 +65,23 @@ import pinocchio as pin
 
 import planner
 from planner.model.kinematics import end_effector_xy
+from planner.parallel import run_parts
 from planner.task.objective import BatchEvaluation, CachedEvaluator, indices, sample_genes
 from planner.task.problem import Problem
 
 TARGETS = {
     "plan_seconds": 1.0,
-    "command_seconds": 5.0,
+    "command_over_brute_force": 1.0,
     "ratio_loop": 20.0,
     "ratio_brute": 2.0,
     "peak_rss_mb": 300.0,
     "general_over_brute_force": 0.5,
     "planar5r_over_paper": 2.0,
+}
+#: Targets of ``--fresh`` (issue 12): the whole command, figures included, / (c).
+FRESH_TARGETS = {
+    "first_command_over_brute_force": 3.0,
+    "later_command_over_brute_force": 1.0,
 }
 
 
@@ -127,37 +141,29 @@ def default_work(problem: Problem, seed: int) -> dict[str, int]:
 
 
 #: Parts of the default run timed by :func:`profile_default_run`: label, and
-#: (module or class, attribute) of each function counted in it.
+#: (module or class, attribute) of each function counted in it; ("run_parts",
+#: kernel) counts the kernel's calls through :func:`planner.parallel.run_parts`
+#: (all of its threads' parts).
 PROFILE_PARTS = {
     "rnea": [("planner.model.dynamics:Dynamics", "torques")],
-    "full_evaluation_pass": [
-        ("planner.planar.kernels", "search_samples"),
-        ("planner.planar.kernels", "search_samples_parallel"),
-    ],
+    "full_evaluation_pass": [("run_parts", "search_samples")],
     "repair_and_indices": [("planner.planar.kernels", "search_values_into")],
-    "screening": [
-        ("planner.planar.kernels", "screen_into"),
-        ("planner.planar.kernels", "screen_into_parallel"),
-    ],
-    "between_samples": [
-        ("planner.planar.kernels", "between_samples"),
-        ("planner.planar.kernels", "between_samples_parallel"),
-    ],
+    "screening": [("run_parts", "screen_into")],
+    "between_samples": [("run_parts", "between_samples")],
     "verification": [("planner.planning", "verify")],
 }
 #: The same for the general backend's default run.
 PROFILE_PARTS_GENERAL = {
     "rnea": [("planner.model.dynamics:Dynamics", "torques")],
-    "broad_phase": [
-        ("planner.model.distance", "pair_bounds_into"),
-        ("planner.model.distance", "pair_bounds_parallel"),
-    ],
+    "broad_phase": [("run_parts", "pair_bounds_into")],
     "coal_distances": [("planner.model.collision:CollisionModel", "pair_distances")],
     "coal_collisions": [("planner.model.collision:CollisionModel", "collides")],
     "repair_and_indices": [("planner.planar.kernels", "search_values_into")],
     "between_samples": [("planner.search.evaluator:SearchEvaluator", "_between_general")],
     "verification": [("planner.planning", "verify")],
 }
+#: Modules that call :func:`planner.parallel.run_parts` (patched by the profile).
+RUN_PARTS_CALLERS = ("planner.search.evaluator", "planner.model.distance")
 
 
 def profile_default_run(
@@ -181,8 +187,30 @@ def profile_default_run(
     spent = dict.fromkeys(parts, 0.0)
     depth = [0]
     patched = []
+    by_kernel = {
+        name: part for part, t in parts.items() for where, name in t if where == "run_parts"
+    }
+
+    def timed_parts(kernel, *a, _f=run_parts, **k):  # type: ignore[no-untyped-def]
+        part = by_kernel.get(getattr(kernel, "__name__", ""))
+        if part is None or depth[0]:
+            return _f(kernel, *a, **k)
+        depth[0] += 1
+        t0 = time.perf_counter()
+        try:
+            return _f(kernel, *a, **k)
+        finally:
+            spent[part] += time.perf_counter() - t0
+            depth[0] -= 1
+
+    for module in RUN_PARTS_CALLERS:
+        owner = importlib.import_module(module)
+        patched.append((owner, "run_parts", owner.run_parts))
+        owner.run_parts = timed_parts
     for part, targets in parts.items():
         for where, name in targets:
+            if where == "run_parts":
+                continue
             module, _, cls = where.partition(":")
             owner = importlib.import_module(module)
             owner = getattr(owner, cls) if cls else owner
@@ -328,6 +356,164 @@ def command_seconds(runs: int) -> list[float]:
     return times
 
 
+#: Run in the fresh environment with an empty numba cache: each plan kernel's
+#: compile time [s] in one process (inner functions count in the first kernel
+#: that compiles them), as JSON.
+COMPILE_COSTS = """
+import json, time
+from numba.core import event
+from planner.planar import kernels
+spent, stack = {}, []
+class Timer(event.Listener):
+    def on_start(self, ev):
+        stack.append(time.perf_counter())
+    def on_end(self, ev):
+        t = time.perf_counter() - stack.pop()
+        if not stack:
+            name = ev.data["dispatcher"].py_func.__name__
+            spent[name] = spent.get(name, 0.0) + t
+event.register("numba:compile", Timer())
+t0 = time.perf_counter()
+kernels.compile_kernels()
+spent["all"] = time.perf_counter() - t0
+print(json.dumps(spent))
+"""
+
+
+def fresh_install(runs: int, seed: int, json_path: Path | None) -> int:
+    """``--fresh``: the first and a later ``planner plan`` after a fresh install, and (c).
+
+    Copies this working tree (its tracked and untracked, not ignored files)
+    to a temporary folder, installs it with ``pip install -e .`` into a new
+    virtual environment (pip's download cache is reused: the install's time
+    is reported, not benched), then ``runs`` times: the whole ``planner
+    plan`` command with a new, empty numba cache (a first run), and again
+    with that cache (a later run).  (c), the brute-force batched reference,
+    is timed in this process between them.  Every run's result.json must be
+    byte for byte the same.
+    """
+    root = Path(__file__).resolve().parents[1]
+    listed = subprocess.run(
+        ["git", "-C", str(root), "ls-files", "-z", "--cached", "--others", "--exclude-standard"],
+        check=True,
+        capture_output=True,
+    ).stdout.decode()
+    scenario = planner.load_scenario()
+    problem = planner.build_problem(
+        scenario.replace(ga=dataclasses.replace(scenario.ga, optimizer="paper"))
+    )
+    _, batches = record_batches(problem, seed)  # (c)'s workload, and its warm-up
+    time_replay(brute_force, problem, batches)
+    first, later, brute, results = [], [], [], []
+    with tempfile.TemporaryDirectory(prefix="planner-fresh-") as tmp:
+        src, venv = Path(tmp) / "src", Path(tmp) / "venv"
+        for name in filter(None, listed.split("\0")):
+            if (root / name).is_file():
+                (src / name).parent.mkdir(parents=True, exist_ok=True)
+                shutil.copy2(root / name, src / name)
+        t0 = time.perf_counter()
+        subprocess.run([sys.executable, "-m", "venv", str(venv)], check=True)
+        subprocess.run(
+            [str(venv / "bin" / "python"), "-m", "pip", "install", "-q", "-e", "."],
+            cwd=src,
+            check=True,
+        )
+        install = time.perf_counter() - t0
+        command = [str(venv / "bin" / "planner"), "plan", "--seed", str(seed), "--out"]
+        for r in range(runs):
+            env = dict(os.environ, NUMBA_CACHE_DIR=str(Path(tmp) / f"numba-{r}"))
+            env.pop("PYTHONPATH", None)
+            for label, times in (("first", first), ("later", later)):
+                out = Path(tmp) / f"{label}-{r}"
+                t0 = time.perf_counter()
+                subprocess.run([*command, str(out)], cwd=tmp, env=env, check=True,
+                               capture_output=True)  # fmt: skip
+                times.append(time.perf_counter() - t0)
+                results.append((out / "result.json").read_bytes())
+            brute.append(time_replay(brute_force, problem, batches)[0])
+        env = dict(os.environ, NUMBA_CACHE_DIR=str(Path(tmp) / "numba-costs"))
+        env.pop("PYTHONPATH", None)
+        costs = json.loads(
+            subprocess.run(
+                [str(venv / "bin" / "python"), "-c", COMPILE_COSTS],
+                cwd=tmp,
+                env=env,
+                check=True,
+                capture_output=True,
+                text=True,
+            ).stdout.splitlines()[-1]
+        )
+    same = all(r == results[0] for r in results)
+    med = {
+        k: statistics.median(v) for k, v in (("first", first), ("later", later), ("brute", brute))
+    }
+    result = {
+        "machine": machine(problem),
+        "runs": runs,
+        "install_seconds": install,
+        "seconds": {"first_command": first, "later_command": later, "brute_force_batched": brute},
+        "median_seconds": {
+            "first_command": med["first"],
+            "later_command": med["later"],
+            "brute_force_batched": med["brute"],
+        },
+        "ratio": {
+            "first_command_over_brute_force": med["first"] / med["brute"],
+            "later_command_over_brute_force": med["later"] / med["brute"],
+        },
+        "same_result_json": same,
+        "compile_seconds_one_process": costs,
+        "targets": FRESH_TARGETS,
+    }
+    result["targets_met"] = {k: result["ratio"][k] <= v for k, v in FRESH_TARGETS.items()}
+    print(f"fresh install (pip install -e ., a new venv): {install:.1f} s, not benched")
+    print(f"{'':36}{'median [s]':>12}{'/ (c)':>9}{'target':>9}")
+    for label, key, target in (
+        (
+            "first planner plan (cold caches)",
+            "first",
+            FRESH_TARGETS["first_command_over_brute_force"],
+        ),
+        ("later planner plan", "later", FRESH_TARGETS["later_command_over_brute_force"]),
+        ("(c) brute-force batched", "brute", None),
+    ):
+        goal = f"{target:9.1f}" if target else ""
+        print(f"{label:36}{med[key]:12.3f}{med[key] / med['brute']:9.3f}{goal}")
+    print(f"every result.json the same: {same}")
+    print(
+        "compile [s] in one process, each kernel with the inner functions it compiled first: "
+        + ", ".join(f"{k} {v:.1f}" for k, v in sorted(costs.items(), key=lambda kv: -kv[1]))
+    )
+    if json_path is not None:
+        json_path.write_text(json.dumps(result, indent=1) + "\n")
+        print(f"wrote {json_path}")
+    return 0 if same and all(result["targets_met"].values()) else 1
+
+
+def machine(problem: Problem) -> dict[str, object]:
+    """The machine, for every absolute figure."""
+    return {
+        "cpus": os.cpu_count(),
+        "affinity": len(os.sched_getaffinity(0)),
+        "cpu": _cpu_name(),
+        "platform": platform.platform(),
+        "python": platform.python_version(),
+        "pinocchio": pin.__version__,
+        "numpy": np.__version__,
+        "planner_threads": problem.dynamics.num_threads,
+    }
+
+
+def _cpu_name() -> str:
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                return line.split(":", 1)[1].strip()
+    except OSError:
+        pass
+    return platform.processor()
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--runs", type=int, default=5, help="runs per measurement (>= 1)")
@@ -338,9 +524,17 @@ def main(argv: list[str] | None = None) -> int:
         action="store_true",
         help="reduced budget (population 10, 10 generations), for tests",
     )
+    parser.add_argument(
+        "--fresh",
+        action="store_true",
+        help="a new virtual environment and a cold compile cache: the first and a later "
+        "planner plan command, against (c)",
+    )
     args = parser.parse_args(argv)
     if args.runs < 1:
         parser.error("--runs must be >= 1")
+    if args.fresh:
+        return fresh_install(args.runs, args.seed, args.json)
     scenario = planner.load_scenario()
     if args.quick:
         import dataclasses
@@ -427,15 +621,7 @@ def main(argv: list[str] | None = None) -> int:
     cmd = [] if args.quick else command_seconds(max(3, min(args.runs, 5)))
     rss = peak_rss_of_default_run(args.seed)
     result = {
-        "machine": {
-            "cpus": os.cpu_count(),
-            "affinity": len(os.sched_getaffinity(0)),
-            "platform": platform.platform(),
-            "python": platform.python_version(),
-            "pinocchio": pin.__version__,
-            "numpy": np.__version__,
-            "planner_threads": problem.dynamics.num_threads,
-        },
+        "machine": machine(problem),
         "budget": {
             "population": scenario.ga.population,
             "generations": scenario.ga.generations,
@@ -506,7 +692,9 @@ def main(argv: list[str] | None = None) -> int:
         <= TARGETS["planar5r_over_paper"],
     }
     if cmd:
-        checks["command_seconds"] = statistics.median(cmd) <= TARGETS["command_seconds"]
+        checks["command_over_brute_force"] = (
+            statistics.median(cmd) / med["brute"] <= TARGETS["command_over_brute_force"]
+        )
     result["targets_met"] = checks
     print(
         f"budget: {evaluations} chromosome evaluations x "
@@ -529,7 +717,10 @@ def main(argv: list[str] | None = None) -> int:
     label = "(a) on 1 thread"
     print(f"{label:36}{statistics.median(one_thread):12.3f}")
     if cmd:
-        print(f"{'planner plan command (figures)':36}{statistics.median(cmd):12.3f}")
+        c_cmd = statistics.median(cmd)
+        print(
+            f"{'planner plan command (figures)':36}{c_cmd:12.3f}{'':21}{c_cmd / med['brute']:9.3f}"
+        )
     plans = result["plans"]
     print(
         f"plans, seed {args.seed}: F_penalty planar {plans['planar_penalty']!r} "

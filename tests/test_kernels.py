@@ -9,6 +9,7 @@ from conftest import PAPER_LENGTHS, ref_clearances, ref_points
 import planner
 from planner.model.certification import chain_reach
 from planner.model.kinematics import planar_chain
+from planner.parallel import run_parts
 from planner.planar import kernels
 from planner.planar.dynamics import PlanarDynamics
 from planner.search.evaluator import SearchEvaluator, repair_scale, time_scale_bounds
@@ -26,7 +27,7 @@ def plans(problem: planner.Problem, rng: np.random.Generator, n: int) -> np.ndar
     return np.concatenate([ch.random(rng, n), np.clip(near, ch.lower, ch.upper)])
 
 
-def run_search_samples(problem, traj, k, delta=1e-3, band=1e-4, dynamics=True, kernel=None):
+def run_search_samples(problem, traj, k, delta=1e-3, band=1e-4, dynamics=True, threads=1):
     b, s = traj.durations.shape
     shape = (b, s * k + 1, problem.robot.nq)
     out = {name: np.empty(shape) for name in ("q", "qd", "qdd", "gravity", "link")}
@@ -34,7 +35,7 @@ def run_search_samples(problem, traj, k, delta=1e-3, band=1e-4, dynamics=True, k
     out["sums"] = np.empty((b, kernels.ROW_SUMS))
     out["tau"] = np.empty(shape) if dynamics else np.empty((0, 0, shape[2]))
     clearance = SearchEvaluator(problem).clearance
-    (kernel or kernels.search_samples)(
+    args = (
         traj.coefficients,
         traj.durations,
         k,
@@ -56,6 +57,7 @@ def run_search_samples(problem, traj, k, delta=1e-3, band=1e-4, dynamics=True, k
         out["sums"],
         out["tau"],
     )
+    run_parts(kernels.search_samples, args, b, threads)
     return out
 
 
@@ -226,13 +228,13 @@ def test_between_samples_follows_its_specification(problem, levels):
         np.array(levels, dtype=np.int64),
     )
     got = np.full(len(genes), np.nan)
-    kernels.between_samples(*args, got)
+    kernels.between_samples(*args, got, 0, len(genes), 1)
     want = _ref_between(problem, traj, k, out["q"], out["link"], delta, levels)
     np.testing.assert_allclose(got, want, rtol=1e-9, atol=1e-15)
     assert (want > 0).any() and (want == 0).any(), want
-    for parts in (1, 2, 5):  # the parallel variant: the same numbers, for any split
+    for parts in (1, 2, 5):  # dealt to threads: the same numbers, for any split
         parallel = np.full(len(genes), np.nan)
-        kernels.between_samples_parallel(*args, parallel, parts)
+        run_parts(kernels.between_samples, (*args, parallel), len(genes), parts)
         np.testing.assert_array_equal(parallel, got)
 
 
@@ -290,9 +292,7 @@ def test_parallel_search_samples_is_the_serial_one(problem, dynamics):
     genes = plans(problem, np.random.default_rng(37), 30)
     traj, _ = genes_trajectory(problem, genes)
     serial = run_search_samples(problem, traj, 50, dynamics=dynamics)
-    parallel = run_search_samples(
-        problem, traj, 50, dynamics=dynamics, kernel=kernels.search_samples_parallel
-    )
+    parallel = run_search_samples(problem, traj, 50, dynamics=dynamics, threads=3)
     for name, value in serial.items():
         np.testing.assert_array_equal(parallel[name], value, err_msg=name)
 
@@ -309,10 +309,10 @@ def test_parallel_screen_is_the_serial_one(problem):
         ev._gene_bounds, ev._limits, ev._target, 1e-9, True, ev._weights,
     )  # fmt: skip
     serial = np.empty(len(genes)), np.empty(len(genes))
-    kernels.screen_into(*args, *serial)
+    kernels.screen_into(*args, *serial, 0, len(genes), 1)
     for parts in (2, 3):
         parallel = np.empty(len(genes)), np.empty(len(genes))
-        kernels.screen_into_parallel(*args, *parallel, parts)
+        run_parts(kernels.screen_into, (*args, *parallel), len(genes), parts)
         np.testing.assert_array_equal(parallel[0], serial[0])
         np.testing.assert_array_equal(parallel[1], serial[1])
     assert np.isfinite(serial[1]).any() and np.isinf(serial[1]).any()
@@ -321,7 +321,8 @@ def test_parallel_screen_is_the_serial_one(problem):
 @pytest.mark.parametrize("threads", ["1", "2"])
 def test_cache_check_names_the_kernels_a_plan_runs(threads):
     """kernels.cached() looks for exactly what a plan compiles: each listed kernel
-    (and one of each serial/parallel pair) runs in a plan, in a fresh process."""
+    runs in a plan, in a fresh process, with one compiled variant for any thread count,
+    the one compile_kernels() compiles (in one or two processes) ahead of it."""
     import json
     import os
     import subprocess
@@ -329,6 +330,7 @@ def test_cache_check_names_the_kernels_a_plan_runs(threads):
 
     code = (
         "import json, planner; from planner.planar import kernels as k; "
+        f"k.compile_kernels(processes={2 if threads == '2' else 1}); "
         "planner.plan(planner.load_scenario(), seed=0); "
         "print(json.dumps({n: len(getattr(k, n).signatures) for n in dir(k) "
         "if hasattr(getattr(k, n), 'signatures')}))"
@@ -339,8 +341,49 @@ def test_cache_check_names_the_kernels_a_plan_runs(threads):
     )
     compiled = json.loads(out.stdout.strip().splitlines()[-1])
     for name in kernels.PLAN_KERNELS:
-        assert compiled[name] > 0, name
-    for serial, parallel in kernels.PLAN_KERNEL_PAIRS:
-        ran = parallel if threads != "1" and (os.cpu_count() or 1) > 1 else serial
-        assert compiled[ran] > 0, ran
+        assert compiled[name] == 1, name
     assert kernels.cached()
+
+
+def test_compile_kernels_names_the_unknown_kernel():
+    with pytest.raises(ValueError, match="unknown kernel 'nope'"):
+        kernels.compile_kernels(["nope"])
+    with pytest.raises(ValueError, match="processes must be 1 or 2"):
+        kernels.compile_kernels([], processes=3)
+
+
+def test_run_parts_raises_a_parts_error_after_every_part():
+    """An exception in a part reaches the caller, once every part has finished."""
+    done = []
+
+    def kernel(out, start, stop, step):
+        for i in range(start, stop, step):
+            out[i] = i
+        done.append(start)
+        if start == 1:
+            raise ValueError("part 1 failed")
+
+    out = np.zeros(7)
+    with pytest.raises(ValueError, match="part 1 failed"):
+        run_parts(kernel, (out,), 7, 3)
+    assert sorted(done) == [0, 1, 2]
+    np.testing.assert_array_equal(out, np.arange(7))
+
+
+def test_import_planner_loads_no_numba_matplotlib_or_meshcat():
+    """numba (and the plotting and viewer stacks) load when a command first needs them."""
+    import subprocess
+    import sys
+
+    code = (
+        "import sys, planner; "
+        "sc = planner.load_scenario(); "
+        "print(sorted(m for m in ('numba', 'matplotlib', 'meshcat') if m in sys.modules)); "
+        "p = planner.build_problem(sc); "
+        "planner.evaluate(p, p.chromosome.random(__import__('numpy').random.default_rng(0), 1)[0]); "
+        "print('numba' in sys.modules)"
+    )
+    out = subprocess.run([sys.executable, "-c", code], check=True, capture_output=True, text=True)
+    first, second = out.stdout.strip().splitlines()[-2:]
+    assert first == "[]", first
+    assert second == "True"  # and the kernels do load on first use

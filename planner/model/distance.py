@@ -41,19 +41,18 @@ from functools import lru_cache
 
 import coal
 import numpy as np
-from numba import njit, prange
+from numba import njit
 
 from planner.model.collision import CollisionModel
-from planner.parallel import KERNEL_LOCK, parallel_kernels
+from planner.parallel import parallel_kernels, run_parts
 
-__all__ = ["SLACK", "PairBounds", "pair_bounds", "pair_bounds_into", "pair_bounds_parallel"]
+__all__ = ["SLACK", "PairBounds", "pair_bounds", "pair_bounds_into"]
 
 #: Subtracted from every bound [m]: rounding in the bound and Coal's own
 #: tolerance (GJK 1e-9) can never make a pair the bound clears closer than delta.
 SLACK = 1e-7
 
 _jit = njit(cache=True, nogil=True, error_model="numpy")
-_par = njit(cache=True, nogil=True, error_model="numpy", parallel=True)
 _inner = njit(cache=True, nogil=True, error_model="numpy", inline="always")
 
 
@@ -97,7 +96,7 @@ def _segment_distance(p: np.ndarray, d: np.ndarray, dd: np.ndarray, g1: int, g2:
 
 
 @_jit
-def _pair_bounds_part(
+def pair_bounds_into(
     q: np.ndarray,
     joint_rotation: np.ndarray,
     joint_translation: np.ndarray,
@@ -113,8 +112,27 @@ def _pair_bounds_part(
     bound_out: np.ndarray,
     first: int,
     stop: int,
+    step: int,
 ) -> None:
-    """Configurations ``first .. stop - 1`` of :func:`pair_bounds_into`."""
+    """End effector and collision-pair distance bounds of M configurations.
+
+    Args:
+        q: ``(M, n)`` joint angles [rad].
+        joint_rotation, joint_translation: ``(n, 3, 3)``, ``(n, 3)`` each
+            joint's placement in its parent's frame.
+        axes: ``(n, 3)`` unit joint axes in the joint frames.
+        ee: ``(3,)`` end effector in the last joint's frame [m].
+        geometry_joint: ``(G,)`` parent joint of each geometry (0: the world).
+        geometry_center, geometry_half: ``(G, 3)`` centre and half axis of its
+            sphere-swept segment in the parent joint's frame [m].
+        geometry_radius: ``(G,)`` its radius [m].
+        pairs: ``(P, 2)`` geometry indices of each collision pair.
+        slack: Subtracted from each bound [m].
+        ee_out: Output ``(M, 3)`` world end effector [m].
+        bound_out: Output ``(M, P)`` lower bounds of the pair distances [m].
+        first, stop, step: The configurations computed, ``range(first, stop, step)``
+            (:func:`planner.parallel.run_parts` deals them to threads).
+    """
     n = q.shape[1]
     g_count = geometry_joint.shape[0]
     rot = np.empty((n + 1, 3, 3))
@@ -134,7 +152,7 @@ def _pair_bounds_part(
             if geometry_joint[g] == 0:
                 start[g, i] = geometry_center[g, i] - geometry_half[g, i]
                 full[g, i] = 2.0 * geometry_half[g, i]
-    for b in range(first, stop):
+    for b in range(first, stop, step):
         for j in range(n):
             # p_j = p_{j-1} + R_{j-1} t_j;  R_j = R_{j-1} M_j Rot(axis_j, q_j)
             for i in range(3):
@@ -187,72 +205,6 @@ def _pair_bounds_part(
             g1, g2 = pairs[p, 0], pairs[p, 1]
             d = _segment_distance(start, full, length2, g1, g2)
             bound_out[b, p] = d - geometry_radius[g1] - geometry_radius[g2] - slack
-
-
-@_jit
-def pair_bounds_into(
-    q: np.ndarray,
-    joint_rotation: np.ndarray,
-    joint_translation: np.ndarray,
-    axes: np.ndarray,
-    ee: np.ndarray,
-    geometry_joint: np.ndarray,
-    geometry_center: np.ndarray,
-    geometry_half: np.ndarray,
-    geometry_radius: np.ndarray,
-    pairs: np.ndarray,
-    slack: float,
-    ee_out: np.ndarray,
-    bound_out: np.ndarray,
-) -> None:
-    """End effector and collision-pair distance bounds of M configurations.
-
-    Args:
-        q: ``(M, n)`` joint angles [rad].
-        joint_rotation, joint_translation: ``(n, 3, 3)``, ``(n, 3)`` each
-            joint's placement in its parent's frame.
-        axes: ``(n, 3)`` unit joint axes in the joint frames.
-        ee: ``(3,)`` end effector in the last joint's frame [m].
-        geometry_joint: ``(G,)`` parent joint of each geometry (0: the world).
-        geometry_center, geometry_half: ``(G, 3)`` centre and half axis of its
-            sphere-swept segment in the parent joint's frame [m].
-        geometry_radius: ``(G,)`` its radius [m].
-        pairs: ``(P, 2)`` geometry indices of each collision pair.
-        slack: Subtracted from each bound [m].
-        ee_out: Output ``(M, 3)`` world end effector [m].
-        bound_out: Output ``(M, P)`` lower bounds of the pair distances [m].
-    """
-    _pair_bounds_part(
-        q, joint_rotation, joint_translation, axes, ee, geometry_joint, geometry_center,
-        geometry_half, geometry_radius, pairs, slack, ee_out, bound_out, 0, q.shape[0],
-    )  # fmt: skip
-
-
-@_par
-def pair_bounds_parallel(
-    q: np.ndarray,
-    joint_rotation: np.ndarray,
-    joint_translation: np.ndarray,
-    axes: np.ndarray,
-    ee: np.ndarray,
-    geometry_joint: np.ndarray,
-    geometry_center: np.ndarray,
-    geometry_half: np.ndarray,
-    geometry_radius: np.ndarray,
-    pairs: np.ndarray,
-    slack: float,
-    ee_out: np.ndarray,
-    bound_out: np.ndarray,
-    parts: int,
-) -> None:
-    """:func:`pair_bounds_into` with the configurations cut into ``parts`` parallel blocks."""
-    m = q.shape[0]
-    for part in prange(parts):
-        _pair_bounds_part(
-            q, joint_rotation, joint_translation, axes, ee, geometry_joint, geometry_center,
-            geometry_half, geometry_radius, pairs, slack, ee_out, bound_out,
-            part * m // parts, (part + 1) * m // parts,
-        )  # fmt: skip
 
 
 def _swept_segment(geometry: coal.CollisionGeometry) -> tuple[np.ndarray, np.ndarray, float]:
@@ -332,11 +284,9 @@ class PairBounds:
         out = np.empty((flat.shape[0], len(self._pairs)))
         args = (flat, *self._chain, *self._geometry, self._pairs, SLACK, ee, out)
         threads = parallel_kernels(self.collision.num_threads)
-        if threads > 1 and flat.shape[0] >= 64 * threads:
-            with KERNEL_LOCK:
-                pair_bounds_parallel(*args, threads)
-        else:
-            pair_bounds_into(*args)
+        if len(flat) < 64 * threads:  # too few to pay for the threads
+            threads = 1
+        run_parts(pair_bounds_into, args, len(flat), threads)
         return ee, out
 
     def _links(self, pairs: np.ndarray) -> np.ndarray:

@@ -17,14 +17,19 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from functools import lru_cache
-from typing import NamedTuple
+from typing import TYPE_CHECKING, NamedTuple
 
 import numpy as np
 import pinocchio as pin
 
 from planner.exceptions import ModelError, UnreachableError
+from planner.lazy import lazy_import
 from planner.model.robot import Robot, to_plane_point
-from planner.planar.kernels import planar_ik_into, planar_points_into
+
+if TYPE_CHECKING:
+    from planner.planar import kernels
+else:
+    kernels = lazy_import("planner.planar.kernels")
 
 __all__ = [
     "IKSolution",
@@ -127,7 +132,7 @@ def point_positions_xy(robot: Robot, q: np.ndarray) -> np.ndarray:
     n = robot.nq
     flat = np.ascontiguousarray(q.reshape(-1, 1, n))
     out = np.empty((flat.shape[0], 1, n + 1, 2))
-    planar_points_into(flat, planar_chain(robot), out)
+    kernels.planar_points_into(flat, planar_chain(robot), out)
     return out.reshape(q.shape[:-1] + (n + 1, 2))
 
 
@@ -252,7 +257,7 @@ class PlanarGoalIK:
             x, y = np.ascontiguousarray(e[:, 0]), np.ascontiguousarray(e[:, 1])
         q = np.empty((b, self.robot.nq))
         reachable = np.empty(b, dtype=bool)
-        planar_ik_into(x, y, g, *self.kernel_args, q, reachable)
+        kernels.planar_ik_into(x, y, g, *self.kernel_args, q, reachable)
         return IKSolution(q=q, reachable=reachable)
 
     def reach(self, position: np.ndarray, posture: np.ndarray) -> tuple[np.ndarray, float, float]:

@@ -16,10 +16,17 @@ and clearance margins, and to send only near-contact samples to Coal;
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
 import numpy as np
 
-from planner.planar.kernels import link_clearances_into
+from planner.lazy import lazy_import
 from planner.task.problem import Problem
+
+if TYPE_CHECKING:
+    from planner.planar import kernels
+else:
+    kernels = lazy_import("planner.planar.kernels")
 
 __all__ = ["PlanarClearance"]
 
@@ -89,5 +96,5 @@ class PlanarClearance:
         n = pts.shape[-2] - 1
         flat = np.ascontiguousarray(pts.reshape(-1, 1, n + 1, 2))
         out = np.empty((flat.shape[0], 1, n))
-        link_clearances_into(flat, self.arrays, out)
+        kernels.link_clearances_into(flat, self.arrays, out)
         return out.reshape(pts.shape[:-2] + (n,))

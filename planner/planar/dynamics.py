@@ -10,11 +10,18 @@ children (:mod:`planner.search.evaluator`).
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
 import numpy as np
 
+from planner.lazy import lazy_import
 from planner.model.kinematics import planar_chain
 from planner.model.robot import Robot
-from planner.planar.kernels import planar_gravity_into, planar_torques_into
+
+if TYPE_CHECKING:
+    from planner.planar import kernels
+else:
+    kernels = lazy_import("planner.planar.kernels")
 
 __all__ = ["PlanarDynamics"]
 
@@ -57,7 +64,7 @@ class PlanarDynamics:
         q = np.asarray(q, dtype=float)
         flat = np.ascontiguousarray(q.reshape(-1, 1, q.shape[-1]))
         out = np.empty(flat.shape)
-        planar_gravity_into(flat, planar_chain(self.robot), self.body, out)
+        kernels.planar_gravity_into(flat, planar_chain(self.robot), self.body, out)
         return out.reshape(q.shape)
 
     def torques(self, q: np.ndarray, qd: np.ndarray, qdd: np.ndarray) -> np.ndarray:
@@ -68,5 +75,5 @@ class PlanarDynamics:
             np.ascontiguousarray(np.asarray(x, dtype=float).reshape(shape)) for x in (q, qd, qdd)
         )
         out = np.empty(Q.shape)
-        planar_torques_into(Q, V, A, planar_chain(self.robot), self.body, out)
+        kernels.planar_torques_into(Q, V, A, planar_chain(self.robot), self.body, out)
         return out.reshape(q.shape)

@@ -34,31 +34,33 @@ planar chain given as complex joint offsets ``t = t_re + i t_im`` and angle
 offsets ``beta`` (:func:`planner.model.kinematics.planar_chain`), obstacles as
 centres ``(cx, cy)`` and reaches (obstacle radius plus capsule radius) [m].
 Kernels write into arrays the caller allocates (C-contiguous float64) and
-take no Python objects.  They run on the calling thread; the three that carry
-most of the search, :func:`search_samples`, :func:`screen_into` and
-:func:`between_samples`, also come as ``*_parallel`` variants that spread the
-trajectories over numba's threads (the results are the same: each trajectory
-is computed alone).  Each runs its trajectories through the same compiled
-(not inlined) function as its serial kernel, one trajectory at a time
-(:func:`search_samples`) or one part per thread (the other two), which keeps
-numba's parallel compile short.  Which one
-runs, and on how many threads, is :mod:`planner.parallel`'s choice: numba's
-OpenMP layer kills a child forked after the parent used it, so forked
-children take the serial ones.
+take no Python objects.  They run on the calling thread and release the GIL
+(``nogil``).  The three that carry most of the search,
+:func:`search_samples`, :func:`screen_into` and :func:`between_samples`, take
+the trajectories to compute as ``range(start, stop, step)``, so that
+:func:`planner.parallel.run_parts` can deal a batch to several threads (the
+results are the same: each trajectory is computed alone).  numba's own
+parallel targets (``parallel=True``) were dropped: they compiled every kernel
+a second time, for about two thirds of a first run's compile
+(docs/performance.md).
 """
 
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
+from typing import Any
 
 import numpy as np
-from numba import njit, prange
+from numba import njit
 
 __all__ = [
+    "COMPILE_GROUPS",
+    "PLAN_KERNELS",
     "beats_into",
     "between_samples",
-    "between_samples_parallel",
     "cached",
+    "compile_kernels",
     "de_trials_into",
     "genes_trajectory_into",
     "link_clearances_into",
@@ -70,19 +72,24 @@ __all__ = [
     "quintic_into",
     "sample_into",
     "screen_into",
-    "screen_into_parallel",
     "search_samples",
-    "search_samples_parallel",
     "search_values_into",
+    "signatures",
     "time_scale_bounds_into",
     "via_coefficients_into",
 ]
 
 _jit = njit(cache=True, nogil=True, error_model="numpy")
-#: The same loops spread over numba's threads, trajectory by trajectory (``*_parallel``).
-_par = njit(cache=True, nogil=True, error_model="numpy", parallel=True)
-#: Inner per-sample helpers: inlined into their callers (no call overhead per sample).
-_inner = njit(cache=True, nogil=True, error_model="numpy", inline="always")
+#: Inner functions, compiled once for all their callers.
+_inner = njit(cache=True, nogil=True, error_model="numpy")
+#: Small per-sample helpers, inlined into their callers (numba's IR inlining:
+#: cheap to compile for functions this small, and no call per sample).
+_inline = njit(cache=True, nogil=True, error_model="numpy", inline="always")
+#: Index 0 and True as values numba does not type as literals: a literal
+#: argument would compile a second specialization of the inner function it is
+#: passed to (about as costly as the first).
+ZERO: Any = np.int64(0)
+TRUE: Any = np.bool_(True)
 
 #: Columns of the row sums written by :func:`search_samples`.
 EXCESS, MARGIN, DEPTH, TOUCHING, F_THETA, F_TRAJ, HIT, NEAR = range(8)
@@ -110,14 +117,14 @@ REPAIR_SUMS = 4
 SEARCH_VALUES = 13
 
 
-@_inner
+@_inline
 def _copy(dst: np.ndarray, src: np.ndarray) -> None:
     """dst[:] = src for 1-D arrays (a loop: no shape-check error path to compile)."""
     for j in range(src.shape[0]):
         dst[j] = src[j]
 
 
-@_inner
+@_inline
 def _poly(c: np.ndarray, tau: float) -> tuple[float, float, float]:
     """q, q', q'' of the polynomial sum_p c_p tau^p (degree 5), by Horner."""
     q = c[0] + tau * (c[1] + tau * (c[2] + tau * (c[3] + tau * (c[4] + tau * c[5]))))
@@ -126,7 +133,7 @@ def _poly(c: np.ndarray, tau: float) -> tuple[float, float, float]:
     return q, qd, qdd
 
 
-@_inner
+@_inline
 def _quartic(
     q0: float, v0: float, a0: float, q1: float, v1: float, T: float
 ) -> tuple[float, float, float, float, float]:
@@ -140,7 +147,7 @@ def _quartic(
     return q0, v0, 0.5 * a0, a3, a4
 
 
-@_inner
+@_inline
 def _quintic(
     q0: float, v0: float, a0: float, q1: float, v1: float, a1: float, T: float
 ) -> tuple[float, float, float, float, float, float]:
@@ -242,7 +249,7 @@ def via_coefficients_into(
         _via_row(q_start[b], q_via[b], v_via[b], q_goal[b], T[b], m, out[b])
 
 
-@_inner
+@_inline
 def _wrap(a: float) -> float:
     """``a`` wrapped to (-pi, pi] [rad]."""
     return math.pi - (math.pi - a) % (2.0 * math.pi)
@@ -396,7 +403,7 @@ def genes_trajectory_into(
         _via_row(q_start, g[:mn], g[mn : 2 * mn], qg, durations[b], m, coeffs[b])
 
 
-@_inner
+@_inline
 def _sample_row(
     coeffs: np.ndarray,
     durations: np.ndarray,
@@ -442,7 +449,7 @@ def sample_into(
         _sample_row(coeffs, durations, k, b, b, t, q, qd, qdd)
 
 
-@_inner
+@_inline
 def _chain(
     q: np.ndarray,
     b: int,
@@ -473,7 +480,7 @@ def _chain(
         px[i, j + 1], py[i, j + 1] = x, y
 
 
-@_inner
+@_inline
 def _clearances(
     px: np.ndarray,
     py: np.ndarray,
@@ -502,7 +509,7 @@ def _clearances(
         out[b, r, j] = best
 
 
-@_inner
+@_inline
 def _gravity(
     px: np.ndarray,
     c: np.ndarray,
@@ -526,7 +533,7 @@ def _gravity(
         out[b, r, j] = g * (moment - px[i, j] * mass_out)
 
 
-@_inner
+@_inline
 def _inverse_dynamics(
     q: np.ndarray,
     qd: np.ndarray,
@@ -595,8 +602,8 @@ def planar_torques_into(
     scratch = np.empty((5, n))
     for b in range(q.shape[0]):
         for r in range(q.shape[1]):
-            _chain(q, b, r, chain, c, s, px, py, 0)
-            _inverse_dynamics(q, qd, qdd, b, r, px, py, c, s, body, scratch, out, 0)
+            _chain(q, b, r, chain, c, s, px, py, ZERO)
+            _inverse_dynamics(q, qd, qdd, b, r, px, py, c, s, body, scratch, out, ZERO)
 
 
 @_jit
@@ -608,7 +615,7 @@ def planar_points_into(
     c, s, px, py = np.empty((1, n)), np.empty((1, n)), np.empty((1, n + 1)), np.empty((1, n + 1))
     for b in range(q.shape[0]):
         for r in range(q.shape[1]):
-            _chain(q, b, r, chain, c, s, px, py, 0)
+            _chain(q, b, r, chain, c, s, px, py, ZERO)
             for j in range(n + 1):
                 pts[b, r, j, 0], pts[b, r, j, 1] = px[0, j], py[0, j]
 
@@ -626,7 +633,7 @@ def link_clearances_into(
         for r in range(pts.shape[1]):
             for j in range(n + 1):
                 px[0, j], py[0, j] = pts[b, r, j, 0], pts[b, r, j, 1]
-            _clearances(px, py, obstacles, out, b, r, 0)
+            _clearances(px, py, obstacles, out, b, r, ZERO)
 
 
 @_jit
@@ -641,8 +648,8 @@ def planar_gravity_into(
     c, s, px, py = np.empty((1, n)), np.empty((1, n)), np.empty((1, n + 1)), np.empty((1, n + 1))
     for b in range(q.shape[0]):
         for r in range(q.shape[1]):
-            _chain(q, b, r, chain, c, s, px, py, 0)
-            _gravity(px, c, s, body, out, b, r, 0)
+            _chain(q, b, r, chain, c, s, px, py, ZERO)
+            _gravity(px, c, s, body, out, b, r, ZERO)
 
 
 @_jit
@@ -667,6 +674,9 @@ def search_samples(
     nearest: np.ndarray,
     sums: np.ndarray,
     tau: np.ndarray,
+    start: int,
+    stop: int,
+    step: int,
 ) -> None:
     """Sample B planar-arm trajectories and reduce what the search needs, in one pass.
 
@@ -693,6 +703,8 @@ def search_samples(
             (:func:`_inverse_dynamics`) of the rows within the joint limits,
             clearance margin and contact free (NaN for the others), or an
             empty array for none.
+        start, stop, step: The trajectories computed, ``range(start, stop, step)``
+            (:func:`planner.parallel.run_parts` deals them to threads).
     """
     nb, nn, nj = q.shape
     dynamics = tau.shape[0] == nb
@@ -700,7 +712,7 @@ def search_samples(
     c, s = np.empty((rows, nj)), np.empty((rows, nj))
     px, py = np.empty((rows, nj + 1)), np.empty((rows, nj + 1))
     scratch = np.empty((5, nj))
-    for b in range(nb):
+    for b in range(start, stop, step):
         _row_pass(
             coeffs, durations, k, b, b, chain, obstacles, body, lower, upper, delta, band,
             contact, t, q, qd, qdd, gravity, link, nearest, sums, tau, dynamics,
@@ -708,45 +720,7 @@ def search_samples(
         )  # fmt: skip
 
 
-@_par
-def search_samples_parallel(
-    coeffs: np.ndarray,
-    durations: np.ndarray,
-    k: int,
-    chain: tuple[np.ndarray, np.ndarray, np.ndarray],
-    obstacles: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray],
-    body: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, float],
-    lower: np.ndarray,
-    upper: np.ndarray,
-    delta: float,
-    band: float,
-    contact: float,
-    t: np.ndarray,
-    q: np.ndarray,
-    qd: np.ndarray,
-    qdd: np.ndarray,
-    gravity: np.ndarray,
-    link: np.ndarray,
-    nearest: np.ndarray,
-    sums: np.ndarray,
-    tau: np.ndarray,
-) -> None:
-    """:func:`search_samples` with the trajectories spread over numba's threads."""
-    nb, nn, nj = q.shape
-    dynamics = tau.shape[0] == nb
-    rows = nn if dynamics else 1
-    for b in prange(nb):
-        c, s = np.empty((rows, nj)), np.empty((rows, nj))
-        px, py = np.empty((rows, nj + 1)), np.empty((rows, nj + 1))
-        scratch = np.empty((5, nj))
-        _row_pass(
-            coeffs, durations, k, b, b, chain, obstacles, body, lower, upper, delta, band,
-            contact, t, q, qd, qdd, gravity, link, nearest, sums, tau, dynamics,
-            c, s, px, py, scratch,
-        )  # fmt: skip
-
-
-@_jit  # one row's work: compiled once for its three callers (not inlined: no cost measured)
+@_jit  # one row's work: compiled once for its two callers
 def _row_pass(
     coeffs: np.ndarray,
     durations: np.ndarray,
@@ -1113,22 +1087,58 @@ def screen_into(
     weights: tuple[float, float, float, float],
     violation: np.ndarray,
     penalty: np.ndarray,
+    start: int,
+    stop: int,
+    step: int,
 ) -> None:
-    """Coarse search values of B planar-arm trajectories in one pass (the screening).
+    """Coarse search values of planar-arm trajectories in one pass (the screening).
 
-    For each trajectory: :func:`search_samples`'s pass at k intervals per
-    segment with the closed-form torques (contact where a clearance is < 0),
-    then, for those free of contact, margin and joint-limit excess,
-    the repair (:func:`_repair_row`).  ``violation`` gets excess + margin + contact per
+    For each trajectory ``b = start, start + step, ... < stop``:
+    :func:`search_samples`'s pass at k intervals per segment with the
+    closed-form torques (contact where a clearance is < 0), then, for those
+    free of contact, margin and joint-limit excess, the repair
+    (:func:`_repair_row`).  ``violation`` gets excess + margin + contact per
     sample in contact (+ the repaired torque excess), ``penalty`` F_penalty
     of the repaired plan with ``weights`` (torque, joint distance, path
     length, time), inf where not computed; both inf where not ``reachable``.
     """
-    _screen_part(
-        coeffs, durations, k, reachable, chain, obstacles, body, lower, upper, delta,
-        contact, v, T, bounds, limits, target, rounding, repair, weights, violation,
-        penalty, 0, coeffs.shape[0], 1,
-    )  # fmt: skip
+    nn, nj = coeffs.shape[1] * k + 1, coeffs.shape[2]
+    t, nearest = np.empty((1, nn)), np.empty((1, nn))
+    q, qd, qdd = np.empty((1, nn, nj)), np.empty((1, nn, nj)), np.empty((1, nn, nj))
+    gravity, link, tau = np.empty((1, nn, nj)), np.empty((1, nn, nj)), np.empty((1, nn, nj))
+    c, s = np.empty((nn, nj)), np.empty((nn, nj))
+    px, py = np.empty((nn, nj + 1)), np.empty((nn, nj + 1))
+    scratch = np.empty((5, nj))  # Newton-Euler
+    sums, rep = np.empty((1, ROW_SUMS)), np.empty((1, REPAIR_SUMS))
+    max_abs, max_abs_repaired = np.empty((1, nj)), np.empty((1, nj))
+    w_torque, w_joint, w_path, w_time = weights
+    for b in range(start, stop, step):
+        violation[b] = penalty[b] = np.inf
+        if not reachable[b]:
+            continue
+        _row_pass(
+            coeffs, durations, k, b, ZERO, chain, obstacles, body, lower, upper, delta, 0.0,
+            contact, t, q, qd, qdd, gravity, link, nearest, sums, tau, TRUE,
+            c, s, px, py, scratch,
+        )  # fmt: skip
+        found = sums[0, EXCESS] + sums[0, MARGIN] + contact * sums[0, HIT]
+        violation[b] = found
+        if found != 0.0:
+            continue
+        _repair_row(
+            tau, ZERO, gravity, ZERO, v, T, b, bounds, limits, target, rounding, repair, 0.0,
+            max_abs, max_abs_repaired, rep, ZERO,
+        )  # fmt: skip
+        violation[b] = found + rep[0, TORQUE_VIOLATION]
+        total = 0.0
+        for i in range(durations.shape[1]):
+            total += durations[b, i]
+        penalty[b] = (
+            w_torque * rep[0, F_TORQUE_REPAIRED]
+            + w_joint * sums[0, F_THETA]
+            + w_path * sums[0, F_TRAJ]
+            + w_time * total * rep[0, SCALE]
+        )
 
 
 @_jit
@@ -1196,7 +1206,7 @@ def beats_into(
             out[i] = ties
 
 
-@_inner
+@_inline
 def _interval_low(
     qa: np.ndarray,
     qb: np.ndarray,
@@ -1231,6 +1241,9 @@ def between_samples(
     delta: float,
     levels: np.ndarray,
     out: np.ndarray,
+    start: int,
+    stop: int,
+    step: int,
 ) -> None:
     """Violation of the clearance margin between the samples, ``(B,)`` [m].
 
@@ -1252,54 +1265,9 @@ def between_samples(
         delta: Clearance margin [m].
         levels: Pieces per cut at each level (each >= 2).
         out: Output ``(B,)``.
+        start, stop, step: The trajectories computed, ``range(start, stop, step)``
+            (:func:`planner.parallel.run_parts` deals them to threads).
     """
-    _between_part(
-        coeffs, durations, k, q, link, rho, chain, obstacles, delta, levels, out, 0, q.shape[0], 1
-    )
-
-
-@_par
-def between_samples_parallel(
-    coeffs: np.ndarray,
-    durations: np.ndarray,
-    k: int,
-    q: np.ndarray,
-    link: np.ndarray,
-    rho: np.ndarray,
-    chain: tuple[np.ndarray, np.ndarray, np.ndarray],
-    obstacles: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray],
-    delta: float,
-    levels: np.ndarray,
-    out: np.ndarray,
-    parts: int,
-) -> None:
-    """:func:`between_samples` with the trajectories dealt into ``parts`` parallel parts."""
-    nb = q.shape[0]
-    for part in prange(parts):  # trajectories part, part + parts, ... on one thread
-        _between_part(
-            coeffs, durations, k, q, link, rho, chain, obstacles, delta, levels, out,
-            part, nb, parts,
-        )  # fmt: skip
-
-
-@_jit
-def _between_part(
-    coeffs: np.ndarray,
-    durations: np.ndarray,
-    k: int,
-    q: np.ndarray,
-    link: np.ndarray,
-    rho: np.ndarray,
-    chain: tuple[np.ndarray, np.ndarray, np.ndarray],
-    obstacles: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray],
-    delta: float,
-    levels: np.ndarray,
-    out: np.ndarray,
-    start: int,
-    stop: int,
-    step: int,
-) -> None:
-    """Trajectories ``start, start + step, ... < stop`` of :func:`between_samples`."""
     nn, nj = q.shape[1], q.shape[2]
     depth = levels.shape[0]
     cap = 1
@@ -1360,8 +1328,8 @@ def _between_part(
                         tau = lo + (hi - lo) * ((p + 1) / m)
                         for j in range(nj):
                             q_mid[0, 0, j] = _poly(coeffs[b, seg, j], tau)[0]
-                        _chain(q_mid, 0, 0, chain, c, s, px, py, 0)
-                        _clearances(px, py, obstacles, d_mid3, 0, 0, 0)
+                        _chain(q_mid, ZERO, ZERO, chain, c, s, px, py, ZERO)
+                        _clearances(px, py, obstacles, d_mid3, ZERO, ZERO, ZERO)
                         for j in range(nj):
                             if d_mid[j] < delta:
                                 total += delta - d_mid[j]
@@ -1388,186 +1356,37 @@ def _between_part(
         out[b] = total
 
 
-@_par
-def screen_into_parallel(
-    coeffs: np.ndarray,
-    durations: np.ndarray,
-    k: int,
-    reachable: np.ndarray,
-    chain: tuple[np.ndarray, np.ndarray, np.ndarray],
-    obstacles: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray],
-    body: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, float],
-    lower: np.ndarray,
-    upper: np.ndarray,
-    delta: float,
-    contact: float,
-    v: np.ndarray,
-    T: np.ndarray,
-    bounds: tuple[tuple[float, float], tuple[float, float]],
-    limits: np.ndarray,
-    target: np.ndarray,
-    rounding: float,
-    repair: bool,
-    weights: tuple[float, float, float, float],
-    violation: np.ndarray,
-    penalty: np.ndarray,
-    parts: int,
-) -> None:
-    """:func:`screen_into` with the trajectories dealt into ``parts`` parallel parts."""
-    nb = coeffs.shape[0]
-    # scalars into the parallel region: numba cannot pass it tuples of floats
-    (vlo, vhi), (tlo, thi) = bounds
-    w0, w1, w2, w3 = weights
-    for part in prange(parts):  # trajectories part, part + parts, ... on one thread
-        _screen_part(
-            coeffs, durations, k, reachable, chain, obstacles, body, lower, upper, delta,
-            contact, v, T, ((vlo, vhi), (tlo, thi)), limits, target, rounding, repair,
-            (w0, w1, w2, w3), violation, penalty, part, nb, parts,
-        )  # fmt: skip
-
-
-@_jit
-def _screen_part(
-    coeffs: np.ndarray,
-    durations: np.ndarray,
-    k: int,
-    reachable: np.ndarray,
-    chain: tuple[np.ndarray, np.ndarray, np.ndarray],
-    obstacles: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray],
-    body: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, float],
-    lower: np.ndarray,
-    upper: np.ndarray,
-    delta: float,
-    contact: float,
-    v: np.ndarray,
-    T: np.ndarray,
-    bounds: tuple[tuple[float, float], tuple[float, float]],
-    limits: np.ndarray,
-    target: np.ndarray,
-    rounding: float,
-    repair: bool,
-    weights: tuple[float, float, float, float],
-    violation: np.ndarray,
-    penalty: np.ndarray,
-    start: int,
-    stop: int,
-    step: int,
-) -> None:
-    """Trajectories ``start, start + step, ... < stop`` of :func:`screen_into`."""
-    buffers = _screen_buffers(coeffs.shape[1] * k + 1, coeffs.shape[2])
-    for b in range(start, stop, step):
-        _screen_row(
-            coeffs, durations, k, reachable, chain, obstacles, body, lower, upper, delta,
-            contact, v, T, bounds, limits, target, rounding, repair, weights, violation,
-            penalty, b, buffers,
-        )  # fmt: skip
-
-
-@_inner
-def _screen_buffers(nn: int, nj: int) -> tuple[np.ndarray, ...]:
-    """Scratch arrays of one :func:`_screen_row` at a time (N samples, n joints)."""
-    return (
-        np.empty((1, nn)),  # t
-        np.empty((1, nn, nj)),  # q
-        np.empty((1, nn, nj)),  # qd
-        np.empty((1, nn, nj)),  # qdd
-        np.empty((1, nn, nj)),  # gravity
-        np.empty((1, nn, nj)),  # link
-        np.empty((1, nn, nj)),  # tau
-        np.empty((1, nn)),  # nearest
-        np.empty((1, ROW_SUMS)),  # sums
-        np.empty((nn, nj)),  # cos
-        np.empty((nn, nj)),  # sin
-        np.empty((nn, nj + 1)),  # x
-        np.empty((nn, nj + 1)),  # y
-        np.empty((5, nj)),  # Newton-Euler scratch
-        np.empty((1, nj)),  # max |tau|
-        np.empty((1, nj)),  # max |tau| repaired
-        np.empty((1, REPAIR_SUMS)),  # repair values
-    )
-
-
-@_inner
-def _screen_row(
-    coeffs: np.ndarray,
-    durations: np.ndarray,
-    k: int,
-    reachable: np.ndarray,
-    chain: tuple[np.ndarray, np.ndarray, np.ndarray],
-    obstacles: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray],
-    body: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, float],
-    lower: np.ndarray,
-    upper: np.ndarray,
-    delta: float,
-    contact: float,
-    v: np.ndarray,
-    T: np.ndarray,
-    bounds: tuple[tuple[float, float], tuple[float, float]],
-    limits: np.ndarray,
-    target: np.ndarray,
-    rounding: float,
-    repair: bool,
-    weights: tuple[float, float, float, float],
-    violation: np.ndarray,
-    penalty: np.ndarray,
-    b: int,
-    buffers: tuple[np.ndarray, ...],
-) -> None:
-    """Trajectory b of :func:`screen_into`, with the scratch arrays of :func:`_screen_buffers`."""
-    t, q, qd, qdd, gravity, link, tau, nearest, sums = buffers[:9]
-    c, s, px, py, scratch, max_abs, max_abs_repaired, rep = buffers[9:]
-    w_torque, w_joint, w_path, w_time = weights
-    violation[b] = penalty[b] = np.inf
-    if not reachable[b]:
-        return
-    _row_pass(
-        coeffs, durations, k, b, 0, chain, obstacles, body, lower, upper, delta, 0.0,
-        contact, t, q, qd, qdd, gravity, link, nearest, sums, tau, True,
-        c, s, px, py, scratch,
-    )  # fmt: skip
-    found = sums[0, EXCESS] + sums[0, MARGIN] + contact * sums[0, HIT]
-    violation[b] = found
-    if found != 0.0:
-        return
-    _repair_row(
-        tau, 0, gravity, 0, v, T, b, bounds, limits, target, rounding, repair, 0.0,
-        max_abs, max_abs_repaired, rep, 0,
-    )  # fmt: skip
-    violation[b] = found + rep[0, TORQUE_VIOLATION]
-    total = 0.0
-    for i in range(durations.shape[1]):
-        total += durations[b, i]
-    penalty[b] = (
-        w_torque * rep[0, F_TORQUE_REPAIRED]
-        + w_joint * sums[0, F_THETA]
-        + w_path * sums[0, F_TRAJ]
-        + w_time * total * rep[0, SCALE]
-    )
-
-
-#: Kernels every plan runs, and (serial, parallel) pairs of which it runs one
-#: (by the thread count): what :func:`cached` looks for.
+#: Kernels every plan on the planar backend runs: what :func:`cached` looks for.
 PLAN_KERNELS = (
     "beats_into",
+    "between_samples",
     "de_trials_into",
     "genes_trajectory_into",
+    "planar_ik_into",
     "planar_points_into",
     "sample_into",
+    "screen_into",
+    "search_samples",
     "search_values_into",
     "time_scale_bounds_into",
+    "via_coefficients_into",
 )
-PLAN_KERNEL_PAIRS = (
-    ("search_samples", "search_samples_parallel"),
-    ("screen_into", "screen_into_parallel"),
-    ("between_samples", "between_samples_parallel"),
-)
+#: :data:`PLAN_KERNELS` in two groups of about equal compile time, each with
+#: the inner functions it shares (``_row_pass``; ``_planar_ik`` and ``_via_row``),
+#: for :func:`compile_kernels` in two processes.
+COMPILE_GROUPS = (
+    ("search_samples", "screen_into", "sample_into", "planar_points_into", "de_trials_into",
+     "beats_into"),
+    ("between_samples", "search_values_into", "genes_trajectory_into", "planar_ik_into",
+     "via_coefficients_into", "time_scale_bounds_into"),
+)  # fmt: skip
 
 
 def cached() -> bool:
     """Whether numba's cache holds the kernels a plan runs (False: the next plan compiles them).
 
-    Looks for the cache index of each of :data:`PLAN_KERNELS` and of one of
-    each :data:`PLAN_KERNEL_PAIRS`; True when that cannot be told.
+    Looks for the cache index of each of :data:`PLAN_KERNELS`; True when that
+    cannot be told.
     """
     import os
 
@@ -1575,8 +1394,120 @@ def cached() -> bool:
         return os.path.exists(globals()[name]._cache._cache_file._index_path)
 
     try:
-        return all(map(there, PLAN_KERNELS)) and all(
-            there(serial) or there(parallel) for serial, parallel in PLAN_KERNEL_PAIRS
-        )
+        return all(map(there, PLAN_KERNELS))
     except AttributeError:  # pragma: no cover - another numba's private layout
         return True
+
+
+def signatures() -> dict[str, tuple[Any, ...]]:
+    """The argument types a plan passes each of :data:`PLAN_KERNELS` (numba types).
+
+    :func:`compile_kernels` compiles these ahead of a plan; tests/test_kernels.py
+    checks that a plan after it compiles nothing more (a signature that no
+    longer matches its kernel's arguments fails there).
+    """
+    from numba import types as nt
+
+    from planner.model.kinematics import PlanarChain
+
+    f8, i8, b1 = nt.float64, nt.int64, nt.boolean
+
+    def a(nd: int, dtype: Any = f8, layout: Any = "C", readonly: bool = False) -> Any:
+        return nt.Array(dtype, nd, layout, readonly=readonly)
+
+    f1, f2, f3, f4 = a(1), a(2), a(3), a(4)
+    i1, bool1 = a(1, i8), a(1, b1)
+    chain = nt.NamedUniTuple(a(1, readonly=True), 3, PlanarChain)
+    obstacles = nt.UniTuple(f1, 4)
+    body = nt.Tuple((f1, f1, f1, f1, f8))
+    bounds = nt.UniTuple(nt.UniTuple(f8, 2), 2)
+    weights = nt.UniTuple(f8, 4)
+    rows = (i8, i8, i8)
+    # fmt: off
+    return {
+        "beats_into": (f1, f1, f1, f1, b1, bool1),
+        "between_samples": (f4, f2, i8, f3, f3, f2, chain, obstacles, f8, i1, f1, *rows),
+        "de_trials_into": (
+            f2, f1, f1, i1, i1, i1, f2, i1, a(1, readonly=True), a(1, readonly=True), f2,
+        ),
+        "genes_trajectory_into": (f2, i8, f1, f1, chain, f8, f8, f8, f4, f2, bool1),
+        "planar_ik_into": (f1, f1, f2, chain, f8, f8, f8, f2, bool1),
+        "planar_points_into": (f3, chain, f4),
+        "sample_into": (f4, f2, i8, f2, f3, f3, f3),
+        "screen_into": (
+            f4, f2, i8, bool1, chain, obstacles, body, f1, f1, f8, f8, a(2, layout="A"),
+            a(2, layout="A"), bounds, f1, f1, f8, b1, weights, f1, f1, *rows,
+        ),
+        "search_samples": (
+            f4, f2, i8, chain, obstacles, body, f1, f1, f8, f8, f8, f2, f3, f3, f3, f3, f3,
+            f2, f2, f3, *rows,
+        ),
+        "search_values_into": (
+            f1, f1, bool1, f1, f1, bool1, f2, f3, i1, f3, i1, f2, nt.UniTuple(i8, 4), bounds,
+            f1, f1, f8, b1, f1, weights, f2, f2, f2, f2,
+        ),
+        "time_scale_bounds_into": (f2, f2, nt.UniTuple(f8, 2), nt.UniTuple(f8, 2), f1, f1),
+        "via_coefficients_into": (f2, f2, f2, f2, f2, f4),
+    }
+    # fmt: on
+
+
+def compile_kernels(names: Sequence[str] | None = None, processes: int = 1) -> None:
+    """Compile (or load from numba's cache) the kernels a plan runs, before the plan.
+
+    numba compiles one function at a time in a process.  With ``processes``
+    = 2, a second Python process compiles the second of
+    :data:`COMPILE_GROUPS` into numba's cache while this one compiles the
+    first, then this one loads the second from the cache: a first run's
+    compile takes about the time of the larger group.  Should that process
+    fail, this one compiles what it left.
+
+    Args:
+        names: Some of :data:`PLAN_KERNELS` (default: all).
+        processes: 1 or 2.
+    """
+    sigs = signatures()
+    wanted = list(PLAN_KERNELS if names is None else names)
+    for name in wanted:
+        if name not in sigs:
+            raise ValueError(f"unknown kernel {name!r}; expected one of {sorted(sigs)}")
+    if processes not in (1, 2):
+        raise ValueError(f"processes must be 1 or 2, got {processes!r}")
+    elsewhere = [n for n in wanted if n in COMPILE_GROUPS[1]] if processes == 2 else []
+    helper = _compile_elsewhere(elsewhere) if elsewhere else None
+    try:
+        for name in wanted:
+            if name not in elsewhere:
+                globals()[name].compile(sigs[name])
+        if helper is not None:
+            helper.wait(timeout=900)
+    except BaseException:  # Ctrl-C, a stuck helper: stop it (and raise)
+        if helper is not None and helper.poll() is None:
+            helper.kill()
+            helper.wait()
+        raise
+    for name in elsewhere:  # from the cache the helper wrote (compiled here if it did not)
+        globals()[name].compile(sigs[name])
+
+
+def _compile_elsewhere(names: Sequence[str]) -> Any:
+    """Start a Python process that runs :func:`compile_kernels` on ``names`` (None: cannot)."""
+    import os
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    root = str(Path(__file__).resolve().parents[2])  # the folder holding planner/
+    env = dict(os.environ)
+    env["PYTHONPATH"] = os.pathsep.join(p for p in (root, env.get("PYTHONPATH")) if p)
+    code = f"from planner.planar.kernels import compile_kernels; compile_kernels({list(names)!r})"
+    try:
+        return subprocess.Popen(
+            [sys.executable, "-c", code],
+            env=env,
+            stdin=subprocess.DEVNULL,
+            stdout=subprocess.DEVNULL,
+            stderr=subprocess.DEVNULL,
+        )
+    except OSError:
+        return None

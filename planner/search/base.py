@@ -17,11 +17,17 @@ from __future__ import annotations
 import dataclasses
 from collections.abc import Callable
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
 
-from planner.planar.kernels import beats_into
+from planner.lazy import lazy_import
 from planner.task.objective import BatchEvaluation
+
+if TYPE_CHECKING:
+    from planner.planar import kernels
+else:
+    kernels = lazy_import("planner.planar.kernels")
 
 __all__ = [
     "GenerationStats",
@@ -152,11 +158,13 @@ def beats(
     x, y = np.asarray(p1, dtype=float), np.asarray(p2, dtype=float)
     if a.ndim == b.ndim == x.ndim == y.ndim == 1 and a.size == b.size == x.size == y.size:
         out = np.empty(a.shape, dtype=bool)
-        beats_into(a, x, b, y, ties, out)  # the search's case: no broadcasting
+        kernels.beats_into(a, x, b, y, ties, out)  # the search's case: no broadcasting
         return out
     a, b, x, y = np.broadcast_arrays(a, b, x, y)
     out = np.empty(a.shape, dtype=bool)
-    beats_into(a.reshape(-1), x.reshape(-1), b.reshape(-1), y.reshape(-1), ties, out.reshape(-1))
+    kernels.beats_into(
+        a.reshape(-1), x.reshape(-1), b.reshape(-1), y.reshape(-1), ties, out.reshape(-1)
+    )
     return out
 
 

@@ -39,10 +39,11 @@ The run is deterministic for a given ``numpy.random.Generator`` seed.
 from __future__ import annotations
 
 from collections.abc import Callable
+from typing import TYPE_CHECKING
 
 import numpy as np
 
-from planner.planar.kernels import de_trials_into
+from planner.lazy import lazy_import
 from planner.search.base import (
     GenerationStats,
     OptimizerResult,
@@ -55,6 +56,11 @@ from planner.search.evaluator import SearchEvaluator, SearchSettings, budget_pla
 from planner.task.objective import BatchEvaluation
 from planner.task.problem import Problem
 from planner.task.scenario import GASpec
+
+if TYPE_CHECKING:
+    from planner.planar import kernels
+else:
+    kernels = lazy_import("planner.planar.kernels")
 
 __all__ = ["FeasibilityFirstDE"]
 
@@ -377,7 +383,7 @@ class _Island:
         u = rng.random(x.shape)
         forced = rng.integers(0, x.shape[1], m)
         trial = np.empty_like(x)
-        de_trials_into(x, f, cr, r1, r2, guide, u, forced, lo, hi, trial)
+        kernels.de_trials_into(x, f, cr, r1, r2, guide, u, forced, lo, hi, trial)
         return trial
 
     def adapt(self) -> None:

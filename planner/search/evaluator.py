@@ -88,16 +88,15 @@ general one with Coal's distances and RNEA.
 
 from __future__ import annotations
 
-from contextlib import nullcontext
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
 
-from planner.model.distance import pair_bounds
+from planner.lazy import lazy_import
 from planner.model.kinematics import planar_chain
 from planner.model.robot import Robot, to_plane_point
-from planner.parallel import KERNEL_LOCK, parallel_kernels
-from planner.planar import kernels
+from planner.parallel import parallel_kernels, run_parts
 from planner.planar.dynamics import PlanarDynamics
 from planner.search.backend import check_backend, select_backend
 from planner.search.base import OptimizerResult, Progress, feasibility_first_order
@@ -115,6 +114,13 @@ from planner.task.objective import (
 from planner.task.problem import Problem
 from planner.task.scenario import GASpec
 from planner.task.trajectory import Trajectory, TrajectorySamples
+
+if TYPE_CHECKING:
+    from planner.model import distance
+    from planner.planar import kernels
+else:
+    distance = lazy_import("planner.model.distance")
+    kernels = lazy_import("planner.planar.kernels")
 
 __all__ = [
     "Finalized",
@@ -299,7 +305,7 @@ class SearchEvaluator(CachedEvaluator):
         self.backend = select_backend(problem, self.settings.backend) if analytic else "general"
         planar = self.backend == "planar"
         self.clearance = planar_clearance(problem) if planar else None
-        self._bounds = None if planar else pair_bounds(problem.collision)
+        self._bounds = None if planar else distance.pair_bounds(problem.collision)
         robot = problem.robot
         self._limits = robot.torque_limits
         self._target = robot.torque_limits * (1.0 - self.settings.torque_margin)
@@ -440,10 +446,9 @@ class SearchEvaluator(CachedEvaluator):
         nearest = np.empty(shape[:2])
         sums = np.empty((b, kernels.ROW_SUMS))
         band = self.settings.coal_band if exact else 0.0
-        parallel = parallel_kernels(problem.dynamics.num_threads) > 1
-        run = kernels.search_samples_parallel if parallel else kernels.search_samples
-        with KERNEL_LOCK if parallel else nullcontext():
-            run(
+        run_parts(
+            kernels.search_samples,
+            (
                 traj.coefficients,
                 durations,
                 k,
@@ -464,7 +469,10 @@ class SearchEvaluator(CachedEvaluator):
                 nearest,
                 sums,
                 self._no_tau,  # no torques: RNEA gives them
-            )
+            ),
+            b,
+            parallel_kernels(problem.dynamics.num_threads),
+        )
         count = sums[:, kernels.HIT].astype(int)
         if exact and sums[:, kernels.NEAR].any():  # near contact: Coal decides
             rows, cols = np.nonzero(np.abs(nearest) <= band)
@@ -685,12 +693,9 @@ class SearchEvaluator(CachedEvaluator):
                 violation,
                 penalty,
             )
-            threads = parallel_kernels(problem.dynamics.num_threads)
-            if threads > 1:
-                with KERNEL_LOCK:
-                    kernels.screen_into_parallel(*args, threads)
-            else:
-                kernels.screen_into(*args)
+            run_parts(
+                kernels.screen_into, args, len(g), parallel_kernels(problem.dynamics.num_threads)
+            )
             return SearchBatch(genes=g, violation=violation, penalty=penalty)
         p = self._pass(g, self.coarse_samples_per_segment, exact=False)
         # torques only for plans clean at the samples (margins too), as in the compiled screen
@@ -751,11 +756,7 @@ class SearchEvaluator(CachedEvaluator):
             out,
         )
         threads = parallel_kernels(self.problem.dynamics.num_threads)
-        if threads > 1:
-            with KERNEL_LOCK:
-                kernels.between_samples_parallel(*args, threads)
-        else:
-            kernels.between_samples(*args)
+        run_parts(kernels.between_samples, args, len(rows), threads)
         return out
 
     def _samples_of(self, rows: np.ndarray) -> tuple[np.ndarray, ...]:

@@ -32,16 +32,23 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from functools import lru_cache
+from typing import TYPE_CHECKING
 
 import numpy as np
 
-from planner.model.distance import pair_bounds
+from planner.lazy import lazy_import
 from planner.model.kinematics import end_effector_xy, point_positions_xy
 from planner.planar.clearance import PlanarClearance
-from planner.planar.kernels import genes_trajectory_into
 from planner.task.problem import Problem, build_problem
 from planner.task.scenario import Scenario
 from planner.task.trajectory import Trajectory, TrajectorySamples
+
+if TYPE_CHECKING:
+    from planner.model import distance
+    from planner.planar import kernels
+else:
+    distance = lazy_import("planner.model.distance")
+    kernels = lazy_import("planner.planar.kernels")
 
 __all__ = ["BatchEvaluation", "Evaluation", "evaluate", "evaluate_batch", "indices"]
 
@@ -254,7 +261,7 @@ def _violation(
         clearance = planar_clearance(problem)
         if clearance is None or clearance.n_obstacles == 0:
             # Coal's distances where the broad phase cannot rule a penetration out
-            _, pairs, _ = pair_bounds(problem.collision).distances(q[hit], 0.0)
+            _, pairs, _ = distance.pair_bounds(problem.collision).distances(q[hit], 0.0)
             links = pairs.min(axis=-1) if pairs.shape[-1] else np.full(q[hit].shape, np.inf)
         else:
             pts = points_xy[hit] if points_xy is not None else point_positions_xy(robot, q[hit])
@@ -281,7 +288,7 @@ def genes_trajectory(problem: Problem, genes: np.ndarray) -> tuple[Trajectory, n
     b, m, n = len(g), ch.n_via, ch.n_joints
     coeffs, durations = np.empty((b, m + 1, n, 6)), np.empty((b, m + 1))
     reachable = np.empty(b, dtype=bool)
-    genes_trajectory_into(
+    kernels.genes_trajectory_into(
         g,
         m,
         problem.q_start,

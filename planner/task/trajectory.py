@@ -34,11 +34,17 @@ structure, one per individual of a GA population.
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import NamedTuple
+from typing import TYPE_CHECKING, NamedTuple
 
 import numpy as np
 
-from planner.planar.kernels import quartic_into, quintic_into, sample_into, via_coefficients_into
+from planner.lazy import lazy_import
+
+if TYPE_CHECKING:
+    from planner.planar import kernels
+else:
+    kernels = lazy_import("planner.planar.kernels")
+
 
 __all__ = [
     "Trajectory",
@@ -67,7 +73,7 @@ def quartic_coefficients(
     """Coefficients ``(..., 5)`` of the quartic with q, q', q'' at 0 and q, q' at T."""
     shape, flat = _conditions(q0, v0, a0, q1, v1, T)
     out = np.empty((flat[0].size, 5))
-    quartic_into(flat[0], flat[1], flat[2], flat[3], flat[4], flat[5], out)
+    kernels.quartic_into(flat[0], flat[1], flat[2], flat[3], flat[4], flat[5], out)
     return out.reshape(shape + (5,))
 
 
@@ -83,7 +89,7 @@ def quintic_coefficients(
     """Coefficients ``(..., 6)`` of the quintic with q, q', q'' given at 0 and T."""
     shape, flat = _conditions(q0, v0, a0, q1, v1, a1, T)
     out = np.empty((flat[0].size, 6))
-    quintic_into(flat[0], flat[1], flat[2], flat[3], flat[4], flat[5], flat[6], out)
+    kernels.quintic_into(flat[0], flat[1], flat[2], flat[3], flat[4], flat[5], flat[6], out)
     return out.reshape(shape + (6,))
 
 
@@ -144,7 +150,7 @@ class Trajectory:
         ends = np.empty((2, b, n))
         ends[0] = q_start
         ends[1] = q_goal
-        via_coefficients_into(
+        kernels.via_coefficients_into(
             ends[0],
             np.ascontiguousarray(q_via).reshape(b, m * n),
             np.ascontiguousarray(v_via).reshape(b, m * n),
@@ -202,7 +208,7 @@ class Trajectory:
         shape = (b, s * k + 1, n)
         t = np.empty(shape[:2])
         q, qd, qdd = np.empty(shape), np.empty(shape), np.empty(shape)
-        sample_into(
+        kernels.sample_into(
             np.ascontiguousarray(self.coefficients, dtype=float),
             np.ascontiguousarray(self.durations, dtype=float),
             k,
