@@ -24,6 +24,7 @@ from planner.exceptions import PlannerError, ResultError
 if TYPE_CHECKING:
     from planner.output.replay import LoadedResult
     from planner.planning import Plan
+    from planner.search import GenerationStats
 
 __all__ = ["build_parser", "main"]
 
@@ -55,37 +56,116 @@ def _speed(text: str) -> float:
     return value
 
 
+class _HelpFormatter(argparse.ArgumentDefaultsHelpFormatter, argparse.RawDescriptionHelpFormatter):
+    """Every option's default in its help, descriptions and epilogs as written.
+
+    A help string that states its default itself (``(default: ...)``, for a
+    default of None that means "take the scenario's value") is left alone.
+    """
+
+    def _get_help_string(self, action: argparse.Action) -> str | None:
+        if action.help and "(default: " in action.help:
+            return action.help
+        return super()._get_help_string(action)
+
+
+_EXIT_STATUS = """\
+exit status: 0 a plan passed the dense verification; 1 the run finished but no
+plan passed (result.json says which constraint breaks); 2 bad input (one line
+on stderr; --debug shows the traceback); 130 interrupted (Ctrl-C or SIGTERM)."""
+
+_ENVIRONMENT = """\
+environment: PLANNER_NUM_THREADS threads (default: the CPUs this process may
+use; results do not depend on it); PLANNER_BACKEND auto, general or planar
+(default: auto, the compiled planar path where it applies)."""
+
+
+_PLAN_DESCRIPTION = """\
+Plan a motion: build the problem, run the search (with a progress bar),
+re-check the best plans densely (certified between samples), print Tables 1
+and 2, and write result.json, timing.json and Figures 6-13 to --out."""
+
+_REPLAY_DESCRIPTION = """\
+Replay a plan: a live meshcat viewer on localhost (Ctrl-C quits), or with
+--html one self-contained HTML file that plays offline; open it with
+?t=SECONDS to show that moment, paused."""
+
+_REPLAY_EXIT_STATUS = """\
+exit status: 0 the file is written, or the viewer stopped with Ctrl-C; 2 bad
+input (an unreadable or invalid result file, an unwritable --html)."""
+
+_SCENARIO_DESCRIPTION = """\
+Print a packaged scenario as TOML, with its comments: copy it, edit it, plan
+it with 'planner plan --scenario FILE' (a packaged one as it is: --scenario
+builtin:NAME.toml). Every key, its unit, default and bounds: docs/scenario.md."""
+
+
 def build_parser() -> argparse.ArgumentParser:
-    """The argument parser of the ``planner`` command."""
+    """The argument parser of the ``planner`` command.
+
+    Every option has a help string, and the help shows its default
+    (:class:`argparse.ArgumentDefaultsHelpFormatter`); tests/test_cli.py holds it so.
+    """
+    from planner.task.scenario import BUILTIN_PREFIX, builtin_scenario_names
+
     parser = argparse.ArgumentParser(
         prog="planner",
-        description="GA motion planning for robot arms (Pinocchio + Coal + meshcat).",
+        description="GA motion planning for robot arms (Pinocchio + Coal + meshcat).\n"
+        "'planner COMMAND --help' shows a command's options.",
+        epilog=_EXIT_STATUS + "\n\n" + _ENVIRONMENT,
+        formatter_class=_HelpFormatter,
     )
     parser.add_argument("--debug", action="store_true", help="show tracebacks on errors")
-    sub = parser.add_subparsers(dest="command", required=True)
+    sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
 
-    p = sub.add_parser("plan", help="plan a motion and write result.json and figures")
+    p = sub.add_parser(
+        "plan",
+        help="plan a motion and write result.json and figures",
+        description=_PLAN_DESCRIPTION,
+        epilog=_EXIT_STATUS + "\n\n" + _ENVIRONMENT,
+        formatter_class=_HelpFormatter,
+    )
     p.add_argument(
         "--scenario",
         type=Path,
-        default=None,
-        help="scenario TOML, or builtin:NAME.toml for a packaged one "
-        "(default: the paper's, see 'planner scenario')",
+        default=Path(BUILTIN_PREFIX + "paper.toml"),
+        metavar="FILE",
+        help="scenario TOML file, or builtin:NAME.toml for a packaged one",
     )
-    p.add_argument("--seed", type=_seed, default=None, help="GA seed (default: ga.seed)")
+    p.add_argument(
+        "--seed",
+        type=_seed,
+        default=None,
+        metavar="N",
+        help="search seed, an integer >= 0 (default: the scenario's ga.seed)",
+    )
     p.add_argument(
         "--out",
         type=Path,
         default=Path("planner-out"),
-        help="output folder (default: ./planner-out)",
+        metavar="DIR",
+        help="output folder, made if missing",
     )
-    p.add_argument("--population", type=int, default=None, help="override ga.population")
-    p.add_argument("--generations", type=int, default=None, help="override ga.generations")
+    p.add_argument(
+        "--population",
+        type=int,
+        default=None,
+        metavar="N",
+        help="individuals per generation (default: the scenario's ga.population)",
+    )
+    p.add_argument(
+        "--generations",
+        type=int,
+        default=None,
+        metavar="N",
+        help="populations evaluated (default: the scenario's ga.generations)",
+    )
     p.add_argument(
         "--optimizer",
         default=None,
         metavar="NAME",
-        help="override ga.optimizer: default, paper (the paper's GA as printed), cmaes, de",
+        help="default, paper (the paper's GA as printed), cmaes or de "
+        "(default: the scenario's ga.optimizer)",
     )
     p.add_argument("--no-figures", action="store_true", help="skip the PNG figures")
     p.add_argument("-q", "--quiet", action="store_true", help="no progress bar and no tables")
@@ -99,15 +179,15 @@ def build_parser() -> argparse.ArgumentParser:
         type=Path,
         default=None,
         metavar="FILE",
-        help="also write the replay as one self-contained HTML file",
+        help="also write the replay as one self-contained HTML file (default: none)",
     )
 
     r = sub.add_parser(
         "replay",
         help="replay a result.json in a meshcat viewer, live or as one HTML file",
-        description="Replay a plan: a live meshcat viewer on localhost (Ctrl-C quits), or "
-        "with --html one self-contained HTML file that plays offline; open it with "
-        "?t=SECONDS to show that moment, paused.",
+        description=_REPLAY_DESCRIPTION,
+        epilog=_REPLAY_EXIT_STATUS,
+        formatter_class=_HelpFormatter,
     )
     r.add_argument("result", type=Path, help="result.json written by 'planner plan'")
     r.add_argument(
@@ -115,7 +195,7 @@ def build_parser() -> argparse.ArgumentParser:
         type=_speed,
         default=1.0,
         metavar="FACTOR",
-        help="playback speed, 1 = real time (default 1)",
+        help="playback speed, 1 = real time",
     )
     r.add_argument("--loop", action="store_true", help="repeat the motion forever")
     r.add_argument(
@@ -123,7 +203,7 @@ def build_parser() -> argparse.ArgumentParser:
         type=Path,
         default=None,
         metavar="FILE",
-        help="write one self-contained HTML file instead of serving",
+        help="write one self-contained HTML file instead of serving (default: none, serve)",
     )
     r.add_argument(
         "--no-wait",
@@ -131,31 +211,29 @@ def build_parser() -> argparse.ArgumentParser:
         help="start playing at once, without waiting for a browser to connect",
     )
 
-    s = sub.add_parser("scenario", help="print a packaged scenario (the paper's) as TOML")
+    names = [n.removesuffix(".toml") for n in builtin_scenario_names()]
+    s = sub.add_parser(
+        "scenario",
+        help="print a packaged scenario (the paper's) as TOML",
+        description=_SCENARIO_DESCRIPTION,
+        formatter_class=_HelpFormatter,
+    )
     s.add_argument(
         "name",
         nargs="?",
         default="paper",
-        help="packaged scenario: paper (default) or planar5r; plan it with "
-        "--scenario builtin:NAME.toml",
+        help=f"packaged scenario: {', '.join(names)}",
     )
     return parser
 
 
 def _cmd_plan(args: argparse.Namespace) -> int:
-    from tqdm import tqdm
-
+    # light imports only until the input is checked: a bad path or scenario fails
+    # fast, without loading numba, Pinocchio, matplotlib or meshcat
     from planner.files import check_output_file, check_output_folder
-    from planner.output.report import format_tables
-    from planner.planar.kernels import cached as kernels_cached
-    from planner.planning import plan
-    from planner.search import GenerationStats
-    from planner.search.backend import requested_backend
     from planner.task.scenario import load_scenario
-    from planner.task.verification import violations
 
     # settings and outputs first: nothing long runs for a plan that could not be saved
-    requested_backend()  # PLANNER_BACKEND, if set, names a backend
     check_output_folder(args.out)
     if args.html is not None:
         check_output_file(args.html)
@@ -169,11 +247,26 @@ def _cmd_plan(args: argparse.Namespace) -> int:
         overrides["optimizer"] = args.optimizer
     if overrides:
         scenario = scenario.replace(ga=dataclasses.replace(scenario.ga, **overrides))
-    if not args.quiet and not kernels_cached():
-        print(
-            "planner: compiling the kernels for this machine (once, 30-100 s) ...",
-            file=sys.stderr,
-        )
+
+    from planner.search.backend import requested_backend
+
+    requested_backend()  # PLANNER_BACKEND, if set, names a backend
+
+    from tqdm import tqdm
+
+    from planner.output.report import format_tables
+    from planner.parallel import default_num_threads
+    from planner.planar import kernels
+    from planner.planning import plan
+    from planner.task.verification import violations
+
+    if not kernels.cached():  # a first run: compile on two cores at once where there are two
+        if not args.quiet:
+            print(
+                "planner: compiling the kernels for this machine (once, 10-40 s) ...",
+                file=sys.stderr,
+            )
+        kernels.compile_kernels(processes=2 if default_num_threads() > 1 else 1)
     bar = tqdm(
         total=scenario.ga.generations,
         desc="GA",
@@ -277,10 +370,17 @@ def _view(replay: object, speed: float, loop: bool, wait: bool) -> None:
 
 def _cmd_replay(args: argparse.Namespace) -> int:
     from planner.files import check_output_file
-    from planner.output.replay import load_result
 
     if args.html is not None:
         check_output_file(args.html)
+    try:  # an unreadable file fails before the replay's (heavy) imports
+        with open(args.result, "rb"):
+            pass
+    except OSError as exc:  # the message load_result gives
+        raise ResultError(str(args.result), f"cannot be read: {exc.strerror or exc}") from exc
+
+    from planner.output.replay import load_result
+
     replay = load_result(args.result)
     if args.html is not None:
         from planner.output.viewer import write_html

@@ -219,3 +219,115 @@ def test_violations_name_link_obstacle_joint_and_time():
     assert any(f"joint {w.joint} exceeds its torque limit by" in t for t in text)
     assert w.joint == 3 and w.excess > 0
     assert violations(planner.verify(problem, genes)) == text  # repeatable
+
+
+# ---------------------------------------------------------------------------
+# help: every option, with its default
+# ---------------------------------------------------------------------------
+
+
+def _parsers():
+    """The ``planner`` parser and each subcommand's, as (argv prefix, parser)."""
+    import argparse
+
+    from planner.cli import build_parser
+
+    parser = build_parser()
+    found = [([], parser)]
+    for action in parser._actions:
+        if isinstance(action, argparse._SubParsersAction):
+            found += [([name], sub) for name, sub in action.choices.items()]
+    return found
+
+
+def _help_text(argv, capsys, monkeypatch):
+    monkeypatch.setenv("COLUMNS", "100")
+    with pytest.raises(SystemExit) as ex:
+        main([*argv, "--help"])
+    assert ex.value.code == 0
+    return " ".join(capsys.readouterr().out.split())  # wrapping undone
+
+
+@pytest.mark.parametrize("argv", [argv for argv, _ in _parsers()], ids=lambda a: " ".join(a))
+def test_help_shows_every_option_with_its_default(argv, capsys, monkeypatch):
+    import argparse
+
+    parser = dict((tuple(a), p) for a, p in _parsers())[tuple(argv)]
+    text = _help_text(argv, capsys, monkeypatch)
+    formatter = parser._get_formatter()
+    actions = [
+        a
+        for a in parser._actions
+        if not isinstance(a, argparse._HelpAction | argparse._SubParsersAction)
+    ]
+    assert actions or argv == [], "a subcommand without options"
+    # each action's entry runs from its invocation to the next one's
+    starts = []
+    for action in actions:
+        assert action.help and action.help != argparse.SUPPRESS, f"{action.dest} has no help"
+        invocation = formatter._format_action_invocation(action)
+        at = text.find(invocation + " ", starts[-1] + 1 if starts else 0)
+        assert at >= 0, f"{invocation!r} missing from 'planner {' '.join(argv)} --help'"
+        starts.append(at)
+    for k, action in enumerate(actions):
+        entry = text[starts[k] : starts[k + 1] if k + 1 < len(starts) else len(text)]
+        required_positional = not action.option_strings and action.nargs is None
+        if required_positional:
+            continue  # no default to show
+        assert "(default: " in entry, f"{entry!r}: no default shown"
+        if action.default is not None:
+            assert f"(default: {action.default}" in entry, entry
+    for sub in [p for a, p in _parsers() if a]:  # the commands are listed in the main help
+        if argv == []:
+            assert sub.prog.split()[-1] in text
+
+
+def test_help_and_early_failures_load_no_heavy_module(tmp_path):
+    """``--help`` and the paths that fail on bad input import no numba, matplotlib, meshcat.
+
+    ``planner/__init__.py`` is bypassed (an empty package stands in), so that
+    this holds the command line's own imports to it whatever the package imports.
+    """
+    bad = tmp_path / "bad.toml"
+    bad.write_text("[ga]\npopulaton = 50\n")
+    cases = [
+        ["--help"],
+        ["plan", "--help"],
+        ["replay", "--help"],
+        ["scenario"],
+        ["plan", "--scenario", str(bad), "--out", str(tmp_path / "o")],
+        ["plan", "--scenario", "/nonexistent/s.toml"],
+        ["plan", "--population", "1"],
+        ["plan", "--optimizer", "papr"],
+        ["plan", "--seed", "-1"],
+        ["replay", "/nonexistent/result.json"],
+    ]
+    package = Path(planner.__file__).parent
+    script = (
+        "import contextlib, io, json, sys, types\n"
+        "stub = types.ModuleType('planner')\n"
+        f"stub.__path__ = [{str(package)!r}]\n"
+        "sys.modules['planner'] = stub\n"
+        "from planner.cli import main\n"
+        "out = io.StringIO()\n"
+        "with contextlib.redirect_stdout(out), contextlib.redirect_stderr(out):\n"
+        "    try:\n"
+        "        status = main(json.loads(sys.argv[1]))\n"
+        "    except SystemExit as exc:\n"
+        "        status = exc.code\n"
+        "heavy = sorted({m.split('.')[0] for m in sys.modules} "
+        "& {'numba', 'matplotlib', 'meshcat'})\n"
+        "print(json.dumps([status, heavy, out.getvalue()]))\n"
+    )
+    for argv in cases:
+        r = subprocess.run(
+            [sys.executable, "-c", script, json.dumps(argv)],
+            capture_output=True,
+            text=True,
+            cwd=tmp_path,
+        )
+        assert r.returncode == 0, r.stderr
+        status, heavy, output = json.loads(r.stdout)
+        expected = 0 if "--help" in argv or argv == ["scenario"] else 2
+        assert status == expected, (argv, output)
+        assert heavy == [], (argv, heavy)
