@@ -85,6 +85,25 @@ def _row(label: str, values: np.ndarray, width: int = 10) -> str:
     return f"  {label:<22}" + "".join(f"{v:>{width}.3f}" for v in values)
 
 
+def table2_rows(plan: Plan, times: np.ndarray) -> list[tuple[str, str]]:
+    """The paper's Table 2: ``(quantity, value)`` rows, values to three decimals.
+
+    Args:
+        plan: The plan.
+        times: ``(m + 2,)`` its key-state times [s] (start, vias, goal:
+            :func:`key_states`).
+    """
+    e = plan.evaluation
+    return [
+        ("path traveling time [s]", f"{e.t_total:.3f}"),
+        ("total joints moving distance [rad]", f"{e.f_theta:.3f}"),
+        ("path length [m]", f"{e.f_traj:.3f}"),
+        ("intermediate time [s]", ", ".join(f"{t:.3f}" for t in times[1:-1])),
+        ("torque excess f_torque [N·m]", f"{e.f_torque:.3f}"),
+        ("F_penalty", f"{e.penalty:.3f}"),
+    ]
+
+
 def format_tables(plan: Plan) -> str:
     """The paper's Table 1 and Table 2 for a plan, as text."""
     problem = build_problem(plan.scenario)
@@ -100,18 +119,8 @@ def format_tables(plan: Plan) -> str:
         lines.append(_row(f"{label} (t={t:.3f} s)", tau))
     lines.append(_row("maximum |torque|", ks.max_abs_tau))
     lines.append(_row("torque limit", problem.robot.torque_limits))
-    e = plan.evaluation
-    via_times = ", ".join(f"{t:.3f}" for t in ks.times[1:-1])
-    lines += [
-        "",
-        "Table 2: values of the plan",
-        f"  {'path traveling time [s]':<36}{e.t_total:>10.3f}",
-        f"  {'total joints moving distance [rad]':<36}{e.f_theta:>10.3f}",
-        f"  {'path length [m]':<36}{e.f_traj:>10.3f}",
-        f"  {'intermediate time [s]':<36}{via_times:>10}",
-        f"  {'torque excess f_torque [N·m]':<36}{e.f_torque:>10.3f}",
-        f"  {'F_penalty':<36}{e.penalty:>10.3f}",
-    ]
+    lines += ["", "Table 2: values of the plan"]
+    lines += [f"  {label:<36}{value:>10}" for label, value in table2_rows(plan, ks.times)]
     v = plan.verification
     verdict = "PASSED" if v.passed else "FAILED"
     lines += [

@@ -19,7 +19,9 @@ meshcat server it starts on localhost.  :func:`write_html` writes one
 self-contained HTML file (meshcat's viewer script inlined, the scene and a
 keyframe animation embedded, no network access) with play/pause, a time
 slider, a speed box and a link to the current moment; opening it with
-``?t=SECONDS`` shows the arm at that time, paused.
+``?t=SECONDS`` shows the arm at that time, paused.  That page is
+:func:`replay_html`'s text, which :meth:`planner.Plan.show` embeds in a
+notebook cell.
 """
 
 from __future__ import annotations
@@ -63,6 +65,7 @@ __all__ = [
     "contact_flags",
     "frame_times",
     "html_document",
+    "replay_html",
     "serve",
     "start_server",
     "stop_server",
@@ -656,6 +659,9 @@ _SCRIPT = r"""
     if (isFinite(v) && v > 0) anim.mixer.timeScale = v;
   });
 
+  // Embedded by Plan.show (an iframe's srcdoc), a relative link would open the
+  // notebook's own page in the frame: there is no URL to link to, so no link.
+  if (window.location.href === "about:srcdoc") el("replay-link").hidden = true;
   var q = new URLSearchParams(window.location.search).get("t");
   if (q !== null) {
     var t = parseFloat(q);
@@ -747,6 +753,45 @@ def _write_atomic(text: str, path: Path) -> Path:
     return write_text_atomic(path, text)
 
 
+def replay_html(
+    result: LoadedResult,
+    speed: float = 1.0,
+    loop: bool = False,
+    fps: float = DEFAULT_FPS,
+    scene: ReplayScene | None = None,
+) -> str:
+    """The replay as one self-contained HTML page (the text :func:`write_html` writes).
+
+    The page needs no server and no network: meshcat's viewer script is
+    inlined and the scene and animation are embedded.  It autoplays (once, or
+    forever with ``loop``); ``?t=SECONDS`` opens it paused at that time.
+    :meth:`planner.Plan.show` embeds it in a notebook cell.
+
+    Args:
+        result: The checked result.
+        speed: Initial playback speed factor (> 0).
+        loop: Repeat the animation forever.
+        fps: Animation keyframes per second of plan time.
+        scene: A scene already built for ``result`` (built here if ``None``).
+
+    Returns:
+        The HTML text.
+
+    Raises:
+        ValueError: ``speed`` is not > 0.
+    """
+    if not (math.isfinite(speed) and speed > 0):
+        raise ValueError(f"speed must be > 0, got {speed}")
+    scene = scene or ReplayScene(result, fps=fps)
+    window = RecordingWindow()
+    vis = meshcat.Visualizer(window=window)
+    scene.load(vis)
+    vis.set_animation(scene.animation(vis), play=True, repetitions=math.inf if loop else 1)
+    name = Path(result.source).name if result.source != "<dict>" else "plan"
+    title = f"planner replay: {name} ({result.duration:.2f} s)"
+    return html_document(scene, window.commands, speed, title)
+
+
 def write_html(
     result: LoadedResult,
     path: str | Path,
@@ -757,9 +802,9 @@ def write_html(
 ) -> Path:
     """Write the replay as one self-contained HTML file (atomically).
 
-    The page needs no server and no network: meshcat's viewer script is
-    inlined and the scene and animation are embedded.  It autoplays (once, or
-    forever with ``loop``); ``?t=SECONDS`` opens it paused at that time.
+    The file is :func:`replay_html`'s page: no server and no network needed;
+    it autoplays (once, or forever with ``loop``); ``?t=SECONDS`` opens it
+    paused at that time.
 
     Args:
         result: The checked result.
@@ -776,17 +821,9 @@ def write_html(
         ViewerError: The file cannot be written.
         ValueError: ``speed`` is not > 0.
     """
-    if not (math.isfinite(speed) and speed > 0):
-        raise ValueError(f"speed must be > 0, got {speed}")
-    scene = scene or ReplayScene(result, fps=fps)
-    window = RecordingWindow()
-    vis = meshcat.Visualizer(window=window)
-    scene.load(vis)
-    vis.set_animation(scene.animation(vis), play=True, repetitions=math.inf if loop else 1)
-    name = Path(result.source).name if result.source != "<dict>" else "plan"
-    title = f"planner replay: {name} ({result.duration:.2f} s)"
+    page = replay_html(result, speed=speed, loop=loop, fps=fps, scene=scene)
     try:
-        return _write_atomic(html_document(scene, window.commands, speed, title), Path(path))
+        return _write_atomic(page, Path(path))
     except OSError as exc:
         raise ViewerError(f"cannot write {path}: {exc.strerror or exc}") from exc
 
