@@ -1,24 +1,41 @@
-"""Figures 6-13: eight valid, non-blank PNG files, written atomically."""
+"""Figures 6-13: eight valid, non-blank PNG files, written atomically, with labels that fit."""
 
 from __future__ import annotations
 
 import dataclasses
+import importlib.util
+import io
 import math
+import subprocess
+import sys
 from pathlib import Path
 
 import matplotlib.image as mpimg
 import numpy as np
 import pytest
+from PIL import Image
 
 import planner
-from planner.output.figures import FIGURE_NAMES, figure_names, render_figures, write_figures
+from planner.model.planar_arm import PlanarArm, write_planar_arm
+from planner.output.figures import (
+    DPI,
+    FIGURE_NAMES,
+    _fit,
+    _new_figure,
+    _png,
+    _title,
+    figure_names,
+    render_figures,
+    write_figures,
+)
 from planner.search import GenerationStats
+from planner.task.scenario import scenario_from_dict
 
 PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
 
 
-def _small_scenario(via_points: int = 1) -> planner.Scenario:
-    sc = planner.load_scenario()
+def _small_scenario(via_points: int = 1, source: str | None = None) -> planner.Scenario:
+    sc = planner.load_scenario(source)
     return sc.replace(
         ga=dataclasses.replace(sc.ga, population=10, generations=4),
         trajectory=dataclasses.replace(sc.trajectory, via_points=via_points),
@@ -151,3 +168,115 @@ def test_two_via_points(tmp_path: Path) -> None:
     written = write_figures(p, tmp_path)
     for path in written:
         _check_png(path)
+
+
+def test_import_leaves_matplotlib_alone() -> None:
+    code = "import sys, planner.output.figures; print('matplotlib' in sys.modules)"
+    run = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert run.stdout.strip() == "False"
+
+
+def test_png_is_the_canvas(small_plan: planner.Plan) -> None:
+    fig = render_figures(small_plan)["fig07_angles.png"]
+    img = Image.open(io.BytesIO(_png(fig)))
+    img.load()  # decompresses and checks every chunk's CRC
+    canvas = np.asarray(fig.canvas.buffer_rgba())
+    assert img.mode == "RGB" and img.size == (840, 576)  # 7 x 4.8 in at 120 dpi
+    assert np.allclose(img.info["dpi"], DPI, atol=0.01)
+    assert img.info["Software"].startswith("Matplotlib version")
+    assert np.array_equal(np.asarray(img), canvas[..., :3])
+    fig.patch.set_alpha(0.5)  # not opaque: the alpha channel is kept
+    img = Image.open(io.BytesIO(_png(fig)))
+    assert img.mode == "RGBA"
+    assert np.array_equal(np.asarray(img), np.asarray(fig.canvas.buffer_rgba()))
+
+
+def _in_view(ticks: np.ndarray, labels: list, lim: tuple[float, float]) -> list:
+    lo, hi = sorted(lim)
+    tol = 1e-9 * max(1.0, hi - lo)
+    return [lab for t, lab in zip(ticks, labels, strict=True) if lo - tol <= t <= hi + tol]
+
+
+def _check_layout(name: str, fig) -> None:
+    """Everything is on the canvas, nothing overlaps, and the margins are tight."""
+    fig.canvas.draw()
+    r = fig.canvas.get_renderer()
+    ax = fig.axes[0]
+    width, height = fig.bbox.width, fig.bbox.height
+    pad = 3 / 72 * fig.dpi
+    labelpad = ax.xaxis.labelpad * fig.dpi / 72
+    # The whole drawing is on the canvas, and comes to within two pads of the
+    # left and top edges (no margin wasted there).
+    whole = fig.get_tightbbox(r).transformed(fig.dpi_scale_trans)
+    assert whole.x0 >= -0.5 and whole.y0 >= -0.5, name
+    assert whole.x1 <= width + 0.5 and whole.y1 <= height + 0.5, name
+    assert whole.x0 <= 2 * pad and height - whole.y1 <= 2 * pad, name
+    # Axis labels a label pad beyond their tick labels, title above the axes.
+    xticks = _in_view(ax.get_xticks(), ax.get_xticklabels(), ax.get_xlim())
+    yticks = _in_view(ax.get_yticks(), ax.get_yticklabels(), ax.get_ylim())
+    assert len(xticks) >= 3 and len(yticks) >= 3, name
+    xlabel = ax.xaxis.label.get_window_extent(r)
+    ylabel = ax.yaxis.label.get_window_extent(r)
+    below = min(min(t.get_window_extent(r).y0 for t in xticks), ax.bbox.y0)
+    beside = min(min(t.get_window_extent(r).x0 for t in yticks), ax.bbox.x0)
+    assert below - xlabel.y1 == pytest.approx(labelpad, abs=1.0), name
+    assert beside - ylabel.x1 == pytest.approx(labelpad, abs=1.0), name
+    assert xlabel.y0 >= 0 and ylabel.x0 >= 0, name
+    title = ax.title.get_window_extent(r)
+    assert title.y0 > ax.bbox.y1 and title.y1 <= height, name
+    # A figure legend is outside the axes and clear of all their labels.
+    decorations = ax.get_tightbbox(r)
+    for legend in fig.legends:
+        box = legend.get_window_extent(r)
+        assert not box.overlaps(decorations), name
+        assert box.x0 >= 0 and box.y0 >= 0 and box.x1 <= width and box.y1 <= height, name
+
+
+def _two_link_plan(tmp_path: Path) -> planner.Plan:
+    arm = PlanarArm(lengths=(1.0, 1.6), tip_masses=(1.2, 0.8), efforts=(80.0, 30.0))
+    urdf = write_planar_arm(arm, tmp_path / "planar2r.urdf")
+    data = _small_scenario().to_dict()
+    data["robot"]["urdf"] = urdf.name
+    data["start"] = {"configuration": [1.2, 0.6]}
+    return planner.plan(scenario_from_dict(data, base_dir=str(tmp_path)), seed=0)
+
+
+@pytest.mark.parametrize("arm", ["paper", "planar5r", "two links"])
+def test_layout_fits(arm: str, small_plan: planner.Plan, tmp_path: Path) -> None:
+    if arm == "paper":
+        p = small_plan
+    elif arm == "planar5r":
+        p = planner.plan(_small_scenario(source="builtin:planar5r.toml"), seed=0)
+    else:
+        p = _two_link_plan(tmp_path)
+    n = planner.build_problem(p.scenario).robot.nq
+    assert n == {"paper": 3, "planar5r": 5, "two links": 2}[arm]
+    for name, fig in render_figures(p).items():
+        _check_layout(name, fig)
+
+
+def test_title_clears_offset_text() -> None:
+    fig, ax = _new_figure((4.0, 3.0))
+    ax.plot([0.0, 1.0], [1e6 + 1.0, 1e6 + 2.0])  # y ticks with an offset text, "+1e6"
+    _title(ax, "Fig. 99: a title as wide as the axes, over the offset")
+    _fit(fig, ax)
+    fig.canvas.draw()
+    r = fig.canvas.get_renderer()
+    offset = ax.yaxis.offsetText
+    assert offset.get_text()
+    title, box = ax.title.get_window_extent(r), offset.get_window_extent(r)
+    assert title.x0 < box.x1  # side by side they would overlap ...
+    assert title.y0 >= box.y1 - 0.5  # ... but the title is lifted above it
+    assert title.y1 <= fig.bbox.height
+
+
+def test_bench_script(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    path = Path(__file__).resolve().parents[1] / "scripts" / "bench_figures.py"
+    spec = importlib.util.spec_from_file_location("scripts_bench_figures", path)
+    assert spec is not None and spec.loader is not None
+    bench = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(bench)
+    assert bench.main(["--quick", "--repeat", "1", "--out", str(tmp_path)]) == 0
+    assert sorted(p.name for p in tmp_path.iterdir()) == sorted(FIGURE_NAMES)
+    out = capsys.readouterr().out
+    assert "one call: wall" in out and "per name: wall" in out and "PNG bytes" in out

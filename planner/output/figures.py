@@ -15,7 +15,12 @@
   generations (generations before the first feasible individual are left out).
 
 Every figure is a standalone :class:`matplotlib.figure.Figure` on the Agg
-canvas (no pyplot state), and every file is written atomically.
+canvas (no pyplot state), and every file is written atomically.  Matplotlib is
+imported when a figure is first drawn, not with this module.  The axes are
+placed once, when the figure is made (:func:`_fit`: what constrained layout
+would give, without its layout passes at every draw), and the PNG bytes are
+written straight from the canvas (:func:`_png`), not through ``savefig``.
+What remains of the time is matplotlib drawing the artists, the text above all.
 
 Example:
     >>> import planner
@@ -27,23 +32,27 @@ Example:
 from __future__ import annotations
 
 import math
+import struct
+import zlib
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
-from matplotlib.axes import Axes
-from matplotlib.backends.backend_agg import FigureCanvasAgg
-from matplotlib.figure import Figure
-from matplotlib.lines import Line2D
-from matplotlib.patches import Circle
 
 from planner.files import write_atomic
 from planner.model.kinematics import point_positions_xy
-from planner.planning import Plan
 from planner.task.problem import Problem, build_problem
-from planner.task.trajectory import TrajectorySamples
+
+if TYPE_CHECKING:  # matplotlib is imported when a figure is drawn, not with this module
+    from matplotlib.axes import Axes
+    from matplotlib.figure import Figure
+    from matplotlib.legend import Legend
+    from matplotlib.lines import Line2D
+
+    from planner.planning import Plan
+    from planner.task.trajectory import TrajectorySamples
 
 __all__ = [
     "DPI",
@@ -76,6 +85,8 @@ _EXTRA_COLOURS = ("tab:orange", "tab:purple", "tab:brown", "tab:pink", "tab:oliv
 _VIA_COLOUR = "red"
 _SIZE = (7.0, 4.8)  # inches
 _SNAPSHOTS = 9  # arm configurations drawn in Fig. 6, evenly spaced in time
+_PAD = 3 / 72  # space around the axes' decorations and a figure legend [in]
+_PNG_LEVEL = 3  # zlib level of the PNG files; 6 would save ~12 % of the bytes for 2x the time
 
 
 def figure_names() -> tuple[str, ...]:
@@ -141,9 +152,128 @@ def _motion(plan: Plan) -> _Motion:
 
 
 def _new_figure(size: tuple[float, float] = _SIZE) -> tuple[Figure, Axes]:
-    fig = Figure(figsize=size, dpi=DPI, layout="constrained")
+    """A figure on its own Agg canvas, with one axes; :func:`_fit` places it."""
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+
+    # layout="none" (which the stubs omit): no layout engine, whatever rcParams say.
+    fig = Figure(figsize=size, dpi=DPI, layout="none")  # type: ignore[arg-type]
     FigureCanvasAgg(fig)
     return fig, fig.add_subplot()
+
+
+def _title(ax: Axes, text: str) -> None:
+    """The axes title, at the top of the axes.
+
+    ``y=1.0`` places it where matplotlib's automatic placement does when the
+    title clears the y axis's offset text (which :func:`_fit` checks), without
+    that placement's costly pass over the y axis at every draw.
+    """
+    ax.set_title(text, fontsize=10, y=1.0)
+
+
+def _fit(
+    fig: Figure,
+    ax: Axes,
+    legend: Legend | None = None,
+    side: str = "bottom",
+) -> None:
+    """Place ``ax`` so its labels and the figure ``legend`` fit, as constrained layout would.
+
+    Constrained layout gives each side of the axes its decorations' overhang
+    (tick labels, axis label, title, any unclipped artist) plus a pad of 3 pt,
+    and a figure legend outside the axes on ``side`` its size plus two pads;
+    but it lays the figure out (measuring twice) at every draw, and savefig
+    draws twice.  This measures once, at the default position, and places the
+    axes for good.  Moving the edges leaves the ticks as they are (at these
+    sizes the locators already use their most bins; checked, and measured
+    again if not), so the overhangs measured hold.  The axis labels are then
+    fixed at their measured distance from the axes, which spares the draw a
+    pass over the tick labels; the text sizes measured stay cached in the
+    canvas's renderer for the draw.
+    """
+    from matplotlib.transforms import ScaledTranslation
+
+    renderer = fig.canvas.get_renderer()  # type: ignore[attr-defined]
+    width, height, dpi = fig.bbox.width, fig.bbox.height, fig.dpi
+    pad = _PAD * dpi
+    room = {"left": 0.0, "right": 0.0, "bottom": 0.0, "top": 0.0}
+    if legend is not None:
+        box = legend.get_window_extent(renderer)
+        room[side] = (box.width if side in ("left", "right") else box.height) + 2 * pad
+
+    def ticks() -> list[np.ndarray]:
+        return [ax.xaxis.get_majorticklocs(), ax.yaxis.get_majorticklocs()]
+
+    for _ in range(2):
+        before = ticks()
+        tight = ax.get_tightbbox(renderer, for_layout_only=True)
+        at = ax.bbox.frozen()  # the active position (after the aspect, if any, is applied)
+        if tight is None:  # pragma: no cover - an axes always has a frame
+            tight = at
+        # Lift the title above the y axis's offset text ("1e3") should the
+        # two overlap, as the automatic title placement would.
+        lift = 0.0
+        offset = ax.yaxis.offsetText
+        if offset.get_visible() and offset.get_text():
+            ob, tb = offset.get_window_extent(renderer), ax.title.get_window_extent(renderer)
+            if ob.overlaps(tb):
+                lift = ob.y1 - tb.y0
+        x0 = room["left"] + (at.x0 - tight.x0) + pad
+        x1 = width - room["right"] - (tight.x1 - at.x1) - pad
+        y0 = room["bottom"] + (at.y0 - tight.y0) + pad
+        y1 = height - room["top"] - (tight.y1 + lift - at.y1) - pad
+        ax.set_position((x0 / width, y0 / height, (x1 - x0) / width, (y1 - y0) / height))
+        if lift:
+            ax.apply_aspect()
+            ax.title.set_y(1.0 + lift / ax.bbox.height)
+        if all(np.array_equal(a, b) for a, b in zip(before, ticks(), strict=True)):
+            break
+    else:
+        return  # the ticks moved again: leave the labels to the automatic placement
+    # The tick labels beside the axis labels are unchanged, so each label
+    # keeps its distance from the axes: x label below, y label to the left.
+    below = (at.y0 - ax.xaxis.label.get_position()[1]) / dpi  # [in]; the positions are pixels
+    left = (at.x0 - ax.yaxis.label.get_position()[0]) / dpi
+    inches = fig.dpi_scale_trans
+    ax.xaxis.set_label_coords(0.5, 0.0, ax.transAxes + ScaledTranslation(0, -below, inches))
+    ax.yaxis.set_label_coords(0.0, 0.5, ax.transAxes + ScaledTranslation(-left, 0, inches))
+
+
+def _png(fig: Figure) -> bytes:
+    """``fig`` drawn on its Agg canvas, as a PNG file's bytes.
+
+    8-bit RGB (RGBA if a pixel is not opaque), unfiltered and deflated at
+    level :data:`_PNG_LEVEL`, with the resolution and the ``Software`` text
+    savefig writes.  For these figures (large flat areas) this is about five
+    times faster than savefig's Pillow encoder (adaptive filters, level 6), for
+    about as many bytes: the RGB pixels are a quarter fewer than its RGBA.
+    """
+    import matplotlib
+
+    fig.canvas.draw()
+    rgba = np.asarray(fig.canvas.buffer_rgba())  # type: ignore[attr-defined]
+    img = rgba[..., :3] if bool(rgba[..., 3].min() == 255) else rgba
+    h, w, c = img.shape
+    rows = np.zeros((h, 1 + w * c), dtype=np.uint8)  # each row: filter type 0, then pixels
+    rows[:, 1:] = img.reshape(h, w * c)
+
+    def chunk(kind: bytes, data: bytes) -> bytes:
+        body = kind + data
+        return struct.pack(">I", len(data)) + body + struct.pack(">I", zlib.crc32(body))
+
+    ppm = round(fig.dpi / 0.0254)  # pixels per metre
+    software = f"Matplotlib version{matplotlib.__version__}, https://matplotlib.org/"
+    return b"".join(
+        (
+            b"\x89PNG\r\n\x1a\n",
+            chunk(b"IHDR", struct.pack(">IIBBBBB", w, h, 8, 2 if c == 3 else 6, 0, 0, 0)),
+            chunk(b"pHYs", struct.pack(">IIB", ppm, ppm, 1)),
+            chunk(b"tEXt", b"Software\0" + software.encode("latin-1")),
+            chunk(b"IDAT", zlib.compress(rows.data, _PNG_LEVEL)),
+            chunk(b"IEND", b""),
+        )
+    )
 
 
 def _via_label(times: np.ndarray) -> str:
@@ -190,16 +320,22 @@ def _draw_arm(
 
 
 def _fig_path(plan: Plan, mo: _Motion) -> Figure:
+    from matplotlib.collections import LineCollection
+    from matplotlib.lines import Line2D
+    from matplotlib.patches import Circle
+
     sc = plan.scenario
     robot = mo.problem.robot
     radius = sc.robot.link_radius
     fig, ax = _new_figure((9.2, 6.4))
     handles: list[Any] = []
 
+    # The circles are added as plain artists: the limits are set below, and
+    # add_patch's update of the data limits (exact Bezier extents) costs.
     for k, ob in enumerate(sc.obstacles):
-        ax.add_patch(Circle(ob.center, ob.radius, fc="0.55", ec="0.25", lw=1.0, zorder=2))
+        ax.add_artist(Circle(ob.center, ob.radius, fc="0.55", ec="0.25", lw=1.0, zorder=2))
         if radius > 0:
-            ax.add_patch(
+            ax.add_artist(
                 Circle(
                     ob.center, ob.radius + radius, fill=False, ec="0.25", ls="--", lw=0.9, zorder=2
                 )
@@ -236,17 +372,30 @@ def _fig_path(plan: Plan, mo: _Motion) -> Figure:
 
     reach = float(robot.link_lengths.sum())
     base = mo.ends_xy[0, 0]
-    ax.add_patch(Circle(base, reach, fill=False, ec="0.7", ls=":", lw=0.8, zorder=1))
+    ax.add_artist(Circle(base, reach, fill=False, ec="0.7", ls=":", lw=0.8, zorder=1))
     handles.append(Line2D([], [], ls=":", color="0.7", lw=0.8, label=f"reach {reach:.2f} m"))
 
-    # Intermediate snapshots, evenly spaced in time, light; key ones bold.
+    # Intermediate snapshots, evenly spaced in time, light (one artist for
+    # all their links, one for all their joints, as _draw_arm draws one arm);
+    # key ones bold.
     idx = np.linspace(0, len(mo.xy) - 1, _SNAPSHOTS).round().astype(int)[1:-1]
-    for j, i in enumerate(idx):
-        h = _draw_arm(
-            ax, mo.xy[i], "0.45", 1.2, 0.45, 3, label=f"arm, {len(idx)} snapshots evenly in time"
+    look: dict[str, Any] = {"color": "0.45", "alpha": 0.45, "zorder": 3}
+    ax.add_collection(
+        LineCollection(list(mo.xy[idx]), linewidths=1.2, capstyle="round", **look),
+        autolim=False,
+    )
+    joints = mo.xy[idx, :-1].reshape(-1, 2)
+    ax.plot(*joints.T, "o", ms=4.7, mfc="white", mew=1.2, **{**look, "zorder": 3.1})
+    handles.append(
+        Line2D(
+            [],
+            [],
+            lw=1.2,
+            solid_capstyle="round",
+            label=f"arm, {len(idx)} snapshots evenly in time",
+            **look,
         )
-        if j == 0:
-            handles.append(h)
+    )
     m = len(mo.via_times)
     keys = [
         ("start", "tab:green"),
@@ -316,7 +465,9 @@ def _fig_path(plan: Plan, mo: _Motion) -> Figure:
     )
     handles.append(ax.plot(*base, "s", color="black", ms=9, zorder=7, label="base")[0])
 
-    ax.set_aspect("equal", adjustable="box")
+    # Equal scales shrink the axes inside the room it is given: keep it at the
+    # left, the legend beside it (about where constrained layout put it).
+    ax.set_aspect("equal", adjustable="box", anchor="W")
     # Show the whole reach circle, every obstacle and the goal.
     pad = 0.25
     lo, hi = base - reach, base + reach
@@ -330,13 +481,14 @@ def _fig_path(plan: Plan, mo: _Motion) -> Figure:
     ax.set_ylabel("y [m]")
     ok = "collision-free" if plan.verification.collision_free else "COLLIDES"
     clear = min(plan.verification.min_clearance, default=math.nan)
-    ax.set_title(
+    _title(
+        ax,
         f"Fig. 6: Cartesian path with obstacle avoidance\n"
         f"{ok}, min clearance {clear:.3f} m, t_total {plan.evaluation.t_total:.3f} s",
-        fontsize=10,
     )
     ax.grid(True, alpha=0.3)
-    fig.legend(handles=handles, loc="outside right upper", fontsize=8)
+    legend = fig.legend(handles=handles, loc="outside right upper", fontsize=8)
+    _fit(fig, ax, legend, "right")
     return fig
 
 
@@ -380,9 +532,10 @@ def _fig_time(
     ax.set_xlim(0.0, float(mo.ends[-1]))
     ax.set_xlabel("time [s]")
     ax.set_ylabel(ylabel)
-    ax.set_title(f"Fig. {number}: {title}", fontsize=10)
+    _title(ax, f"Fig. {number}: {title}")
     ax.grid(True, alpha=0.3)
-    fig.legend(loc="outside lower center", fontsize=8, ncols=min(n + 1, 4))
+    legend = fig.legend(loc="outside lower center", fontsize=8, ncols=min(n + 1, 4))
+    _fit(fig, ax, legend, "bottom")
     return fig
 
 
@@ -441,8 +594,9 @@ def _fig_convergence(
         ax.set_xlim(min(1.0, gens.min()), max(gens.max(), 2.0))
     ax.set_xlabel("generation")
     ax.set_ylabel(ylabel)
-    ax.set_title(f"Fig. {number}: {title}", fontsize=10)
+    _title(ax, f"Fig. {number}: {title}")
     ax.grid(True, alpha=0.3)
+    _fit(fig, ax)
     return fig
 
 
@@ -520,8 +674,9 @@ def render_figures(plan: Plan) -> dict[str, Figure]:
 
 
 def _save_atomic(fig: Figure, path: Path) -> None:
-    """Save ``fig`` as PNG to a temporary file beside ``path``, then rename."""
-    write_atomic(path, lambda f: fig.savefig(f, format="png", dpi=DPI), binary=True)
+    """Write ``fig`` as PNG to a temporary file beside ``path``, then rename."""
+    data = _png(fig)
+    write_atomic(path, lambda f: f.write(data), binary=True)
 
 
 def write_figures(plan: Plan, out_dir: Path, names: Sequence[str] | None = None) -> list[Path]:
@@ -548,11 +703,7 @@ def write_figures(plan: Plan, out_dir: Path, names: Sequence[str] | None = None)
     for name, make in _makers(plan).items():
         if name not in wanted:
             continue
-        fig = make()
         path = out_dir / name
-        try:
-            _save_atomic(fig, path)
-        finally:
-            fig.clear()  # release the artists; nothing is registered with pyplot
+        _save_atomic(make(), path)  # nothing is registered with pyplot: the figure is freed
         written.append(path)
     return written
