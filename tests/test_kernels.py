@@ -380,7 +380,8 @@ def test_import_planner_loads_no_numba_matplotlib_or_meshcat():
         "sc = planner.load_scenario(); "
         "print(sorted(m for m in ('numba', 'matplotlib', 'meshcat') if m in sys.modules)); "
         "p = planner.build_problem(sc); "
-        "planner.evaluate(p, p.chromosome.random(__import__('numpy').random.default_rng(0), 1)[0]); "
+        "import numpy as np; "
+        "planner.evaluate(p, p.chromosome.random(np.random.default_rng(0), 1)[0]); "
         "print('numba' in sys.modules)"
     )
     out = subprocess.run([sys.executable, "-c", code], check=True, capture_output=True, text=True)
