@@ -258,6 +258,7 @@ def _cmd_plan(args: argparse.Namespace) -> int:
     from planner.parallel import default_num_threads
     from planner.planar import kernels
     from planner.planning import plan
+    from planner.task.problem import build_problem
     from planner.task.verification import violations
 
     if not kernels.cached():  # a first run: compile on two cores at once where there are two
@@ -281,8 +282,9 @@ def _cmd_plan(args: argparse.Namespace) -> int:
         pen = stats.best_penalty
         bar.set_postfix_str(f"best F_penalty {pen:.3f}" if pen != float("inf") else "no feasible")
 
+    problem = build_problem(scenario)
     try:
-        result = plan(scenario, seed=args.seed, progress=progress)
+        result = plan(problem, seed=args.seed, progress=progress)
     finally:
         bar.close()
     out: Path = args.out
@@ -331,10 +333,13 @@ def _write_outputs(
     written.append(write_json(data, out / "result.json"))
     written.append(write_json(timing_dict(result), out / "timing.json"))
     if not args.no_figures:
-        from planner.output.figures import FIGURE_NAMES, write_figures
+        from planner.output.figures import write_figures
+        from planner.parallel import default_num_threads
 
-        for name in FIGURE_NAMES:
-            written += write_figures(result, out, names=[name])
+        processes = 2 if default_num_threads() > 1 else 1  # every other one in a child
+        first = len(written)
+        write_figures(result, out, processes=processes, on_written=written.append)
+        written[first:] = sorted(written[first:])  # in figure order (their names sort so)
     replay = None
     if args.html is not None or args.view:
         from planner.output.replay import result_from_dict
@@ -443,5 +448,21 @@ def main(argv: Sequence[str] | None = None) -> int:
             signal.signal(sig, handler)
 
 
+def run() -> None:
+    """The ``planner`` command's entry point: :func:`main`, then exit without teardown.
+
+    Once the command has written and flushed everything, the process exits
+    at once (``os._exit``): the interpreter's teardown would add about 0.4 s
+    to every command, most of it LLVM's for the loaded kernels, and has
+    nothing left to do (the files are complete, the viewer's server stopped).
+    """
+    import os
+
+    code = main()
+    sys.stdout.flush()
+    sys.stderr.flush()
+    os._exit(code)
+
+
 if __name__ == "__main__":  # pragma: no cover
-    sys.exit(main())
+    run()

@@ -88,6 +88,55 @@ def test_write_figures(small_plan: planner.Plan, tmp_path: Path) -> None:
     assert sorted(p.name for p in out.iterdir()) == sorted(FIGURE_NAMES)
 
 
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="fork: Linux only")
+def test_two_processes_write_the_same_files(small_plan: planner.Plan, tmp_path: Path) -> None:
+    """Every other figure drawn in a forked child: the same bytes, each file reported once."""
+    one, two = tmp_path / "one", tmp_path / "two"
+    write_figures(small_plan, one)
+    seen: list[Path] = []
+    assert write_figures(small_plan, two, processes=2, on_written=seen.append) == [
+        two / n for n in FIGURE_NAMES
+    ]
+    assert sorted(seen) == sorted(two / n for n in FIGURE_NAMES)  # each once
+    assert sorted(p.name for p in two.iterdir()) == sorted(FIGURE_NAMES)  # no temp files
+    for name in FIGURE_NAMES:
+        assert (two / name).read_bytes() == (one / name).read_bytes(), name
+    with pytest.raises(ValueError, match="processes must be 1 or 2"):
+        write_figures(small_plan, two, processes=3)
+
+
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="fork: Linux only")
+def test_what_the_child_fails_to_draw_is_drawn_here(
+    small_plan: planner.Plan, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    import os
+
+    from planner.output import figures
+
+    parent = os.getpid()
+    makers = figures._makers
+
+    def failing_in_child(plan: planner.Plan) -> dict:
+        made = makers(plan)
+        draw = made[FIGURE_NAMES[3]]
+
+        def fail() -> object:
+            if os.getpid() != parent:
+                raise RuntimeError("the child fails")
+            return draw()
+
+        made[FIGURE_NAMES[3]] = fail  # the child's second figure (it draws 1, 3, 5, 7)
+        return made
+
+    monkeypatch.setattr(figures, "_makers", failing_in_child)
+    seen: list[Path] = []
+    write_figures(small_plan, tmp_path, processes=2, on_written=seen.append)
+    assert sorted(seen) == sorted(tmp_path / n for n in FIGURE_NAMES)
+    assert sorted(p.name for p in tmp_path.iterdir()) == sorted(FIGURE_NAMES)
+    for name in FIGURE_NAMES:
+        _check_png(tmp_path / name)
+
+
 def test_subset_and_unknown_name(small_plan: planner.Plan, tmp_path: Path) -> None:
     assert write_figures(small_plan, tmp_path, names=["fig10_torques.png"]) == [
         tmp_path / "fig10_torques.png"

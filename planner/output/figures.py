@@ -32,7 +32,10 @@ Example:
 from __future__ import annotations
 
 import math
+import os
+import signal
 import struct
+import sys
 import zlib
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
@@ -679,31 +682,109 @@ def _save_atomic(fig: Figure, path: Path) -> None:
     write_atomic(path, lambda f: f.write(data), binary=True)
 
 
-def write_figures(plan: Plan, out_dir: Path, names: Sequence[str] | None = None) -> list[Path]:
+def write_figures(
+    plan: Plan,
+    out_dir: Path,
+    names: Sequence[str] | None = None,
+    processes: int = 1,
+    on_written: Callable[[Path], None] | None = None,
+) -> list[Path]:
     """Write the paper's Figures 6-13 as PNG files into ``out_dir``.
 
     Args:
         plan: The plan to draw.
         out_dir: Folder for the files (created if missing).
         names: Only these of :data:`FIGURE_NAMES` (default: all eight).
+        processes: 2 draws every other figure in a forked child process (on
+            Linux; elsewhere, and for 1, all here).  The files are the same.
+        on_written: Called with each path once its file is complete.
 
     Returns:
         The paths written, in the order of :data:`FIGURE_NAMES`.
 
     Raises:
-        ValueError: A name in ``names`` is not one of :data:`FIGURE_NAMES`.
+        ValueError: A name in ``names`` is not one of :data:`FIGURE_NAMES`,
+            or ``processes`` is not 1 or 2.
     """
     wanted = FIGURE_NAMES if names is None else tuple(names)
     unknown = [n for n in wanted if n not in FIGURE_NAMES]
     if unknown:
         raise ValueError(f"unknown figure name(s) {unknown}; choose from {FIGURE_NAMES}")
+    if processes not in (1, 2):
+        raise ValueError(f"processes must be 1 or 2, got {processes!r}")
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
-    written: list[Path] = []
-    for name, make in _makers(plan).items():
-        if name not in wanted:
-            continue
-        path = out_dir / name
-        _save_atomic(make(), path)  # nothing is registered with pyplot: the figure is freed
-        written.append(path)
-    return written
+    makers = _makers(plan)
+    order = [n for n in FIGURE_NAMES if n in wanted]
+    forked = processes == 2 and len(order) > 1 and sys.platform.startswith("linux")
+    theirs = order[1::2] if forked else []
+    child = _fork_writer(makers, theirs, out_dir) if theirs else None
+    if child is None:
+        theirs = []
+    done: list[str] = []
+
+    def finished(name: str) -> None:
+        done.append(name)
+        if on_written is not None:
+            on_written(out_dir / name)
+
+    try:
+        for name in order:
+            if name not in theirs:
+                _save_atomic(makers[name](), out_dir / name)  # not registered with pyplot
+                finished(name)
+    except BaseException:
+        if child is not None:
+            os.kill(child[0], signal.SIGTERM)  # the child removes its temporary file
+        raise
+    finally:
+        if child is not None:
+            for name in _child_results(*child):
+                finished(name)
+    for name in theirs:  # what the child did not write (it failed): here
+        if name not in done:
+            _save_atomic(makers[name](), out_dir / name)
+            finished(name)
+    return [out_dir / n for n in order]
+
+
+def _fork_writer(
+    makers: dict[str, Callable[[], Figure]], names: Sequence[str], out_dir: Path
+) -> tuple[int, int] | None:
+    """Fork a child that writes ``names``, reporting each on a pipe: (pid, read end)."""
+    read, write = os.pipe()
+    try:
+        pid = os.fork()
+    except OSError:
+        os.close(read)
+        os.close(write)
+        return None
+    if pid:
+        os.close(write)
+        return pid, read
+    code = 1
+    try:  # the child: draws (matplotlib, numpy), writes, reports; no other library work
+        os.close(read)
+
+        def stop(signum: int, frame: object) -> None:
+            raise KeyboardInterrupt
+
+        signal.signal(signal.SIGTERM, stop)
+        for name in names:
+            _save_atomic(makers[name](), out_dir / name)
+            os.write(write, name.encode() + b"\n")
+        code = 0
+    except BaseException:  # the parent draws what is missing
+        pass
+    finally:
+        os._exit(code)
+
+
+def _child_results(pid: int, read: int) -> list[str]:
+    """Names the child reported written, once it has exited."""
+    data = b""
+    with os.fdopen(read, "rb") as pipe:
+        while chunk := pipe.read():
+            data += chunk
+    os.waitpid(pid, 0)
+    return [n for n in data.decode().split("\n") if n]

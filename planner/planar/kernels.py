@@ -1371,14 +1371,17 @@ PLAN_KERNELS = (
     "time_scale_bounds_into",
     "via_coefficients_into",
 )
-#: :data:`PLAN_KERNELS` in two groups of about equal compile time, each with
-#: the inner functions it shares (``_row_pass``; ``_planar_ik`` and ``_via_row``),
-#: for :func:`compile_kernels` in two processes.
+#: :data:`PLAN_KERNELS` in two groups of about equal compile time (measured:
+#: docs/performance.md), each with the inner functions its kernels share
+#: (``_row_pass`` and ``_repair_row``; ``_planar_ik`` and ``_via_row``), for
+#: :func:`compile_kernels` in two processes; the second
+#: group, which the second process compiles, is the smaller by about the time
+#: that process takes to start.
 COMPILE_GROUPS = (
-    ("search_samples", "screen_into", "sample_into", "planar_points_into", "de_trials_into",
-     "beats_into"),
-    ("between_samples", "search_values_into", "genes_trajectory_into", "planar_ik_into",
-     "via_coefficients_into", "time_scale_bounds_into"),
+    ("search_samples", "screen_into", "search_values_into", "planar_points_into",
+     "de_trials_into", "beats_into"),
+    ("between_samples", "genes_trajectory_into", "planar_ik_into", "via_coefficients_into",
+     "time_scale_bounds_into", "sample_into"),
 )  # fmt: skip
 
 
