@@ -80,11 +80,14 @@ __all__ = [
 ]
 
 _jit = njit(cache=True, nogil=True, error_model="numpy")
-#: Inner functions, compiled once for all their callers.
-_inner = njit(cache=True, nogil=True, error_model="numpy")
-#: Small per-sample helpers, inlined into their callers (numba's IR inlining:
-#: cheap to compile for functions this small, and no call per sample).
-_inline = njit(cache=True, nogil=True, error_model="numpy", inline="always")
+#: Inner functions: compiled once for all their callers, called only from
+#: compiled code, so without the wrappers that let Python call them (about a
+#: third of the compile time when they had them).  numba's IR inlining
+#: (``inline="always"``) was dropped: it made their callers' compile longer,
+#: for no run time measurable here.
+_inner = njit(  # type: ignore[call-overload]  # options the stubs omit
+    cache=True, nogil=True, error_model="numpy", no_cpython_wrapper=True, no_cfunc_wrapper=True
+)
 #: Index 0 and True as values numba does not type as literals: a literal
 #: argument would compile a second specialization of the inner function it is
 #: passed to (about as costly as the first).
@@ -117,14 +120,14 @@ REPAIR_SUMS = 4
 SEARCH_VALUES = 13
 
 
-@_inline
+@_inner
 def _copy(dst: np.ndarray, src: np.ndarray) -> None:
     """dst[:] = src for 1-D arrays (a loop: no shape-check error path to compile)."""
     for j in range(src.shape[0]):
         dst[j] = src[j]
 
 
-@_inline
+@_inner
 def _poly(c: np.ndarray, tau: float) -> tuple[float, float, float]:
     """q, q', q'' of the polynomial sum_p c_p tau^p (degree 5), by Horner."""
     q = c[0] + tau * (c[1] + tau * (c[2] + tau * (c[3] + tau * (c[4] + tau * c[5]))))
@@ -133,7 +136,7 @@ def _poly(c: np.ndarray, tau: float) -> tuple[float, float, float]:
     return q, qd, qdd
 
 
-@_inline
+@_inner
 def _quartic(
     q0: float, v0: float, a0: float, q1: float, v1: float, T: float
 ) -> tuple[float, float, float, float, float]:
@@ -147,7 +150,7 @@ def _quartic(
     return q0, v0, 0.5 * a0, a3, a4
 
 
-@_inline
+@_inner
 def _quintic(
     q0: float, v0: float, a0: float, q1: float, v1: float, a1: float, T: float
 ) -> tuple[float, float, float, float, float, float]:
@@ -249,7 +252,7 @@ def via_coefficients_into(
         _via_row(q_start[b], q_via[b], v_via[b], q_goal[b], T[b], m, out[b])
 
 
-@_inline
+@_inner
 def _wrap(a: float) -> float:
     """``a`` wrapped to (-pi, pi] [rad]."""
     return math.pi - (math.pi - a) % (2.0 * math.pi)
@@ -403,7 +406,7 @@ def genes_trajectory_into(
         _via_row(q_start, g[:mn], g[mn : 2 * mn], qg, durations[b], m, coeffs[b])
 
 
-@_inline
+@_inner
 def _sample_row(
     coeffs: np.ndarray,
     durations: np.ndarray,
@@ -449,7 +452,7 @@ def sample_into(
         _sample_row(coeffs, durations, k, b, b, t, q, qd, qdd)
 
 
-@_inline
+@_inner
 def _chain(
     q: np.ndarray,
     b: int,
@@ -480,7 +483,7 @@ def _chain(
         px[i, j + 1], py[i, j + 1] = x, y
 
 
-@_inline
+@_inner
 def _clearances(
     px: np.ndarray,
     py: np.ndarray,
@@ -509,7 +512,7 @@ def _clearances(
         out[b, r, j] = best
 
 
-@_inline
+@_inner
 def _gravity(
     px: np.ndarray,
     c: np.ndarray,
@@ -533,7 +536,7 @@ def _gravity(
         out[b, r, j] = g * (moment - px[i, j] * mass_out)
 
 
-@_inline
+@_inner
 def _inverse_dynamics(
     q: np.ndarray,
     qd: np.ndarray,
@@ -720,7 +723,7 @@ def search_samples(
         )  # fmt: skip
 
 
-@_jit  # one row's work: compiled once for its two callers
+@_inner  # one row's work: compiled once for its two callers
 def _row_pass(
     coeffs: np.ndarray,
     durations: np.ndarray,
@@ -1206,7 +1209,7 @@ def beats_into(
             out[i] = ties
 
 
-@_inline
+@_inner
 def _interval_low(
     qa: np.ndarray,
     qb: np.ndarray,
