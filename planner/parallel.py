@@ -82,8 +82,20 @@ def _pool(workers: int) -> ThreadPoolExecutor:
         return pool
 
 
-def run_parts(kernel: Callable[..., None], args: tuple[Any, ...], rows: int, threads: int) -> None:
-    """Run ``kernel(*args, start, stop, step)`` over ``rows`` rows on ``threads`` threads.
+#: Fewest rows a part of :func:`run_parts` gets: a thread's hand-off and the
+#: kernel's second dispatch cost more than a smaller part's work (the default
+#: run's batches, 8 to 50 trajectories, ran slower on two threads than on one).
+ROWS_PER_PART = 32
+
+
+def run_parts(
+    kernel: Callable[..., None],
+    args: tuple[Any, ...],
+    rows: int,
+    threads: int,
+    min_rows: int = ROWS_PER_PART,
+) -> None:
+    """Run ``kernel(*args, start, stop, step)`` over ``rows`` rows on up to ``threads`` threads.
 
     Part p computes rows ``p, p + parts, ...`` (``kernel(*args, p, rows,
     parts)``), so every part gets rows from the whole batch; the calling
@@ -96,9 +108,11 @@ def run_parts(kernel: Callable[..., None], args: tuple[Any, ...], rows: int, thr
         kernel: A compiled kernel taking ``start, stop, step`` last.
         args: Its other arguments.
         rows: Rows in the batch.
-        threads: Threads to use (:func:`parallel_kernels`); at most ``rows``.
+        threads: Threads to use (:func:`parallel_kernels`); at most one per
+            ``min_rows`` rows.
+        min_rows: Fewest rows per part (:data:`ROWS_PER_PART`).
     """
-    parts = max(1, min(int(threads), int(rows)))
+    parts = max(1, min(int(threads), int(rows) // max(1, int(min_rows))))
     if parts == 1:
         kernel(*args, 0, rows, 1)
         return

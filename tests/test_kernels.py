@@ -57,7 +57,7 @@ def run_search_samples(problem, traj, k, delta=1e-3, band=1e-4, dynamics=True, t
         out["sums"],
         out["tau"],
     )
-    run_parts(kernels.search_samples, args, b, threads)
+    run_parts(kernels.search_samples, args, b, threads, min_rows=1)
     return out
 
 
@@ -234,7 +234,7 @@ def test_between_samples_follows_its_specification(problem, levels):
     assert (want > 0).any() and (want == 0).any(), want
     for parts in (1, 2, 5):  # dealt to threads: the same numbers, for any split
         parallel = np.full(len(genes), np.nan)
-        run_parts(kernels.between_samples, (*args, parallel), len(genes), parts)
+        run_parts(kernels.between_samples, (*args, parallel), len(genes), parts, min_rows=1)
         np.testing.assert_array_equal(parallel, got)
 
 
@@ -312,7 +312,7 @@ def test_parallel_screen_is_the_serial_one(problem):
     kernels.screen_into(*args, *serial, 0, len(genes), 1)
     for parts in (2, 3):
         parallel = np.empty(len(genes)), np.empty(len(genes))
-        run_parts(kernels.screen_into, (*args, *parallel), len(genes), parts)
+        run_parts(kernels.screen_into, (*args, *parallel), len(genes), parts, min_rows=1)
         np.testing.assert_array_equal(parallel[0], serial[0])
         np.testing.assert_array_equal(parallel[1], serial[1])
     assert np.isfinite(serial[1]).any() and np.isinf(serial[1]).any()
@@ -365,7 +365,7 @@ def test_run_parts_raises_a_parts_error_after_every_part():
 
     out = np.zeros(7)
     with pytest.raises(ValueError, match="part 1 failed"):
-        run_parts(kernel, (out,), 7, 3)
+        run_parts(kernel, (out,), 7, 3, min_rows=1)
     assert sorted(done) == [0, 1, 2]
     np.testing.assert_array_equal(out, np.arange(7))
 

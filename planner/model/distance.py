@@ -284,9 +284,7 @@ class PairBounds:
         out = np.empty((flat.shape[0], len(self._pairs)))
         args = (flat, *self._chain, *self._geometry, self._pairs, SLACK, ee, out)
         threads = parallel_kernels(self.collision.num_threads)
-        if len(flat) < 64 * threads:  # too few to pay for the threads
-            threads = 1
-        run_parts(pair_bounds_into, args, len(flat), threads)
+        run_parts(pair_bounds_into, args, len(flat), threads, min_rows=64)  # configurations
         return ee, out
 
     def _links(self, pairs: np.ndarray) -> np.ndarray:
