@@ -387,7 +387,8 @@ def fresh_install(runs: int, seed: int, json_path: Path | None) -> int:
     to a temporary folder, installs it with ``pip install -e .`` into a new
     virtual environment (pip's download cache is reused: the install's time
     is reported, not benched), then ``runs`` times: the whole ``planner
-    plan`` command with a new, empty numba cache (a first run), and again
+    plan`` command with a new, empty numba cache and none of the package's
+    bytecode (a first run, as on a fresh clone), and again
     with that cache (a later run).  (c), the brute-force batched reference,
     is timed in this process between them.  Every run's result.json must be
     byte for byte the same.
@@ -423,6 +424,8 @@ def fresh_install(runs: int, seed: int, json_path: Path | None) -> int:
         for r in range(runs):
             env = dict(os.environ, NUMBA_CACHE_DIR=str(Path(tmp) / f"numba-{r}"))
             env.pop("PYTHONPATH", None)
+            for cache in src.rglob("__pycache__"):  # the package's bytecode cold too
+                shutil.rmtree(cache, ignore_errors=True)
             for label, times in (("first", first), ("later", later)):
                 out = Path(tmp) / f"{label}-{r}"
                 t0 = time.perf_counter()

@@ -1374,17 +1374,19 @@ PLAN_KERNELS = (
     "time_scale_bounds_into",
     "via_coefficients_into",
 )
-#: :data:`PLAN_KERNELS` in two groups of about equal compile time (measured:
-#: docs/performance.md), each with the inner functions its kernels share
-#: (``_row_pass`` and ``_repair_row``; ``_planar_ik`` and ``_via_row``), for
-#: :func:`compile_kernels` in two processes; the second
-#: group, which the second process compiles, is the smaller by about the time
-#: that process takes to start.
+#: :data:`PLAN_KERNELS` in two groups for :func:`compile_kernels` in two
+#: processes: the first, this process's, holds the three kernels that share
+#: the big inner functions (``_row_pass``, ``_repair_row``); the second, the
+#: other process's, all the rest (about as long to compile, measured:
+#: docs/performance.md).  Each is compiled in this order: the second group
+#: starts with kernels that share no inner function with the first's, so that
+#: when it reaches those that do (``_poly``, ``_chain``, ``_clearances``,
+#: ``_sample_row``), it may load them from the cache the first has written.
 COMPILE_GROUPS = (
-    ("search_samples", "screen_into", "search_values_into", "planar_points_into",
-     "de_trials_into", "beats_into"),
-    ("between_samples", "genes_trajectory_into", "planar_ik_into", "via_coefficients_into",
-     "time_scale_bounds_into", "sample_into"),
+    ("search_samples", "screen_into", "search_values_into"),
+    ("genes_trajectory_into", "planar_ik_into", "via_coefficients_into",
+     "time_scale_bounds_into", "de_trials_into", "beats_into", "between_samples",
+     "planar_points_into", "sample_into"),
 )  # fmt: skip
 
 
@@ -1462,7 +1464,7 @@ def compile_kernels(names: Sequence[str] | None = None, processes: int = 1) -> N
     """Compile (or load from numba's cache) the kernels a plan runs, before the plan.
 
     numba compiles one function at a time in a process.  With ``processes``
-    = 2, a second Python process compiles the second of
+    = 2, a second process (a fork of this one on Linux) compiles the second of
     :data:`COMPILE_GROUPS` into numba's cache while this one compiles the
     first, then this one loads the second from the cache: a first run's
     compile takes about the time of the larger group.  Should that process
@@ -1479,6 +1481,9 @@ def compile_kernels(names: Sequence[str] | None = None, processes: int = 1) -> N
             raise ValueError(f"unknown kernel {name!r}; expected one of {sorted(sigs)}")
     if processes not in (1, 2):
         raise ValueError(f"processes must be 1 or 2, got {processes!r}")
+    if processes == 2:  # in the groups' order (see COMPILE_GROUPS)
+        order = [n for group in COMPILE_GROUPS for n in group]
+        wanted.sort(key=lambda n: order.index(n) if n in order else len(order))
     elsewhere = [n for n in wanted if n in COMPILE_GROUPS[1]] if processes == 2 else []
     helper = _compile_elsewhere(elsewhere) if elsewhere else None
     try:
@@ -1497,10 +1502,34 @@ def compile_kernels(names: Sequence[str] | None = None, processes: int = 1) -> N
 
 
 def _compile_elsewhere(names: Sequence[str]) -> Any:
-    """Start a Python process that runs :func:`compile_kernels` on ``names`` (None: cannot)."""
+    """Start a process that compiles ``names`` into numba's cache (None: cannot).
+
+    On Linux a fork of this one, which has imported numba and started no
+    thread yet, so it compiles at once; elsewhere a new Python process
+    running :func:`compile_kernels` on ``names``.  Either has ``poll``,
+    ``wait(timeout)`` and ``kill``.
+    """
     import os
-    import subprocess
     import sys
+
+    if sys.platform.startswith("linux"):
+        try:
+            pid = os.fork()
+        except OSError:
+            return None
+        if pid == 0:  # the child: compile, write the cache, and leave
+            code = 1
+            try:
+                sigs = signatures()
+                for name in names:
+                    globals()[name].compile(sigs[name])
+                code = 0
+            except BaseException:
+                pass
+            finally:
+                os._exit(code)
+        return _Forked(pid)
+    import subprocess
     from pathlib import Path
 
     root = str(Path(__file__).resolve().parents[2])  # the folder holding planner/
@@ -1517,3 +1546,37 @@ def _compile_elsewhere(names: Sequence[str]) -> Any:
         )
     except OSError:
         return None
+
+
+class _Forked:
+    """A forked child, with the parts of ``subprocess.Popen`` :func:`compile_kernels` uses."""
+
+    def __init__(self, pid: int) -> None:
+        self.pid = pid
+        self.returncode: int | None = None
+
+    def poll(self) -> int | None:
+        import os
+
+        if self.returncode is None:
+            pid, status = os.waitpid(self.pid, os.WNOHANG)
+            if pid:
+                self.returncode = os.waitstatus_to_exitcode(status)
+        return self.returncode
+
+    def wait(self, timeout: float | None = None) -> int:
+        import time
+
+        end = None if timeout is None else time.monotonic() + timeout
+        while self.poll() is None:
+            if end is not None and time.monotonic() > end:
+                raise TimeoutError(f"compiling process {self.pid} still runs after {timeout} s")
+            time.sleep(0.02)
+        assert self.returncode is not None
+        return self.returncode
+
+    def kill(self) -> None:
+        import os
+        import signal
+
+        os.kill(self.pid, signal.SIGKILL)
