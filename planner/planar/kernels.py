@@ -47,8 +47,10 @@ a second time, for about two thirds of a first run's compile
 
 from __future__ import annotations
 
+import contextlib
 import math
-from collections.abc import Sequence
+import os
+from collections.abc import Iterator, Sequence
 from typing import Any
 
 import numpy as np
@@ -1484,6 +1486,35 @@ def compile_kernels(names: Sequence[str] | None = None, processes: int = 1) -> N
     if processes == 2:  # in the groups' order (see COMPILE_GROUPS)
         order = [n for group in COMPILE_GROUPS for n in group]
         wanted.sort(key=lambda n: order.index(n) if n in order else len(order))
+    with _llvm_level(COMPILE_OPT):
+        _compile(wanted, sigs, processes)
+
+
+#: LLVM optimization level of :func:`compile_kernels` (numba's default is 3):
+#: at 2 the kernels compiled about 22 % faster, ran as fast (within this
+#: machine's noise) and gave the same plans bit for bit (docs/performance.md).
+COMPILE_OPT = 2
+
+
+@contextlib.contextmanager
+def _llvm_level(level: int) -> Iterator[None]:
+    """numba's LLVM optimization level ``level`` inside, unless ``NUMBA_OPT`` chose one."""
+    from numba.core import config as numba_config
+
+    config: Any = numba_config
+    old = config.OPT
+    if os.environ.get("NUMBA_OPT") is not None:
+        yield
+        return
+    config.OPT = config._OptLevel(level)
+    try:
+        yield
+    finally:
+        config.OPT = old
+
+
+def _compile(wanted: list[str], sigs: dict[str, tuple[Any, ...]], processes: int) -> None:
+    """:func:`compile_kernels`' work, its arguments checked."""
     elsewhere = [n for n in wanted if n in COMPILE_GROUPS[1]] if processes == 2 else []
     helper = _compile_elsewhere(elsewhere) if elsewhere else None
     try:
@@ -1535,6 +1566,7 @@ def _compile_elsewhere(names: Sequence[str]) -> Any:
     root = str(Path(__file__).resolve().parents[2])  # the folder holding planner/
     env = dict(os.environ)
     env["PYTHONPATH"] = os.pathsep.join(p for p in (root, env.get("PYTHONPATH")) if p)
+    env.setdefault("NUMBA_OPT", str(COMPILE_OPT))
     code = f"from planner.planar.kernels import compile_kernels; compile_kernels({list(names)!r})"
     try:
         return subprocess.Popen(
