@@ -9,6 +9,10 @@ compare the package against something that could disagree with it.
 from __future__ import annotations
 
 import dataclasses
+import importlib.util
+import sys
+from pathlib import Path
+from types import ModuleType
 
 import numpy as np
 import pytest
@@ -26,6 +30,20 @@ GRAVITY = 9.81
 # ---------------------------------------------------------------------------
 # reference: kinematics of a planar n-link arm with point masses at the tips
 # ---------------------------------------------------------------------------
+
+
+#: The repository's scripts/ folder.
+SCRIPTS = Path(__file__).resolve().parents[1] / "scripts"
+
+
+def load_script(name: str) -> ModuleType:
+    """scripts/NAME.py as a module (registered as ``scripts_NAME``), to call its ``main``."""
+    spec = importlib.util.spec_from_file_location(f"scripts_{name}", SCRIPTS / f"{name}.py")
+    assert spec is not None and spec.loader is not None
+    module = importlib.util.module_from_spec(spec)
+    sys.modules[spec.name] = module
+    spec.loader.exec_module(module)
+    return module
 
 
 def ref_points(q: np.ndarray, lengths: np.ndarray = PAPER_LENGTHS) -> np.ndarray:

@@ -4,13 +4,12 @@ up to date, its bounds are the loader's, and the README's links and commands hol
 from __future__ import annotations
 
 import dataclasses
-import importlib.util
 import math
 import re
-import sys
 from pathlib import Path
 
 import pytest
+from conftest import load_script
 
 import planner
 from planner.exceptions import ScenarioError
@@ -20,17 +19,7 @@ from planner.task.scenario import scenario_from_dict
 ROOT = Path(__file__).resolve().parents[1]
 
 
-def _load_generator():
-    path = ROOT / "scripts" / "make_scenario_doc.py"
-    spec = importlib.util.spec_from_file_location("scripts_make_scenario_doc", path)
-    assert spec is not None and spec.loader is not None
-    module = importlib.util.module_from_spec(spec)
-    sys.modules[spec.name] = module
-    spec.loader.exec_module(module)
-    return module
-
-
-gen = _load_generator()
+gen = load_script("make_scenario_doc")
 
 
 def test_scenario_doc_is_up_to_date():

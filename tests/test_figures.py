@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import dataclasses
-import importlib.util
 import io
 import math
 import subprocess
@@ -13,6 +12,7 @@ from pathlib import Path
 import matplotlib.image as mpimg
 import numpy as np
 import pytest
+from conftest import load_script
 from PIL import Image
 
 import planner
@@ -320,11 +320,7 @@ def test_title_clears_offset_text() -> None:
 
 
 def test_bench_script(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
-    path = Path(__file__).resolve().parents[1] / "scripts" / "bench_figures.py"
-    spec = importlib.util.spec_from_file_location("scripts_bench_figures", path)
-    assert spec is not None and spec.loader is not None
-    bench = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(bench)
+    bench = load_script("bench_figures")
     assert bench.main(["--quick", "--repeat", "1", "--out", str(tmp_path)]) == 0
     assert sorted(p.name for p in tmp_path.iterdir()) == sorted(FIGURE_NAMES)
     out = capsys.readouterr().out

@@ -8,13 +8,12 @@ the problem.
 
 from __future__ import annotations
 
-import importlib.util
 import json
 import re
-import sys
 from pathlib import Path
 
 import pytest
+from conftest import load_script
 
 from planner.cli import main
 from planner.output.figures import FIGURE_NAMES
@@ -48,11 +47,7 @@ ARMS = {
 
 
 def _make_arm(path: Path, args: list[str]) -> Path:
-    spec = importlib.util.spec_from_file_location("scripts_make_planar_arm", SCRIPT)
-    assert spec is not None and spec.loader is not None
-    module = importlib.util.module_from_spec(spec)
-    sys.modules[spec.name] = module
-    spec.loader.exec_module(module)
+    module = load_script("make_planar_arm")
     # --no-collision: the links are the scenario's capsules (robot.link_radius)
     assert module.main([str(path), *args, "--no-collision"]) == 0
     return path

@@ -10,15 +10,12 @@ feasibility-first order must obey its laws on random samples.
 from __future__ import annotations
 
 import dataclasses
-import importlib.util
 import itertools
 import json
-import sys
-from pathlib import Path
 
 import numpy as np
 import pytest
-from conftest import PAPER_TORQUE_LIMITS, reduced, ref_clearances
+from conftest import PAPER_TORQUE_LIMITS, load_script, reduced, ref_clearances
 
 import planner
 from planner.model.certification import certify
@@ -537,19 +534,9 @@ def test_baselines_respect_the_budget_and_are_deterministic(easy_scenario, name,
 # --- the comparison script -------------------------------------------------------------------
 
 
-def _load_compare():
-    path = Path(__file__).resolve().parents[1] / "scripts" / "compare_optimizers.py"
-    spec = importlib.util.spec_from_file_location("scripts_compare_optimizers", path)
-    assert spec is not None and spec.loader is not None
-    module = importlib.util.module_from_spec(spec)
-    sys.modules[spec.name] = module
-    spec.loader.exec_module(module)
-    return module
-
-
 def test_compare_optimizers_quick(tmp_path):
     pytest.importorskip("cma")
-    cmp = _load_compare()
+    cmp = load_script("compare_optimizers")
     assert cmp.main(["--quick", "--out", str(tmp_path), "--processes", "1"]) == 0
     data = json.loads((tmp_path / "compare.json").read_text())
     rows = data["summary"]
@@ -568,7 +555,7 @@ def test_compare_optimizers_quick(tmp_path):
 
 
 def test_quantile_keeps_infeasible_runs_last():
-    cmp = _load_compare()
+    cmp = load_script("compare_optimizers")
     inf = float("inf")
     assert cmp.quantile([1.0, 2.0, 3.0, inf], 0.5) == 2.5
     assert cmp.quantile([1.0, inf, inf, inf], 0.5) == inf

@@ -18,6 +18,7 @@ import numpy as np
 import pinocchio as pin
 import pytest
 import yourdfpy
+from conftest import load_script
 
 from planner.model.planar_arm import PlanarArm, paper_arm, planar_arm_urdf, write_planar_arm
 from planner.model.robot import Robot
@@ -26,16 +27,6 @@ ROOT = Path(__file__).resolve().parents[1]
 PLANAR3R = ROOT / "models" / "planar3r.urdf"
 SCRIPT = ROOT / "scripts" / "make_planar_arm.py"
 TWO_PI = 2 * math.pi
-
-
-def _load_script():
-    import importlib.util
-
-    spec = importlib.util.spec_from_file_location("scripts_make_planar_arm", SCRIPT)
-    assert spec is not None and spec.loader is not None
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
 
 
 def _world_axes(model: pin.Model, q: np.ndarray) -> np.ndarray:
@@ -409,7 +400,7 @@ def test_script_bad_input_exits_2_with_one_line():
 )
 def test_script_bad_input_in_process(tmp_path, capsys, args, word):
     out = tmp_path / "arm.urdf"
-    assert _load_script().main([str(out), *args]) == 2
+    assert load_script("make_planar_arm").main([str(out), *args]) == 2
     captured = capsys.readouterr()
     assert captured.out == ""
     assert captured.err.count("\n") == 1 and word in captured.err, captured.err
@@ -417,7 +408,7 @@ def test_script_bad_input_in_process(tmp_path, capsys, args, word):
 
 
 def test_script_paper_scaled_and_no_collision(tmp_path, capsys):
-    script = _load_script()
+    script = load_script("make_planar_arm")
     out = tmp_path / "paper.urdf"
     assert script.main([str(out), "--paper", "--scale", "0.5", "--no-collision"]) == 0
     assert capsys.readouterr().out.strip() == str(out)

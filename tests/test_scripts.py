@@ -2,30 +2,17 @@
 
 from __future__ import annotations
 
-import importlib.util
 import json
-import sys
-from pathlib import Path
 
 import numpy as np
 import pytest
+from conftest import load_script
 
 import planner
 
-SCRIPTS = Path(__file__).resolve().parents[1] / "scripts"
-
-
-def _load(name: str):
-    spec = importlib.util.spec_from_file_location(f"scripts_{name}", SCRIPTS / f"{name}.py")
-    assert spec is not None and spec.loader is not None
-    module = importlib.util.module_from_spec(spec)
-    sys.modules[spec.name] = module
-    spec.loader.exec_module(module)
-    return module
-
 
 def test_reproduce_paper(tmp_path):
-    assert _load("reproduce_paper").main(["--out", str(tmp_path), "--quiet"]) == 0
+    assert load_script("reproduce_paper").main(["--out", str(tmp_path), "--quiet"]) == 0
     rep = json.loads((tmp_path / "reproduction.json").read_text())
     sc = planner.load_scenario()
     problem = planner.build_problem(sc)
@@ -48,7 +35,7 @@ def test_reproduce_paper(tmp_path):
 
 def test_bench_quick(tmp_path):
     out = tmp_path / "bench.json"
-    assert _load("bench").main(["--quick", "--runs", "1", "--json", str(out)]) == 0
+    assert load_script("bench").main(["--quick", "--runs", "1", "--json", str(out)]) == 0
     data = json.loads(out.read_text())
     assert data["budget"]["chromosome_evaluations"] > 0
     for key in ("plan", "per_sample_loop", "brute_force_batched"):
