@@ -227,6 +227,14 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+def _processes() -> int:
+    """Processes the first run's compile and the figures may use: 2 where this
+    process may use 2 threads or more (``PLANNER_NUM_THREADS``, the CPUs), else 1."""
+    from planner.parallel import default_num_threads
+
+    return 2 if default_num_threads() > 1 else 1
+
+
 def _cmd_plan(args: argparse.Namespace) -> int:
     # light imports only until the input is checked: a bad path or scenario fails
     # fast, without loading numba, Pinocchio, matplotlib or meshcat
@@ -255,7 +263,6 @@ def _cmd_plan(args: argparse.Namespace) -> int:
     from tqdm import tqdm
 
     from planner.output.report import format_tables
-    from planner.parallel import default_num_threads
     from planner.planar import kernels
     from planner.planning import plan
     from planner.task.problem import build_problem
@@ -267,7 +274,7 @@ def _cmd_plan(args: argparse.Namespace) -> int:
                 "planner: compiling the kernels for this machine (once, 10-40 s) ...",
                 file=sys.stderr,
             )
-        kernels.compile_kernels(processes=2 if default_num_threads() > 1 else 1)
+        kernels.compile_kernels(processes=_processes())
     bar = tqdm(
         total=scenario.ga.generations,
         desc="GA",
@@ -334,11 +341,9 @@ def _write_outputs(
     written.append(write_json(timing_dict(result), out / "timing.json"))
     if not args.no_figures:
         from planner.output.figures import write_figures
-        from planner.parallel import default_num_threads
 
-        processes = 2 if default_num_threads() > 1 else 1  # every other one in a child
-        first = len(written)
-        write_figures(result, out, processes=processes, on_written=written.append)
+        first = len(written)  # every other figure drawn in a child process, where 2 may run
+        write_figures(result, out, processes=_processes(), on_written=written.append)
         written[first:] = sorted(written[first:])  # in figure order (their names sort so)
     replay = None
     if args.html is not None or args.view:

@@ -1398,8 +1398,6 @@ def cached() -> bool:
     Looks for the cache index of each of :data:`PLAN_KERNELS`; True when that
     cannot be told.
     """
-    import os
-
     def there(name: str) -> bool:
         return os.path.exists(globals()[name]._cache._cache_file._index_path)
 
@@ -1516,7 +1514,7 @@ def _llvm_level(level: int) -> Iterator[None]:
 def _compile(wanted: list[str], sigs: dict[str, tuple[Any, ...]], processes: int) -> None:
     """:func:`compile_kernels`' work, its arguments checked."""
     elsewhere = [n for n in wanted if n in COMPILE_GROUPS[1]] if processes == 2 else []
-    helper = _compile_elsewhere(elsewhere) if elsewhere else None
+    helper = _compile_elsewhere(elsewhere, sigs) if elsewhere else None
     try:
         for name in wanted:
             if name not in elsewhere:
@@ -1532,7 +1530,7 @@ def _compile(wanted: list[str], sigs: dict[str, tuple[Any, ...]], processes: int
         globals()[name].compile(sigs[name])
 
 
-def _compile_elsewhere(names: Sequence[str]) -> Any:
+def _compile_elsewhere(names: list[str], sigs: dict[str, tuple[Any, ...]]) -> Any:
     """Start a process that compiles ``names`` into numba's cache (None: cannot).
 
     On Linux a fork of this one, which has imported numba and started no
@@ -1540,7 +1538,6 @@ def _compile_elsewhere(names: Sequence[str]) -> Any:
     running :func:`compile_kernels` on ``names``.  Either has ``poll``,
     ``wait(timeout)`` and ``kill``.
     """
-    import os
     import sys
 
     if sys.platform.startswith("linux"):
@@ -1549,16 +1546,14 @@ def _compile_elsewhere(names: Sequence[str]) -> Any:
         except OSError:
             return None
         if pid == 0:  # the child: compile, write the cache, and leave
-            code = 1
+            status = 1
             try:
-                sigs = signatures()
-                for name in names:
-                    globals()[name].compile(sigs[name])
-                code = 0
+                _compile(names, sigs, processes=1)
+                status = 0
             except BaseException:
                 pass
             finally:
-                os._exit(code)
+                os._exit(status)
         return _Forked(pid)
     import subprocess
     from pathlib import Path
@@ -1588,8 +1583,6 @@ class _Forked:
         self.returncode: int | None = None
 
     def poll(self) -> int | None:
-        import os
-
         if self.returncode is None:
             pid, status = os.waitpid(self.pid, os.WNOHANG)
             if pid:
@@ -1608,7 +1601,6 @@ class _Forked:
         return self.returncode
 
     def kill(self) -> None:
-        import os
         import signal
 
         os.kill(self.pid, signal.SIGKILL)
