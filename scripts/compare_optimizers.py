@@ -47,10 +47,14 @@ from typing import Any
 
 import numpy as np
 
-OPTIMIZERS = ("default", "paper", "cmaes", "de")
+OPTIMIZERS = ("default", "paper", "cmaes", "de", "rrt_toppra")
+#: The standard pipeline of spatial arms (OMPL's RRT-Connect, then TOPP-RA), run on
+#: the spatial scenarios only; the GA optimizers other than "default" on the planar ones.
+PIPELINE = "rrt_toppra"
+SPATIAL_SCENARIOS = ("ur5_shelf", "panda_table", "so100_desk")
 PAPER_PENALTY = 42.217  # the paper's Table 2: 2*0 + 11.177 + 3*6.180 + 4*3.125
 #: Scenarios beyond the paper's and the random layouts (``--scenarios``).
-EXTRA_SCENARIOS = ("planar5r", "paper_mp2", "paper_mp3")
+EXTRA_SCENARIOS = ("planar5r", "paper_mp2", "paper_mp3", *SPATIAL_SCENARIOS)
 #: Targets of the issue for the default optimizer beyond the general ones.
 PAPER_MEDIAN_TARGET = 24.30
 PLANAR5R_RATIO_TARGET = 1.02
@@ -110,6 +114,12 @@ def extra_scenario(name: str, paper: Any, quick: bool) -> Any:
     """One of :data:`EXTRA_SCENARIOS`: the packaged 5R scenario, or the paper's with m_p vias."""
     import planner
 
+    if name in SPATIAL_SCENARIOS:
+        sc = planner.load_scenario(f"builtin:{name}.toml")
+        if quick:
+            ga = dataclasses.replace(sc.ga, population=10, generations=6)
+            sc = sc.replace(ga=ga)
+        return sc
     if name == "planar5r":
         sc = planner.load_scenario("builtin:planar5r.toml")
         if quick:  # the budget of --quick, as the paper's scenario gets
@@ -151,6 +161,8 @@ def _run(job: tuple[str, dict, str, int, int]) -> dict:
     from planner.task.scenario import scenario_from_dict
 
     name, data, optimizer, seed, factor = job
+    if optimizer == PIPELINE:
+        return _run_pipeline(job)
     sc = with_optimizer(scenario_from_dict(data), optimizer, factor)
     problem = planner.build_problem(sc)
     t0 = time.perf_counter()
@@ -168,6 +180,41 @@ def _run(job: tuple[str, dict, str, int, int]) -> dict:
         "seconds": seconds,
         "genes": [float(v) for v in p.genes],
     }
+
+
+def _run_pipeline(job: tuple[str, dict, str, int, int]) -> dict:
+    """One run of RRT-Connect + TOPP-RA, scored with F_penalty and the dense check."""
+    import planner
+    from planner.search.sampling_baseline import BaselineError, plan_problem
+    from planner.task.scenario import scenario_from_dict
+
+    name, data, optimizer, seed, factor = job
+    problem = planner.build_problem(scenario_from_dict(data))
+    t0 = time.perf_counter()
+    try:
+        r = plan_problem(problem, seed)
+        feasible, penalty = r.verified, r.penalty
+    except BaselineError:
+        feasible, penalty = False, math.inf
+    return {
+        "scenario": name,
+        "optimizer": optimizer,
+        "seed": seed,
+        "budget_factor": factor,
+        "feasible": bool(feasible),
+        "penalty": float(penalty) if feasible else math.inf,
+        "search_penalty": float(penalty),
+        "evaluations": 0,
+        "seconds": time.perf_counter() - t0,
+        "genes": [],
+    }
+
+
+def _applies(scenario: str, optimizer: str) -> bool:
+    """Spatial scenarios: the default optimizer and the pipeline; planar: the GA optimizers."""
+    if scenario in SPATIAL_SCENARIOS:
+        return optimizer in ("default", PIPELINE)
+    return optimizer != PIPELINE
 
 
 #: Ablations of the default optimizer: name -> (FeasibilityFirstDE kwargs, SearchSettings kwargs).
@@ -396,6 +443,11 @@ def targets(rows: list[dict], time_ratio: float | None = None) -> dict[str, bool
         out[f"planar5r: median F_penalty <= {PLANAR5R_RATIO_TARGET} x best known"] = (
             d["planar5r"]["median_ratio"] <= PLANAR5R_RATIO_TARGET
         )
+    spatial = [s for s in d if (s, PIPELINE) in by]
+    if spatial:
+        out[f"spatial: median below the {PIPELINE} pipeline's on every spatial scenario"] = all(
+            d[s]["median"] < by[(s, PIPELINE)]["median"] for s in spatial
+        )
     if time_ratio is not None:
         out[f"planar5r's search time <= {TIME_RATIO_TARGET:g} x the paper scenario's"] = (
             time_ratio <= TIME_RATIO_TARGET
@@ -532,11 +584,20 @@ def main(argv: list[str] | None = None) -> int:
     scenario_of = dict(scenarios)
 
     jobs = [
-        (n, data[n], o, s, 1) for n, _ in scenarios for o in optimizers for s in range(args.seeds)
+        (n, data[n], o, s, 1)
+        for n, _ in scenarios
+        for o in optimizers
+        if _applies(n, o)
+        for s in range(args.seeds)
     ]
-    jobs += [(n, data[n], o, 1000, args.best_factor) for n, _ in scenarios for o in optimizers]
+    jobs += [
+        (n, data[n], o, 1000, args.best_factor)
+        for n, _ in scenarios
+        for o in optimizers
+        if _applies(n, o) and o != PIPELINE
+    ]
     results = run_all(jobs, args.processes)
-    rerun = [f"{n}/{o}" for n, _ in scenarios for o in optimizers]
+    rerun = [f"{n}/{o}" for n, _ in scenarios for o in optimizers if _applies(n, o)]
     kept: list[str] = []
     if args.merge is not None:
         old = json.loads(args.merge.read_text())

@@ -9,6 +9,11 @@ bound (and on it): tests/test_docs.py feeds those to the scenario loader and
 expects every "reject" value rejected and every "accept" value accepted, and
 regenerates the document to check that docs/scenario.md is up to date.
 
+A probe is set in a scenario of its key's kind (:attr:`Bound.context`, one of
+:data:`CONTEXTS`): a planar one, a spatial one (a UR5, a goal (x, y, z), a
+start configuration), or one holding an obstacle of the right shape; an
+:class:`In` sets one probe in another (a circle in a spatial task).
+
 Usage:
     python scripts/make_scenario_doc.py             # (re)write docs/scenario.md
     python scripts/make_scenario_doc.py --check     # exit 1 if it is out of date
@@ -17,6 +22,7 @@ Usage:
 from __future__ import annotations
 
 import argparse
+import copy
 import dataclasses
 import inspect
 import math
@@ -38,15 +44,37 @@ class Table(dict[str, Any]):
 
 
 @dataclass(frozen=True)
+class In:
+    """A probe set in another scenario than its key's (:attr:`Bound.context`).
+
+    Attributes:
+        context: A name of :data:`CONTEXTS`.
+        value: The key's value, or a whole section :class:`Table`.
+    """
+
+    context: str
+    value: Any
+
+    def __repr__(self) -> str:
+        return f"{self.context}:{self.value!r}"
+
+
+@dataclass(frozen=True)
 class Bound:
     """The bounds of one key, as the document prints them, with probes for the tests.
 
     Attributes:
         text: The bounds as printed ("" for none beyond the type).
-        reject: Values (or whole section :class:`Table` s) the loader must reject.
+        reject: Values (or whole section :class:`Table` s, or :class:`In` s) the
+            loader must reject.
         accept: Values (or tables) on the bounds, which it must accept.
         build: Checks made only when the problem is built (against the robot).
         build_reject: Values the loader accepts but building the problem rejects.
+        context: The scenario (a name of :data:`CONTEXTS`) the probes are set in.
+        items: The lengths a list of numbers may have (printed in the type;
+            lists of the lengths next to them are probed as rejected).
+        unit: The unit printed, where it is not the first ``[unit]`` of the
+            key's description.
     """
 
     text: str = ""
@@ -54,21 +82,34 @@ class Bound:
     accept: tuple[Any, ...] = ()
     build: str = ""
     build_reject: tuple[Any, ...] = ()
+    context: str = "planar"
+    items: tuple[int, ...] = ()
+    unit: str = ""
 
 
 @dataclass(frozen=True)
 class Rule:
-    """A constraint between the keys of one section (or on the section as a whole)."""
+    """A constraint between the keys of one section (or on the section as a whole).
+
+    Its probes are :class:`Table` s (or :class:`In` s of tables) of the section,
+    set in the "planar" context unless an :class:`In` says otherwise.
+    """
 
     text: str
-    reject: tuple[Table, ...] = ()
-    accept: tuple[Table, ...] = ()
+    reject: tuple[Table | In, ...] = ()
+    accept: tuple[Table | In, ...] = ()
 
 
 def _obstacle_half_depth() -> float:
     from planner.model.collision import OBSTACLE_HALF_DEPTH
 
     return float(OBSTACLE_HALF_DEPTH)
+
+
+def _example_robots() -> dict[str, Any]:
+    from planner.model.catalog import EXAMPLE_ROBOTS
+
+    return EXAMPLE_ROBOTS
 
 
 _EPS = 1e-9
@@ -78,16 +119,84 @@ _INTERVAL = Bound(
     reject=([1.0, 1.0], [1.0, 0.0]),
     accept=([-1.0, -1.0 + _EPS],),
 )
+_LIBRARY = sc.ROBOT_LIBRARY_PREFIX
+_SOLIDS = sc.OBSTACLE_SHAPES[1:]
+
+
+def _or(names: Sequence[str], quote: str = '"') -> str:
+    q = [f"{quote}{n}{quote}" for n in names]
+    return q[0] if len(q) == 1 else ", ".join(q[:-1]) + " or " + q[-1]
+
+
+#: A value of each dimension and placement key of an obstacle (:func:`obstacle_table`).
+OBSTACLE_EXAMPLE: dict[str, Any] = {
+    "center": [0.0, 0.0],
+    "radius": 0.1,
+    "size": [0.1, 0.2, 0.3],
+    "length": 0.2,
+    "position": [0.5, 0.0, 0.2],
+}
+
+
+def obstacle_keys(shape: str) -> tuple[tuple[str, ...], tuple[str, ...]]:
+    """The keys an obstacle of ``shape`` needs, and those it may have, besides ``shape``."""
+    needs = tuple(sc._DIMENSIONS[shape])
+    if shape == "circle":
+        return needs, ()
+    return ("position", *needs), ("rpy", "quaternion")
+
+
+def obstacle_table(shape: str) -> dict[str, Any]:
+    """An obstacle of ``shape`` with the keys it needs (from :data:`OBSTACLE_EXAMPLE`)."""
+    needs, _ = obstacle_keys(shape)
+    table: dict[str, Any] = {} if shape == "circle" else {"shape": shape}
+    return table | {k: OBSTACLE_EXAMPLE[k] for k in needs}
+
+
+_SPATIAL: dict[str, Any] = {
+    "robot": {"urdf": f"{_LIBRARY}ur5"},
+    "start": {"configuration": [0.0, -1.57, 1.57, -1.57, -1.57, 0.0]},
+    "goal": {"position": [0.4, 0.3, 0.4]},
+}
+
+#: The scenarios (parsed TOML; sections left out are the paper's) that probes
+#: are set in: a probe replaces its key (or a :class:`Table` its section) there.
+#: An obstacle context holds one obstacle; "planar" and "spatial" none.
+CONTEXTS: dict[str, dict[str, Any]] = {
+    "planar": {},
+    "start pose": {"start": {"position": [1.0, 1.0]}},
+    "spatial": _SPATIAL,
+    "panda": {
+        "robot": {"urdf": f"{_LIBRARY}panda"},
+        "start": {"configuration": [0.0, -0.8, 0.0, -2.4, 0.0, 1.6, 0.8]},
+        "goal": {"position": [0.5, 0.0, 0.4]},
+    },
+    "circle": {"obstacles": [obstacle_table("circle")]},
+    **{s: {**_SPATIAL, "obstacles": [obstacle_table(s)]} for s in _SOLIDS},
+}
+
+
+def _quaternion(context: str) -> Bound:
+    return Bound(
+        "not all zero (it is normalized)",
+        reject=([0.0, 0.0, 0.0, 0.0],),
+        accept=([0.0, 0.0, 0.0, 1.0], [0.0, 0.0, 0.0, 2.0], [0.5, -0.5, 0.5, -0.5]),
+        context=context,
+        items=(4,),
+    )
+
 
 #: The bounds of every key, ``section.key`` (``obstacles.key`` for an obstacle's).
 #: Every key has an entry (``Bound()`` when only the type is checked), so that a
 #: new key cannot go undocumented: :func:`render` refuses to run without it.
 BOUNDS: dict[str, Bound] = {
     "robot.urdf": Bound(
-        "not empty",
-        reject=("",),
-        accept=("builtin:planar3r.urdf",),
-        build="a readable URDF of a planar serial chain of n ≥ 2 revolute joints (see below)",
+        f'not empty; `"{_LIBRARY}NAME"`: NAME one of {_or(list(_example_robots()), "`")}',
+        reject=("", f"{_LIBRARY}ur6", f"{_LIBRARY}UR5", _LIBRARY),
+        accept=("builtin:planar3r.urdf", *(f"{_LIBRARY}{n}" for n in _example_robots())),
+        build="a readable URDF: a planar serial chain of n ≥ 2 revolute joints for a planar "
+        "task, a serial chain of revolute joints with `<collision>` geometry for a "
+        "spatial one (see below)",
     ),
     "robot.end_effector": Bound(
         "not empty", reject=("",), accept=("tool",), build="a frame of the URDF"
@@ -96,31 +205,164 @@ BOUNDS: dict[str, Bound] = {
         "≥ 0",
         reject=(-_EPS,),
         accept=(0.0,),
-        build=f"< {_obstacle_half_depth():g} (half the obstacles' depth across the plane)",
+        build=f"< {_obstacle_half_depth():g} (half the circles' depth across the plane)",
         build_reject=(_obstacle_half_depth(),),
     ),
     "robot.elbow": Bound('"up" or "down"', reject=("upp", "Up"), accept=("up", "down")),
+    "robot.package_dirs": Bound(
+        "",
+        accept=([], ["meshes", "/opt/ros/humble/share"]),
+        build="every `package://` mesh of the URDF's `<collision>` found in them, the "
+        "URDF's folder or its parents",
+    ),
+    "robot.locked_joints": Bound(
+        "",
+        accept=({"panda_finger_joint1": 0.04}, {}),
+        build="1-DoF joints of the URDF, each value within its limits; they add to (and "
+        "override) the example-robot-data arm's",
+        context="panda",
+    ),
+    "robot.srdf": Bound(
+        "",
+        accept=("ur5.srdf",),
+        build="a readable SRDF (spatial tasks)",
+        context="spatial",
+    ),
+    "robot.ik_joints": Bound(
+        "no joint twice",
+        reject=(["elbow_joint", "elbow_joint"],),
+        accept=([], ["shoulder_pan_joint", "shoulder_lift_joint", "elbow_joint"]),
+        build="spatial tasks: joints of the arm, 3 for a position goal, 6 for a pose",
+        build_reject=(["shoulder_pan_joint"],),
+        context="spatial",
+    ),
     "start.position": Bound(
-        "", accept=([0.686, 2.268],), build="reachable on the `robot.elbow` branch"
+        "planar tasks only",
+        reject=(In("spatial", Table(position=[1.0, 1.0])),),
+        accept=([0.686, 2.268],),
+        build="reachable on the `robot.elbow` branch",
     ),
     "start.orientation": Bound(
-        "", accept=(0.0,), build="needed for a 3-joint arm, refused for a 2-joint arm"
+        "",
+        accept=(0.0,),
+        build="needed for a 3-joint arm, refused for a 2-joint arm",
+        context="start pose",
     ),
     "start.configuration": Bound(
         "not empty",
         reject=([],),
         accept=([0.0],),
-        build="one angle per joint, within the joint limits",
+        build="one angle per joint (locked ones left out), within the joint limits",
     ),
     "goal.position": Bound(
-        "",
-        accept=([1e6, -1e6],),
-        build="outside every obstacle grown by `robot.link_radius`; some posture "
-        "within `[bounds]` reaches it",
+        "(x, y): a planar task; (x, y, z): a spatial one",
+        accept=([1e6, -1e6], In("spatial", [0.4, 0.3, 0.4])),
+        build="outside every circle grown by `robot.link_radius` (planar); some posture "
+        "within `[bounds]` and the joint limits reaches it",
+        items=(2, 3),
     ),
-    "goal.orientation": Bound("", accept=(-10.0, 10.0), build="needs an arm of 3 joints or more"),
-    "obstacles.center": Bound("", accept=([0.0, 0.0],), build="the obstacle clear of the base"),
-    "obstacles.radius": Bound("> 0", reject=(0.0, -1.0), accept=(_EPS,)),
+    "goal.orientation": Bound(
+        "planar: a number; spatial: a quaternion, not all zero (it is normalized)",
+        reject=(
+            [0.0, 0.0, 0.0, 0.0],
+            0.5,
+            In("planar", [0.0, 0.0, 0.0, 1.0]),
+        ),
+        accept=(
+            [0.0, 0.0, 0.0, 1.0],
+            [0.0, 0.0, 0.0, 2.0],
+            In("planar", -10.0),
+            In("planar", 10.0),
+        ),
+        build="an arm of 3 joints or more (planar), 6 or more (spatial)",
+        context="spatial",
+        items=(4,),
+        unit="rad (planar)",
+    ),
+    "goal.rpy": Bound(
+        "spatial tasks only",
+        reject=(In("planar", [0.0, 0.0, 0.0]),),
+        accept=([0.0, 0.0, 0.0], [math.pi, -1.0, 10.0]),
+        build="an arm of 6 joints or more",
+        context="spatial",
+        items=(3,),
+    ),
+    "obstacles.center": Bound(
+        "",
+        reject=(In("sphere", Table(obstacle_table("sphere"), center=[0.0, 0.0])),),
+        accept=([0.0, 0.0],),
+        build="clear of the arm's base",
+        context="circle",
+        items=(2,),
+    ),
+    "obstacles.radius": Bound(
+        "> 0",
+        reject=(
+            0.0,
+            -1.0,
+            Table(center=[0.0, 0.0]),
+            In("sphere", Table(shape="sphere", position=[0.5, 0.0, 0.2])),
+            In("sphere", Table(obstacle_table("sphere"), radius=0.0)),
+            In("box", Table(obstacle_table("box"), radius=0.1)),
+        ),
+        accept=(_EPS, In("capsule", Table(obstacle_table("capsule"), radius=_EPS))),
+        context="circle",
+    ),
+    "obstacles.shape": Bound(
+        f'"circle" (planar tasks); {_or(_SOLIDS)} (spatial tasks)',
+        reject=(
+            "cube",
+            "Sphere",
+            "",
+            In("sphere", Table(obstacle_table("circle"))),
+            Table(obstacle_table("sphere")),
+        ),
+        accept=(
+            "circle",
+            *(In(s, Table(obstacle_table(s))) for s in _SOLIDS),
+        ),
+        context="circle",
+    ),
+    "obstacles.position": Bound(
+        "solids",
+        reject=(
+            In("sphere", Table(shape="sphere", radius=0.1)),
+            Table(obstacle_table("circle"), position=[0.0, 0.0, 0.0]),
+        ),
+        accept=([0.5, 0.0, 0.2], [-1e6, 1e6, 0.0]),
+        context="sphere",
+        items=(3,),
+    ),
+    "obstacles.size": Bound(
+        "boxes; each > 0",
+        reject=(
+            [0.1, 0.0, 0.1],
+            [-0.1, 0.1, 0.1],
+            In("box", Table(shape="box", position=[0.5, 0.0, 0.2])),
+        ),
+        accept=([_EPS, _EPS, _EPS],),
+        context="box",
+        items=(3,),
+    ),
+    "obstacles.length": Bound(
+        "> 0; cylinders and capsules",
+        reject=(
+            0.0,
+            -1.0,
+            In("capsule", Table(shape="capsule", position=[0.5, 0.0, 0.2], radius=0.1)),
+            In("sphere", Table(obstacle_table("sphere"), length=0.2)),
+        ),
+        accept=(_EPS,),
+        context="cylinder",
+    ),
+    "obstacles.rpy": Bound(
+        "solids",
+        reject=(Table(obstacle_table("circle"), rpy=[0.0, 0.0, 0.0]),),
+        accept=([0.0, 0.0, 0.0], [0.1, -0.2, 10.0]),
+        context="box",
+        items=(3,),
+    ),
+    "obstacles.quaternion": _quaternion("box"),
     "trajectory.via_points": Bound(
         f"1 … {sc.MAX_VIA_POINTS}",
         reject=(0, sc.MAX_VIA_POINTS + 1),
@@ -164,13 +406,15 @@ BOUNDS: dict[str, Bound] = {
     ),
     "ga.seed": Bound("≥ 0", reject=(-1,), accept=(0, 2**63 - 1)),
     "ga.optimizer": Bound(
-        ", ".join(f'"{n}"' for n in sc.OPTIMIZER_NAMES[:-1]) + f' or "{sc.OPTIMIZER_NAMES[-1]}"',
+        _or(sc.OPTIMIZER_NAMES),
         reject=("papr", "Default", ""),
         accept=sc.OPTIMIZER_NAMES,
         build='"cmaes" and "de" need `pip install -e ".[compare]"`',
     ),
     "constraints.velocity_limits": Bound(
-        "", accept=(True, False), build="true needs velocity limits in the URDF"
+        "",
+        accept=(True, False, In("spatial", False)),
+        build="true needs velocity limits in the URDF",
     ),
 }
 
@@ -178,16 +422,63 @@ BOUNDS: dict[str, Bound] = {
 SECTION_RULES: dict[str, tuple[Rule, ...]] = {
     "start": (
         Rule(
-            "Both forms at once, or neither, is rejected. Checked at run time: an arm of "
-            "4 joints or more needs `configuration`; the start must lie within the joint "
-            "limits and be collision-free.",
+            "Both forms at once, or neither, is rejected; a spatial task takes "
+            "`configuration` only. Checked at run time: an arm of 4 joints or more needs "
+            "`configuration`; the start must lie within the joint limits and be "
+            "collision-free.",
             reject=(
                 Table(),
                 Table(orientation=0.5),
                 Table(configuration=[0.0, 0.0, 0.0], position=[1.0, 1.0]),
                 Table(configuration=[0.0, 0.0, 0.0], orientation=0.5),
+                In("spatial", Table(position=[1.0, 1.0], orientation=0.5)),
             ),
-            accept=(Table(position=[1.0, 1.0]), Table(configuration=[0.0, 0.0, 0.0])),
+            accept=(
+                Table(position=[1.0, 1.0]),
+                Table(configuration=[0.0, 0.0, 0.0]),
+                In("spatial", Table(configuration=[0.0] * 6)),
+            ),
+        ),
+    ),
+    "goal": (
+        Rule(
+            "A planar goal takes `orientation` as one angle, and no `rpy`; a spatial goal "
+            "takes `orientation` as a quaternion `[x, y, z, w]` or `rpy`, not both. "
+            "Without either the orientation at the goal is free: the posture genes "
+            "choose it.",
+            reject=(
+                In(
+                    "spatial",
+                    Table(position=[0.4, 0.3, 0.4], orientation=[0, 0, 0, 1], rpy=[0, 0, 0]),
+                ),
+                Table(position=[1.0, 1.0], rpy=[0.0, 0.0, 0.0]),
+                Table(position=[1.0, 1.0], orientation=[0.0, 0.0, 0.0, 1.0]),
+            ),
+            accept=(
+                Table(position=[1.0, 1.0], orientation=0.5),
+                In("spatial", Table(position=[0.4, 0.3, 0.4], rpy=[math.pi, 0.0, 0.0])),
+                In("spatial", Table(position=[0.4, 0.3, 0.4], orientation=[1, 0, 0, 0])),
+            ),
+        ),
+    ),
+    "obstacles": (
+        Rule(
+            "A planar task (goal (x, y)) takes circles only, a spatial task (goal "
+            "(x, y, z)) solids only (the error names `obstacles[i].shape`). A key the "
+            "shape does not take is rejected, and so is a key it needs left out; so are "
+            "`rpy` and `quaternion` together (neither: the solid's axes are the world's). "
+            "An error names the obstacle by its index from 0: `obstacles[0].radius`.",
+            reject=(
+                In(
+                    "box",
+                    Table(obstacle_table("box"), rpy=[0, 0, 0], quaternion=[0, 0, 0, 1]),
+                ),
+                In("halfspace", Table(obstacle_table("halfspace"), size=[1.0, 1.0, 1.0])),
+            ),
+            accept=(
+                In("box", Table(obstacle_table("box"), rpy=[0.0, 0.0, 1.0])),
+                In("halfspace", Table(obstacle_table("halfspace"), quaternion=[1, 0, 0, 0])),
+            ),
         ),
     ),
     "trajectory": (
@@ -214,23 +505,63 @@ SECTION_RULES: dict[str, tuple[Rule, ...]] = {
 }
 
 
+def annotation(key: str) -> str:
+    """The annotation of ``key``'s field (``section.key``), as a string."""
+    section, name = key.split(".")
+    cls = dict(sections())[section]
+    return str({f.name: f.type for f in dataclasses.fields(cls)}[name])
+
+
+def items(key: str) -> tuple[int, ...]:
+    """The lengths a list of numbers at ``key`` may have (() where any or none)."""
+    if BOUNDS[key].items:
+        return BOUNDS[key].items
+    return (2,) if annotation(key).startswith("tuple[float, float]") else ()
+
+
+def probes(key: str, kind: str) -> tuple[Any, ...]:
+    """The ``kind`` ("reject", "accept", "build_reject") probes of ``key``.
+
+    The rejected ones include lists of numbers of the lengths next to
+    :func:`items` (a quaternion of 3 or 5 numbers).
+    """
+    out = tuple(getattr(BOUNDS[key], kind))
+    n = items(key)
+    if kind == "reject" and n:
+        out += tuple([0.5] * k for k in sorted({min(n) - 1, max(n) + 1} - set(n)) if k > 0)
+    return out
+
+
 def probe_data(key: str, probe: Any) -> dict[str, Any]:
     """Scenario data (parsed TOML) that sets ``key`` (``section.key``) to ``probe``.
 
-    A :class:`Table` probe is the whole section.  Otherwise the key is set in a
-    section that is valid without it: an obstacle gets the other key, a start
-    position or orientation comes with a position.
+    The probe is set in its key's :attr:`Bound.context` (an :class:`In` names
+    another); a :class:`Table` probe is the whole section (of a rule when
+    ``key`` is a section).  An obstacle probe replaces its key in the
+    context's obstacle.
     """
-    section, name = key.split(".")
+    section, _, name = key.partition(".")
+    context = BOUNDS[key].context if name else "planar"
+    if isinstance(probe, In):
+        context, probe = probe.context, probe.value
+    data = copy.deepcopy(CONTEXTS[context])
     if isinstance(probe, Table):
         table = dict(probe)
-    elif section == "obstacles":
-        table = {"center": [0.0, 0.0], "radius": 1.0, name: probe}
-    elif section == "start" and name != "configuration":
-        table = {"position": [1.0, 1.0], name: probe}
     else:
-        table = {name: probe}
-    return {section: [table] if section == "obstacles" else table}
+        around = data.get(section, [{}] if section == "obstacles" else {})
+        table = {**(around[0] if section == "obstacles" else around), name: probe}
+    data[section] = [table] if section == "obstacles" else table
+    return data
+
+
+def doc_key(error_key: str) -> str:
+    """The key an error names, as the document does: ``section.key`` or ``section``.
+
+    ``obstacles[2].radius`` is ``obstacles.radius`` and
+    ``robot.locked_joints.NAME`` is ``robot.locked_joints``.
+    """
+    key = re.sub(r"^obstacles\[\d+\]", "obstacles", error_key)
+    return ".".join(key.split(".")[:2])
 
 
 # ---------------------------------------------------------------------------
@@ -253,7 +584,22 @@ def keys() -> list[str]:
 
 def _rst_to_md(text: str) -> str:
     text = re.sub(r":(?:mod|class|func|attr|data|meth):`~?([^`]+)`", r"`\1`", text)
+    text = re.sub(r"\bNone\b", "unset", text)  # a key left out of the TOML is None
     return text.replace("``", "`")
+
+
+def _paragraph(text: str) -> str:
+    """A docstring paragraph on one line, or a bullet list one item a line."""
+    lines = text.strip().splitlines()
+    if not lines[0].lstrip().startswith("* "):
+        return " ".join(text.split())
+    bullets: list[str] = []
+    for line in lines:
+        if line.lstrip().startswith("* "):
+            bullets.append(line.strip())
+        else:
+            bullets[-1] += " " + line.strip()
+    return "\n".join(" ".join(b.split()) for b in bullets)
 
 
 def _docstring(cls: type) -> tuple[str, dict[str, str]]:
@@ -269,7 +615,7 @@ def _docstring(cls: type) -> tuple[str, dict[str, str]]:
             attrs[name] = m.group(2)
         elif name and line.strip():
             attrs[name] += " " + line.strip()
-    paragraphs = [" ".join(p.split()) for p in head.strip().split("\n\n")]
+    paragraphs = [_paragraph(p) for p in head.strip().split("\n\n")]
     return _rst_to_md("\n\n".join(paragraphs)), {
         k: _rst_to_md(" ".join(v.split())) for k, v in attrs.items()
     }
@@ -280,14 +626,14 @@ _PER_UNIT = re.compile(r"\bper (N·m|rad|m|s)\b")
 
 
 def _unit(description: str, annotation: str) -> tuple[str, str]:
-    """The unit a number's description names (``[m]``, or ``per m`` for a weight), and the rest."""
+    """The unit a number's description names first (``[m]``, or ``per m`` for a weight),
+    and the description without it."""
     if "float" not in annotation:
         return "", description
     found = list(_UNIT.finditer(description))
     if found:
-        m = found[-1]
-        rest = description[: m.start()] + description[m.end() :]
-        return m.group(1), re.sub(r"\s+([.,;)])", r"\1", rest).strip()
+        m = found[0]
+        return m.group(1), (description[: m.start()] + description[m.end() :]).strip()
     per = _PER_UNIT.search(description)
     if per:
         unit = per.group(1)
@@ -295,16 +641,24 @@ def _unit(description: str, annotation: str) -> tuple[str, str]:
     return "", description
 
 
-def _toml_type(annotation: str) -> str:
+_TABLE = "tuple[tuple[str, float], ...]"
+
+
+def _toml_type(annotation: str, lengths: tuple[int, ...] = ()) -> str:
+    """The TOML type of a field annotation; ``lengths``: those a list of numbers may have."""
     optional = annotation.endswith(" | None")
     base = annotation.removesuffix(" | None")
+    numbers = "list of " + (" or ".join(map(str, lengths)) + " " if lengths else "") + "numbers"
     name = {
         "str": "string",
         "int": "integer",
         "float": "number",
         "bool": "boolean",
-        "tuple[float, float]": "[number, number]",
-        "tuple[float, ...]": "[number, …]",
+        "tuple[float, float]": numbers,
+        "tuple[float, ...]": numbers,
+        "float | tuple[float, ...]": f"number or {numbers}",
+        "tuple[str, ...]": "list of strings",
+        _TABLE: "table {name = number}",
     }[base]
     return name + (", optional" if optional else "")
 
@@ -321,6 +675,8 @@ def toml_value(value: Any) -> str:
         return str(value)
     if isinstance(value, tuple | list):
         return "[" + ", ".join(toml_value(v) for v in value) + "]"
+    if isinstance(value, dict):
+        return "{" + ", ".join(f"{k} = {toml_value(v)}" for k, v in value.items()) + "}"
     raise TypeError(f"no TOML form for {value!r}")  # pragma: no cover
 
 
@@ -333,6 +689,8 @@ def _default(f: dataclasses.Field[Any]) -> str:
         return "required"
     if value is None:
         return "unset"
+    if str(f.type) == _TABLE:
+        value = dict(value)
     text = f"`{toml_value(value)}`"
     if isinstance(value, tuple) and tuple(value) == _PI:
         text += " (±π)"
@@ -379,26 +737,88 @@ or `scenario_from_dict(data)` on parsed TOML.
 * Unknown keys and wrong types are rejected with a message naming the key
   (and the closest valid one); so is every value outside its bounds. A
   "number" may be written as an integer; every number must be finite.
-* Relative paths (`robot.urdf`) are relative to the scenario file's folder.
+* Relative paths (`robot.urdf`, `robot.srdf`, `robot.package_dirs`) are
+  relative to the scenario file's folder.
 * The checks under "checked at run time" need the robot's model (or an
   optional package): they run when the problem is built (`planner plan`,
   `planner.build_problem`), before the search. Every error exits `planner
   plan` with status 2 and one line naming the key.
-* Units: lengths m, angles rad, times s, torques N·m. The plane (x, y) is the
-  paper's: x right, y up, angles counter-clockwise, gravity along −y (the
-  URDF model's (X, Z) plane; every joint turns about model −Y).
+* Units: lengths m, angles rad, times s, torques N·m. A planar task's plane
+  (x, y) is the paper's: x right, y up, angles counter-clockwise, gravity
+  along −y (the URDF model's (X, Z) plane; every joint turns about model
+  −Y). A spatial task's (x, y, z) is the URDF's world frame (its root
+  link's), gravity along −z.
 """
+
+
+def _tasks() -> str:
+    """The section on the two kinds of task and the example-robot-data arms."""
+    out = [
+        f"""\
+## Planar and spatial tasks
+
+The goal's `position` makes the task planar or spatial:
+
+* **planar** (the paper's): `goal.position = [x, y]` in the paper's plane,
+  with an optional `goal.orientation` angle [rad]. Obstacles are circles
+  (`center`, `radius`); the start is the end effector's pose
+  (`start.position`, with `orientation` for a 3-joint arm) or
+  `start.configuration`; the arm is a planar chain (below). Velocity limits
+  are off unless `constraints.velocity_limits = true`.
+* **spatial**: `goal.position = [x, y, z]` in the URDF's world frame, with an
+  optional orientation: `goal.orientation = [x, y, z, w]` (a quaternion) or
+  `goal.rpy = [roll, pitch, yaw]` [rad]. Obstacles are solids, `shape` =
+  {_or(_SOLIDS)},
+  at a `position`, turned by `rpy` or `quaternion`; the start is
+  `start.configuration`; the arm is a serial chain of revolute joints with
+  collision geometry, such as `robot.urdf = "{_LIBRARY}ur5"`. Velocity
+  limits are on unless `constraints.velocity_limits = false`.
+
+A circle in a spatial task, a solid in a planar one and a `start.position` in
+a spatial one are rejected.
+
+`robot.urdf = "{_LIBRARY}NAME"` is an arm of the installed
+example-robot-data package (a dependency of the planner): its URDF, its
+meshes (no `package_dirs` needed), its SRDF, its end-effector frame and the
+joints it locks. `robot.end_effector` and `robot.srdf` replace the arm's,
+`robot.locked_joints` adds to (or overrides) its, `robot.package_dirs` are
+searched before its. An unknown NAME is rejected with the valid ones listed.
+""",
+        "| NAME | arm | `end_effector` | `locked_joints` | `srdf` |",
+        "|---|---|---|---|---|",
+    ]
+    for name, entry in _example_robots().items():
+        locked = ", ".join(f"`{k} = {toml_value(v)}`" for k, v in entry.locked_joints)
+        srdf = f"`{entry.srdf}`" if entry.srdf else "none"
+        row = [f"`{name}`", entry.description, f"`{entry.end_effector}`", locked or "—", srdf]
+        out.append("| " + " | ".join(_cell(c) for c in row) + " |")
+    return "\n".join(out) + "\n"
+
+
+def _shapes() -> list[str]:
+    """The table of obstacle shapes and their keys."""
+    out = ["| `shape` | task | needs | may have |", "|---|---|---|---|"]
+    for shape in sc.OBSTACLE_SHAPES:
+        needs, may = obstacle_keys(shape)
+        row = [
+            f'`"{shape}"`' + (" (the default)" if shape == sc.OBSTACLE_SHAPES[0] else ""),
+            "planar" if shape == "circle" else "spatial",
+            ", ".join(f"`{k}`" for k in needs) or "—",
+            " or ".join(f"`{k}`" for k in may) or "—",
+        ]
+        out.append("| " + " | ".join(row) + " |")
+    return [*out, ""]
 
 
 _ROBOTS = """\
 ## Which arms, and their genes
 
-Any serial chain of n ≥ 2 revolute joints in the plane of the frame
-convention plans the same way, from its URDF: base offsets, joint offsets and
-fixed tool frames are fine; a prismatic, spherical, planar, floating or
-continuous joint, a tree, or a joint that does not turn about model −Y is
-rejected with exit 2 and one line naming the joint. Effort and position
-limits come from the URDF, and so do velocity limits with
+**Planar tasks.** Any serial chain of n ≥ 2 revolute joints in the plane of
+the frame convention plans the same way, from its URDF: base offsets, joint
+offsets and fixed tool frames are fine; a prismatic, spherical, planar,
+floating or continuous joint, a tree, or a joint that does not turn about
+model −Y is rejected with exit 2 and one line naming the joint. Effort and
+position limits come from the URDF, and so do velocity limits with
 `[constraints] velocity_limits = true`. Link geometry comes from the URDF's
 `<collision>` elements where present (boxes, cylinders, spheres, meshes; Coal
 checks them exactly), else capsules of `robot.link_radius`.
@@ -411,6 +831,22 @@ position goal, n − 3 with `[goal] orientation`, none for n = 2). The last
 joints follow in closed form on the `robot.elbow` branch, exactly
 (`planner.model.kinematics.PlanarGoalIK`). `[bounds]` gives each kind of
 gene its range.
+
+**Spatial tasks.** Any serial chain of revolute joints, once
+`robot.locked_joints` has frozen the rest (a gripper's fingers), with
+`<collision>` geometry on its moving links; `package://` meshes are looked up
+in `robot.package_dirs`, then in the URDF's folder and its parents. The search
+checks one capsule per link fitted around its geometry
+(`planner.model.fitting`), the final verification the meshes' convex hulls,
+which the capsules contain. Links are checked against each other too, except
+adjacent ones and the pairs the SRDF's `<disable_collisions>` lists. The via
+and time genes are the planar arms'; the via angles' range is cut to the
+joint limits. At the goal, the `robot.ik_joints` (3 for a position goal, 6 for
+a pose; left empty, `planner.model.spatial_ik.choose_solved_joints` picks
+them) follow from damped least squares
+(`planner.model.spatial_ik.SpatialGoalIK`), and every other joint's goal
+angle is a posture gene `theta{i}_goal`, within `bounds.goal_angle` and the
+joint limits.
 
 ## Example: a 4R arm
 
@@ -466,6 +902,38 @@ prints it). `examples/` has more to copy: the paper's arm with longer links,
 arm. From Python, `planner.model.planar_arm.PlanarArm` and `write_planar_arm`
 write such URDFs; `scenario_from_dict` (or editing `scenario.to_dict()`)
 builds scenario variants.
+
+## Example: a UR5 among solids
+
+`ur5.toml` (a spatial task: the goal has a z; no URDF to write):
+
+```toml
+[robot]
+urdf = "example-robot-data:ur5"   # end effector tool0, the UR5's SRDF
+
+[start]
+configuration = [0.0, -1.57, 1.57, -1.57, -1.57, 0.0]   # one angle per joint [rad]
+
+[goal]
+position = [0.4, 0.3, 0.4]        # tool0 at the final time, world frame [m]
+# rpy = [3.14159, 0.0, 0.0]       # optional: the tool pointing down (a pose goal)
+
+[[obstacles]]
+shape = "box"
+position = [0.5, -0.2, 0.2]       # its centre [m]
+size = [0.1, 0.1, 0.4]            # full extents [m]
+
+[[obstacles]]
+shape = "halfspace"               # the floor: z <= -0.01 m
+position = [0.0, 0.0, -0.01]
+```
+
+```bash
+planner plan --scenario ur5.toml --out ur5-out
+```
+
+Velocity limits apply (a spatial task's default); the three posture genes
+are the goal angles of the joints that `robot.ik_joints` leaves free.
 """
 
 
@@ -478,7 +946,7 @@ def render() -> str:
             f"make_scenario_doc.py: BOUNDS out of date: add {missing}, remove {stale}"
         )
     _, top_attrs = _docstring(sc.Scenario)
-    out = [_INTRO]
+    out = [_INTRO, _tasks()]
     out.append("## Sections\n")
     out.append("| section | what |")
     out.append("|---|---|")
@@ -492,19 +960,21 @@ def render() -> str:
         out.append(f"## `{header}`\n")
         out.append(doc + "\n")
         if name == "obstacles":
-            out.append("One table per obstacle, each with both keys.\n")
+            out.append("One table per obstacle, with the keys its `shape` takes:\n")
+            out.extend(_shapes())
         left_out = _section_default(name)
         if left_out:
             out.append(left_out + "\n")
         out.append("| key | type | unit | default | bounds | meaning | checked at run time |")
         out.append("|---|---|---|---|---|---|---|")
         for f in dataclasses.fields(cls):
-            bound = BOUNDS[f"{name}.{f.name}"]
+            key = f"{name}.{f.name}"
+            bound = BOUNDS[key]
             unit, meaning = _unit(attrs.get(f.name, ""), str(f.type))
             row = [
                 f"`{f.name}`",
-                _toml_type(str(f.type)),
-                unit or "—",
+                _toml_type(str(f.type), items(key)),
+                bound.unit or unit or "—",
                 _default(f),
                 bound.text or "—",
                 meaning,

@@ -162,7 +162,7 @@ def test_planar_where_it_does_not_apply_is_a_clear_error(tmp_path, paper_scenari
     robot = Robot.from_urdf(_near_nonplanar_urdf(tmp_path))
     assert not robot.planar
     tilted = types.SimpleNamespace(
-        robot=robot, collision=CollisionModel(robot, paper_scenario.obstacles, 0.05)
+        robot=robot, collision=CollisionModel(robot, paper_scenario.obstacles, 0.05), spatial=False
     )
     with pytest.raises(ValueError, match="planar backend does not apply: the arm is not planar"):
         select_backend(tilted, "planar")  # type: ignore[arg-type]
@@ -171,6 +171,7 @@ def test_planar_where_it_does_not_apply_is_a_clear_error(tmp_path, paper_scenari
     # links that are not the analytic capsules
     mesh = types.SimpleNamespace(
         robot=problem.robot,
+        spatial=False,
         collision=types.SimpleNamespace(
             n_obstacles=4, obstacles=problem.collision.obstacles, analytic_capsules=None
         ),
@@ -179,6 +180,9 @@ def test_planar_where_it_does_not_apply_is_a_clear_error(tmp_path, paper_scenari
         select_backend(mesh, "planar")  # type: ignore[arg-type]
     assert select_backend(mesh) == "general"  # type: ignore[arg-type]
     assert select_backend(problem) == "planar"
+    spatial = planner.build_problem(planner.load_scenario("builtin:so100_desk.toml"))
+    with pytest.raises(ValueError, match="planar backend does not apply: the task is spatial"):
+        select_backend(spatial, "planar")
 
 
 def test_backend_names_are_checked(problem, monkeypatch):

@@ -3,7 +3,6 @@ up to date, its bounds are the loader's, and the README's links and commands hol
 
 from __future__ import annotations
 
-import dataclasses
 import math
 import re
 from pathlib import Path
@@ -48,16 +47,21 @@ def test_every_key_is_documented_once():
 
 
 def _cases(kind):
-    for key, bound in gen.BOUNDS.items():
-        for probe in getattr(bound, kind):
+    for key in gen.BOUNDS:
+        for probe in gen.probes(key, kind):
             yield pytest.param(key, probe, id=f"{key}={probe!r}")
+
+
+def _rejected_at(data) -> str:
+    """The key (as the document names it) that the loader rejects ``data`` at."""
+    with pytest.raises(ScenarioError) as err:
+        scenario_from_dict(data)
+    return gen.doc_key(err.value.key)
 
 
 @pytest.mark.parametrize(("key", "probe"), list(_cases("reject")))
 def test_values_just_outside_the_bounds_are_rejected(key, probe):
-    with pytest.raises(ScenarioError) as err:
-        scenario_from_dict(gen.probe_data(key, probe))
-    assert err.value.key == key, err.value
+    assert _rejected_at(gen.probe_data(key, probe)) == key
 
 
 @pytest.mark.parametrize(("key", "probe"), list(_cases("accept")))
@@ -65,23 +69,34 @@ def test_values_on_the_bounds_are_accepted(key, probe):
     scenario_from_dict(gen.probe_data(key, probe))
 
 
+def test_probe_contexts_are_valid_scenarios():
+    for name, data in gen.CONTEXTS.items():
+        scenario = scenario_from_dict(data)
+        assert scenario.spatial == ("goal" in data and len(data["goal"]["position"]) == 3), name
+
+
+def test_doc_key():
+    assert gen.doc_key("obstacles[12].radius") == "obstacles.radius"
+    assert gen.doc_key("obstacles[0]") == "obstacles"
+    assert gen.doc_key("robot.locked_joints.panda_finger_joint1") == "robot.locked_joints"
+    assert gen.doc_key("ga.seed") == "ga.seed"
+
+
 def _rule_cases(kind):
     for section, rules in gen.SECTION_RULES.items():
         for rule in rules:
             for probe in getattr(rule, kind):
-                yield pytest.param(section, probe, id=f"{section}:{dict(probe)!r}")
+                yield pytest.param(section, probe, id=f"{section}:{probe!r}")
 
 
 @pytest.mark.parametrize(("section", "probe"), list(_rule_cases("reject")))
 def test_section_rules_reject(section, probe):
-    with pytest.raises(ScenarioError) as err:
-        scenario_from_dict({section: dict(probe)})
-    assert err.value.key.split(".")[0] == section, err.value
+    assert _rejected_at(gen.probe_data(section, probe)).split(".")[0] == section
 
 
 @pytest.mark.parametrize(("section", "probe"), list(_rule_cases("accept")))
 def test_section_rules_accept(section, probe):
-    scenario_from_dict({section: dict(probe)})
+    scenario_from_dict(gen.probe_data(section, probe))
 
 
 @pytest.mark.parametrize(("key", "probe"), list(_cases("build_reject")))
@@ -92,22 +107,102 @@ def test_run_time_bounds_are_checked_when_the_problem_is_built(key, probe):
     assert err.value.key == key, err.value
 
 
+def _with_number(value, number):
+    """``value`` (a number, a list or a table of numbers) with its first number ``number``."""
+    if isinstance(value, dict):
+        name = next(iter(value))
+        return {**value, name: _with_number(value[name], number)}
+    if isinstance(value, list):
+        return [number, *value[1:]]
+    return number
+
+
 def _number_keys():
-    for section, cls in gen.sections():
-        for f in dataclasses.fields(cls):
-            if "float" in str(f.type):
-                yield f"{section}.{f.name}", str(f.type)
+    for key in gen.BOUNDS:
+        if "float" in gen.annotation(key):
+            # the first value accepted in the key's own context that holds a number
+            example = next(
+                v
+                for v in gen.BOUNDS[key].accept
+                if not isinstance(v, (gen.In, gen.Table, bool, str)) and v not in ([], {})
+            )
+            yield pytest.param(key, example, id=key)
 
 
-@pytest.mark.parametrize(("key", "annotation"), list(_number_keys()))
+@pytest.mark.parametrize(("key", "example"), list(_number_keys()))
 @pytest.mark.parametrize("bad", [math.inf, -math.inf, math.nan])
-def test_every_number_must_be_finite(key, annotation, bad):
-    value = [bad, 0.0] if annotation.startswith("tuple") else bad
-    if key.startswith("bounds."):
-        value = [0.1, bad]  # lower < upper holds for +inf: finiteness must reject it
+def test_every_number_must_be_finite(key, example, bad):
+    scenario_from_dict(gen.probe_data(key, example))
     with pytest.raises(ScenarioError) as err:
-        scenario_from_dict(gen.probe_data(key, value))
-    assert err.value.key == key
+        scenario_from_dict(gen.probe_data(key, _with_number(example, bad)))
+    assert gen.doc_key(err.value.key) == key
+    assert "finite" in err.value.reason
+
+
+def _wrong_type(annotation: str):
+    """A TOML value that is not of the type ``annotation`` (a field's) names."""
+    base = annotation.removesuffix(" | None")
+    if base.startswith("tuple[tuple[str"):
+        return ["a", "b"]  # a table, not a list
+    if base == "tuple[str, ...]":
+        return [1]
+    if "tuple" in base:
+        return "1.0"
+    return {"str": 1, "int": 1.5, "float": "1.0", "bool": "true"}[base]
+
+
+@pytest.mark.parametrize("key", list(gen.BOUNDS))
+def test_the_type_column_is_the_loaders(key):
+    """A value of another TOML type than the document says is rejected, naming the key."""
+    assert _rejected_at(gen.probe_data(key, _wrong_type(gen.annotation(key)))) == key
+
+
+@pytest.mark.parametrize("key", [k for k in gen.BOUNDS if gen.items(k)])
+def test_every_list_length_in_the_doc_is_accepted(key):
+    """A list of numbers of each length the type column names is among the accepted probes
+    (the lengths next to them are among the rejected ones: :func:`probes`)."""
+    lengths = set()
+    for probe in gen.probes(key, "accept"):
+        value = probe.value if isinstance(probe, gen.In) else probe
+        if isinstance(value, list):
+            lengths.add(len(value))
+    assert lengths >= set(gen.items(key))
+
+
+@pytest.mark.parametrize("shape", sc.OBSTACLE_SHAPES)
+def test_the_shape_table_is_the_loaders(shape):
+    """Each shape takes the keys the document's table says, and no other."""
+    context = "planar" if shape == "circle" else "spatial"
+    table = gen.obstacle_table(shape)
+    scenario_from_dict(gen.probe_data("obstacles", gen.In(context, gen.Table(table))))
+    needs, may = gen.obstacle_keys(shape)
+    for key in needs:
+        less = {k: v for k, v in table.items() if k != key}
+        data = gen.probe_data("obstacles", gen.In(context, gen.Table(less)))
+        assert _rejected_at(data) == f"obstacles.{key}"
+    for key in may:
+        value = [0.0, 0.0, 0.0, 1.0] if key == "quaternion" else [0.0, 0.0, 1.0]
+        data = gen.probe_data("obstacles", gen.In(context, gen.Table(table, **{key: value})))
+        scenario_from_dict(data)
+    for key in set(gen.OBSTACLE_EXAMPLE) - {*needs, *may}:
+        more = gen.Table(table, **{key: gen.OBSTACLE_EXAMPLE[key]})
+        data = gen.probe_data("obstacles", gen.In(context, more))
+        assert _rejected_at(data) == f"obstacles.{key}"
+
+
+def test_velocity_limits_left_out_follow_the_task():
+    """The document: unset, velocity limits are on for spatial tasks, off for planar ones."""
+    for context, on in (("planar", False), ("spatial", True)):
+        assert scenario_from_dict(gen.CONTEXTS[context]).constraints.velocity_limits is on
+
+
+def test_the_docs_toml_examples_load():
+    import tomllib
+
+    blocks = re.findall(r"```toml\n(.*?)```", gen.render(), re.S)
+    assert len(blocks) >= 3
+    for block in blocks:
+        scenario_from_dict(tomllib.loads(block))
 
 
 @pytest.mark.parametrize("section", [s for s, _ in gen.sections() if s != "obstacles"])
@@ -118,16 +213,31 @@ def test_a_section_left_out_is_the_papers(section):
     data = tomllib.loads(sc.default_scenario_text())
     paper = scenario_from_dict(data)
     del data[section]
-    assert scenario_from_dict(data) == paper
+    bare = scenario_from_dict(data)
+    # what is left unset resolves as the planner resolves it (robot.end_effector)
+    assert bare.end_effector() == paper.end_effector()
+    assert bare.replace(robot=paper.robot) == paper
 
 
 def test_defaults_in_the_doc_are_the_dataclasses():
     doc = gen.render()
     assert "| `population` | integer | — | `50` | 2 … 100,000 |" in doc
     assert "| `link_radius` | number | m | `0.05` | ≥ 0 |" in doc
-    assert "| `segment_time` | [number, number] | s | `[0.5, 4.0]` | 0 < lower < upper |" in doc
+    assert "| `segment_time` | list of 2 numbers | s | `[0.5, 4.0]` | 0 < lower < upper |" in doc
     assert "| `torque` | number | 1/(N·m) | `2.0` | ≥ 0 |" in doc
-    assert "| `radius` | number | m | required | > 0 |" in doc
+    assert "| `radius` | number, optional | m | unset | > 0 |" in doc
+    assert "| `package_dirs` | list of strings | — | `[]` |" in doc
+    assert "| `locked_joints` | table {name = number} | rad | `{}` |" in doc
+    assert (
+        "| `orientation` | number or list of 4 numbers, optional | rad (planar) | unset |" in doc
+    )
+    assert "| `velocity_limits` | boolean, optional | — | unset |" in doc
+    for name in sc.OBSTACLE_SHAPES:
+        assert f'| `"{name}"`' in doc, name
+    from planner.model.catalog import example_robot_names
+
+    for name in example_robot_names():
+        assert f"| `{name}` |" in doc, name
 
 
 # ---------------------------------------------------------------------------

@@ -43,7 +43,9 @@ def test_packaged_scenario_has_the_papers_section5_values(paper_scenario):
 def test_default_scenario_equals_dataclass_defaults_for_paper_values(paper_scenario):
     """The TOML and the dataclass defaults agree (both claim to be the paper's)."""
     bare = planner.Scenario(obstacles=paper_scenario.obstacles)
-    assert bare == paper_scenario
+    # the TOML names the end effector; the default (None) resolves to the same frame
+    assert bare.end_effector() == paper_scenario.end_effector() == "tool"
+    assert bare.replace(robot=paper_scenario.robot) == paper_scenario
 
 
 def test_round_trip_to_dict(paper_scenario):

@@ -120,8 +120,8 @@ def certify(
         collision: Link and obstacle geometry.
         samples_per_segment: The uniform grid the check starts from (as in
             :meth:`Trajectory.sample`).
-        distances: ``(N, n_links, n_obstacles)`` Coal distances at that grid,
-            if already computed.
+        distances: ``(N, n_links, n_targets)`` Coal distances at that grid,
+            if already computed (:meth:`CollisionModel.distances`).
         min_width: Narrowest interval bisected [s].
         max_queries: Cap on extra distance queries (undecided beyond it).
     """
@@ -131,10 +131,11 @@ def certify(
     samples = trajectory.sample(k)
     if distances is None:
         distances = collision.distances(samples.q[0])
-    if collision.n_obstacles == 0:
+    if not collision.pair_link.size:
         return Certificate(True, None, None, float("inf"), 0, 0)
-    d = distances.min(axis=2)  # (N, links)
-    rho = collision.link_reach()
+    # one column per (link, target): self-collision distances have their own reach
+    d = distances.reshape(distances.shape[0], -1)  # (N, links * targets)
+    rho = collision.target_reach()
     coeffs_all = trajectory.coefficients[0]  # (S, n, 6)
     durations = trajectory.durations[0]
     starts = trajectory.segment_starts[0]
@@ -159,7 +160,7 @@ def certify(
         mid = 0.5 * (lo + hi)
         half = mid - lo
         c = coeffs_all[seg]
-        b1 = _travel_bound(c, lo, half) @ rho  # (M, links)
+        b1 = _travel_bound(c, lo, half) @ rho  # (M, columns)
         b2 = _travel_bound(c, mid, hi - mid) @ rho
         m1 = d_lo - b1
         m2 = d_hi - b2
@@ -177,7 +178,7 @@ def certify(
         seg, lo, hi, d_lo, d_hi, mid = seg[bad], lo[bad], hi[bad], d_lo[bad], d_hi[bad], mid[bad]
         tm = starts[seg] + mid
         qm = trajectory.at(tm[None]).q[0]
-        d_mid = collision.distances(qm).min(axis=2)
+        d_mid = collision.distances(qm).reshape(len(tm), -1)
         queries += len(tm)
         hit = (d_mid <= 0).any(axis=1)
         if hit.any():

@@ -33,6 +33,7 @@ import os
 import warnings
 import xml.etree.ElementTree as ET
 from collections.abc import Sequence
+from collections.abc import Set as AbstractSet
 from dataclasses import dataclass
 
 import coal
@@ -44,7 +45,13 @@ from planner.model.robot import Robot, to_model_point
 from planner.parallel import default_num_threads, threads_here
 from planner.task.scenario import Obstacle
 
-__all__ = ["OBSTACLE_HALF_DEPTH", "CollisionModel"]
+__all__ = [
+    "OBSTACLE_HALF_DEPTH",
+    "CollisionModel",
+    "obstacle_geometry",
+    "self_collision_pairs",
+    "srdf_disabled_pairs",
+]
 
 #: Half of each obstacle cylinder's extent across the plane [m].
 OBSTACLE_HALF_DEPTH = 0.5
@@ -218,6 +225,126 @@ def _geometry_bound(obj: pin.GeometryObject, seg: np.ndarray) -> _Bound:
     )
 
 
+def obstacle_geometry(ob: Obstacle) -> tuple[coal.CollisionGeometry, pin.SE3]:
+    """The Coal shape of an obstacle and its placement in the world.
+
+    A circle is a cylinder across the paper's plane (axis model Y, half depth
+    ``OBSTACLE_HALF_DEPTH``); a halfspace is Coal's ``Halfspace`` of normal
+    +z through the origin, placed at the obstacle's position and rotation.
+    """
+    if ob.planar:
+        assert ob.center is not None and ob.radius is not None
+        center = to_model_point(np.asarray(ob.center, dtype=float))
+        shape: coal.CollisionGeometry = coal.Cylinder(float(ob.radius), 2.0 * OBSTACLE_HALF_DEPTH)
+        return shape, pin.SE3(_align_z(np.array([0.0, 1.0, 0.0])), center)
+    assert ob.position is not None
+    if ob.quaternion is not None:
+        x, y, z, w = ob.quaternion
+        R = pin.Quaternion(w, x, y, z).normalized().matrix()
+    elif ob.rpy is not None:
+        R = pin.rpy.rpyToMatrix(*ob.rpy)
+    else:
+        R = np.eye(3)
+    radius, length = float(ob.radius or 0.0), float(ob.length or 0.0)  # validated > 0
+    if ob.shape == "sphere":
+        shape = coal.Sphere(radius)
+    elif ob.shape == "box":
+        assert ob.size is not None
+        shape = coal.Box(*(float(v) for v in ob.size))
+    elif ob.shape == "cylinder":
+        shape = coal.Cylinder(radius, length)
+    elif ob.shape == "capsule":
+        shape = coal.Capsule(radius, length)
+    else:
+        shape = coal.Halfspace(np.array([0.0, 0.0, 1.0]), 0.0)
+    return shape, pin.SE3(np.asarray(R), np.asarray(ob.position, dtype=float))
+
+
+def _given_geometry(
+    robot: Robot, geometry: pin.GeometryModel
+) -> tuple[pin.GeometryModel, list[tuple[int, ...]], tuple[int, ...], list[list[_Bound]]]:
+    """A copy of ``geometry`` with its objects grouped by moving joint (link), base apart.
+
+    Raises:
+        ModelError: A link has no geometry.
+    """
+    gm = pin.GeometryModel()
+    n = robot.nq
+    by_link: list[list[int]] = [[] for _ in range(n)]
+    base: list[int] = []
+    bounds: list[list[_Bound]] = [[] for _ in range(n)]
+    for obj in geometry.geometryObjects:
+        copy = pin.GeometryObject(obj)
+        gid = gm.addGeometryObject(copy)
+        j = int(obj.parentJoint)
+        if j == 0:
+            base.append(gid)
+        else:
+            by_link[j - 1].append(gid)
+            bounds[j - 1].append(_geometry_bound(copy, robot.segments[j - 1]))
+    for i, ids in enumerate(by_link):
+        if not ids:
+            raise ModelError(
+                str(robot.urdf_path), f"the link of joint '{robot.joint_names[i]}' has no geometry"
+            )
+    return gm, [tuple(ids) for ids in by_link], tuple(base), bounds
+
+
+def srdf_disabled_pairs(path: str | os.PathLike[str]) -> set[frozenset[str]]:
+    """The link pairs an SRDF's ``<disable_collisions>`` elements exclude.
+
+    Raises:
+        ModelError: The file is missing or not XML.
+    """
+    try:
+        root = ET.parse(path).getroot()
+    except (ET.ParseError, OSError) as exc:
+        raise ModelError(str(path), f"cannot read the SRDF: {exc}") from exc
+    return {
+        frozenset((el.get("link1", ""), el.get("link2", "")))
+        for el in root.iter("disable_collisions")
+    }
+
+
+def self_collision_pairs(
+    robot: Robot,
+    geometry: pin.GeometryModel,
+    disabled: AbstractSet[frozenset[str]] = frozenset(),
+) -> list[tuple[int, int]]:
+    """Pairs of bodies to check for self-collision: ``(a, b)``, a < b, -1 the fixed base.
+
+    Body i (0-based) is everything joint i + 1 moves rigidly (its links and
+    those fixed to them); the base is what no joint moves.  A pair of bodies
+    is checked unless
+
+    * they are adjacent (one hangs from the other's joint: their geometry
+      meets at that joint), or
+    * every pair of their links that have geometry is in ``disabled`` (the
+      SRDF's ``<disable_collisions>``: pairs that never or always touch).
+
+    Args:
+        robot: The robot.
+        geometry: Its collision geometry (one object per URDF ``<collision>``;
+            each object's parent frame is its link).
+        disabled: Link-name pairs not to check (:func:`srdf_disabled_pairs`).
+    """
+    model = robot.model
+    links: dict[int, set[str]] = {}
+    for obj in geometry.geometryObjects:
+        body = int(obj.parentJoint) - 1
+        links.setdefault(body, set()).add(model.frames[obj.parentFrame].name)
+    out = []
+    bodies = sorted(links)
+    for ia, a in enumerate(bodies):
+        for b in bodies[ia + 1 :]:
+            if model.parents[b + 1] == a + 1:  # joint b + 1 hangs from body a
+                continue
+            if all(frozenset((x, y)) in disabled for x in links[a] for y in links[b]):
+                continue
+            out.append((a, b))
+    return out
+
+
 class CollisionModel:
     """Link geometry against obstacle cylinders.
 
@@ -258,6 +385,8 @@ class CollisionModel:
         obstacles: Sequence[Obstacle],
         link_radius: float,
         num_threads: int | None = None,
+        geometry: pin.GeometryModel | None = None,
+        self_pairs: Sequence[tuple[int, int]] = (),
     ) -> None:
         if not 0 <= link_radius < OBSTACLE_HALF_DEPTH:
             raise ScenarioError(
@@ -267,12 +396,96 @@ class CollisionModel:
         self.obstacles = tuple(obstacles)
         self.link_radius = float(link_radius)
         self.num_threads = num_threads or default_num_threads()
-        gm = pin.GeometryModel()
         n = robot.nq
+        if geometry is None:
+            gm, link_ids, bounds, urdf = self._link_geometry(robot)
+            base_ids: tuple[int, ...] = ()
+        else:
+            gm, link_ids, base_ids, bounds = _given_geometry(robot, geometry)
+            urdf = [True] * n
+        self.link_geometries = tuple(link_ids)
+        #: geometry ids of the fixed base (self-collision partners only)
+        self.base_geometries = base_ids
+        self.geometry_link = {g: i for i, ids in enumerate(link_ids) for g in ids}
+        self.urdf_links = tuple(urdf)
+        self._bounds = bounds
+        obst_ids = []
+        for k, ob in enumerate(self.obstacles):
+            shape, placement = obstacle_geometry(ob)
+            obj = pin.GeometryObject(f"obstacle{k + 1}", 0, placement, shape)
+            obst_ids.append(gm.addGeometryObject(obj))
+        self.obstacle_geometries = tuple(obst_ids)
+        # collision targets: the obstacles, then (with self-collision) the base and the links
+        self.self_collision = bool(self_pairs)
+        k_obs = len(obst_ids)
+        names = [f"obstacle {k + 1}" for k in range(k_obs)]
+        if self.self_collision:
+            base = (
+                robot.model.frames[gm.geometryObjects[base_ids[0]].parentFrame].name
+                if base_ids
+                else robot.model.frames[0].name
+            )
+            names += [f"the base ('{base}')"] + [
+                f"link {i + 1} ('{robot.joint_names[i]}')" for i in range(n)
+            ]
+        #: what each target column of :meth:`distances` is, for messages
+        self.target_names = tuple(names)
+        entries: list[tuple[int, int, int, int]] = []  # (link, target, geometry a, geometry b)
+        for i, geoms in enumerate(link_ids):
+            for k, oi in enumerate(obst_ids):
+                entries.extend((i, k, li, oi) for li in geoms)
+        for a, b in self_pairs:  # body a < b, -1: the base; the pair belongs to link b
+            if not -1 <= a < b < n:
+                raise ValueError(f"self-collision pair ({a}, {b}) is not a pair of bodies a < b")
+            ga = base_ids if a < 0 else link_ids[a]
+            entries.extend((b, k_obs + 1 + a, x, y) for x in ga for y in link_ids[b])
+        entries.sort(key=lambda e: (e[0], e[1]))
+        targets = len(names)
+        self.pair_index = np.full((n, targets), -1, dtype=int)
+        pair_link, pair_obstacle = [], []
+        for p, (i, k, x, y) in enumerate(entries):
+            if self.pair_index[i, k] < 0:
+                self.pair_index[i, k] = p
+            gm.addCollisionPair(pin.CollisionPair(x, y))
+            pair_link.append(i)
+            pair_obstacle.append(k)
+        self.pair_link = np.array(pair_link, dtype=int)
+        self.pair_obstacle = np.array(pair_obstacle, dtype=int)
+        groups = self.pair_index.reshape(-1)
+        #: flat (link, target) groups that have pairs, and their first pair
+        self._group_ids = np.flatnonzero(groups >= 0)
+        self._group_starts = np.ascontiguousarray(groups[self._group_ids])
+        self._one_per_link = len(entries) == groups.size and bool((groups >= 0).all())
+        self.geometry_model = gm
+        # broad phase: every point of link i lies within _margins[i] of its segment
+        self._margins = np.array([max(b.segment for b in bs) for bs in bounds]).reshape(n, 1)
+        if geometry is None and self.analytic_capsules is not None:
+            self._margins = np.full((n, 1), self.analytic_capsules)
+        circles = [o for o in self.obstacles if o.planar]
+        centers = np.array([o.center for o in circles], dtype=float).reshape(-1, 2)
+        radii = np.array([o.radius for o in circles], dtype=float)
+        # inflated by a hair so that rounding never discards a touching pair
+        self._obstacle_circles = (centers[:, 0], centers[:, 1], (radii * (1 + 1e-9)) ** 2)
+        self._data = robot.model.createData()
+        self._gdata = _configure(pin.GeometryData(gm))
+        # the results live in the GeometryData and are overwritten in place by each query
+        self._distance_results = list(self._gdata.distanceResults)
+        self._pool = None
+        if entries:
+            self._pool = pin.GeometryPool(robot.model, gm, self.num_threads)
+            self._owner = os.getpid()
+            for i in range(self._pool.size()):
+                _configure(self._pool.getGeometryData(i))
+
+    def _link_geometry(
+        self, robot: Robot
+    ) -> tuple[pin.GeometryModel, list[tuple[int, ...]], list[list[_Bound]], list[bool]]:
+        """Planar arms' link geometry: URDF ``<collision>`` where present, else capsules."""
+        gm = pin.GeometryModel()
         from_urdf = _urdf_link_geometries(robot)
         link_ids: list[tuple[int, ...]] = []
         bounds: list[list[_Bound]] = []
-        for i in range(n):
+        for i in range(robot.nq):
             seg = robot.segments[i]
             if from_urdf[i]:
                 added = []
@@ -289,48 +502,25 @@ class CollisionModel:
             # its core is the segment itself: exactly the chain's link length
             length = float(np.linalg.norm(seg))
             bounds.append([_Bound(length, self.link_radius, self.link_radius)])
-        self.link_geometries = tuple(link_ids)
-        self.geometry_link = {g: i for i, ids in enumerate(link_ids) for g in ids}
-        self.urdf_links = tuple(bool(objs) for objs in from_urdf)
-        self._bounds = bounds
-        obst_ids = []
-        for k, ob in enumerate(self.obstacles):
-            shape = coal.Cylinder(float(ob.radius), 2.0 * OBSTACLE_HALF_DEPTH)
-            center = to_model_point(np.asarray(ob.center, dtype=float))
-            placement = pin.SE3(_align_z(np.array([0.0, 1.0, 0.0])), center)
-            obj = pin.GeometryObject(f"obstacle{k + 1}", 0, placement, shape)
-            obst_ids.append(gm.addGeometryObject(obj))
-        self.pair_index = np.zeros((n, len(obst_ids)), dtype=int)
-        pair_link, pair_obstacle = [], []
-        for i, geoms in enumerate(link_ids):
-            for k, oi in enumerate(obst_ids):
-                self.pair_index[i, k] = len(gm.collisionPairs)
-                for li in geoms:
-                    gm.addCollisionPair(pin.CollisionPair(li, oi))
-                    pair_link.append(i)
-                    pair_obstacle.append(k)
-        self.pair_link = np.array(pair_link, dtype=int)
-        self.pair_obstacle = np.array(pair_obstacle, dtype=int)
-        self._one_per_link = all(len(ids) == 1 for ids in link_ids)
-        self.geometry_model = gm
-        # broad phase: every point of link i lies within _margins[i] of its segment
-        self._margins = np.array([max(b.segment for b in bs) for bs in bounds]).reshape(n, 1)
-        if self.analytic_capsules is not None:
-            self._margins = np.full((n, 1), self.analytic_capsules)
-        centers = np.array([o.center for o in self.obstacles], dtype=float).reshape(-1, 2)
-        radii = np.array([o.radius for o in self.obstacles], dtype=float)
-        # inflated by a hair so that rounding never discards a touching pair
-        self._obstacle_circles = (centers[:, 0], centers[:, 1], (radii * (1 + 1e-9)) ** 2)
-        self._data = robot.model.createData()
-        self._gdata = _configure(pin.GeometryData(gm))
-        # the results live in the GeometryData and are overwritten in place by each query
-        self._distance_results = list(self._gdata.distanceResults)
-        self._pool = None
-        if obst_ids:
-            self._pool = pin.GeometryPool(robot.model, gm, self.num_threads)
-            self._owner = os.getpid()
-            for i in range(self._pool.size()):
-                _configure(self._pool.getGeometryData(i))
+        return gm, link_ids, bounds, [bool(objs) for objs in from_urdf]
+
+    @property
+    def n_targets(self) -> int:
+        """Columns of :meth:`distances`: the obstacles, then (self-collision) base and links."""
+        return len(self.target_names)
+
+    def reduce_pairs(self, values: np.ndarray) -> np.ndarray:
+        """``(M, n_pairs)`` pair values -> ``(M, n_links * n_targets)``, least per group.
+
+        Groups without a pair (a link and a body it is never checked
+        against) are +inf.
+        """
+        if self._one_per_link:
+            return values
+        out = np.full((values.shape[0], self.pair_index.size), np.inf)
+        if self._group_starts.size:
+            out[:, self._group_ids] = np.minimum.reduceat(values, self._group_starts, axis=1)
+        return out
 
     @property
     def n_obstacles(self) -> int:
@@ -409,6 +599,23 @@ class CollisionModel:
             for k in range(i, n):
                 rho[i, k] = np.concatenate([lengths[i:k], tail[k : k + 1]]).sum()
         return rho
+
+    def target_reach(self, surface: bool = False) -> np.ndarray:
+        """``(n, n_links * n_targets)`` rho of each (link, target) column of :meth:`distances`.
+
+        The distance of link k to an obstacle changes, between two times, by
+        at most sum_i rho[i, k] |dq_i| (:meth:`link_reach`).  Its distance to
+        body a of the arm (self-collision) does not change with the joints
+        that move both rigidly, joints 1 .. a + 1 (the base: none): their
+        rows are 0 in that column.
+        """
+        rho = self.link_reach(surface)
+        n, t = self.pair_index.shape
+        k_obs = self.n_obstacles
+        out = np.repeat(rho[:, :, None], t, axis=2)  # (joints, links, targets)
+        for a in range(-1, n if self.self_collision else -1):
+            out[: a + 1, :, k_obs + 1 + a] = 0.0
+        return out.reshape(n, n * t)
 
     def collides(self, q: np.ndarray, points_xy: np.ndarray | None = None) -> np.ndarray:
         """Whether any link touches any obstacle, per configuration.
@@ -514,24 +721,21 @@ class CollisionModel:
             q: ``(..., n)`` joint angles [rad].
 
         Returns:
-            ``(..., n_links, n_obstacles)`` Coal distances between each link
-            and each obstacle cylinder: the least over the link's geometries.
+            ``(..., n_links, n_targets)`` Coal distances between each link
+            and each obstacle (then, with self-collision, each body it is
+            checked against: :attr:`target_names`): the least over the
+            link's geometries; +inf where a link and a body are not checked.
         """
         q = np.asarray(q, dtype=float)
         flat = q.reshape(-1, self.robot.nq)
         n, m = self.pair_index.shape
-        out = np.empty((flat.shape[0], n * m))
         model, data, gm, gd = self.robot.model, self._data, self.geometry_model, self._gdata
-        order = self.pair_index.reshape(-1)
         results = self._distance_results
-        d = np.empty(len(results))
+        raw = np.empty((flat.shape[0], len(results)))
         for s, qs in enumerate(flat):
             pin.computeDistances(model, data, gm, gd, qs)
-            d[:] = [r.min_distance for r in results]
-            if self._one_per_link:
-                out[s] = d[order]
-            elif order.size:
-                out[s] = np.minimum.reduceat(d, order)
+            raw[s] = [r.min_distance for r in results]
+        out = self.reduce_pairs(raw)
         return out.reshape(q.shape[:-1] + (n, m))
 
     def pair_distances(self, q: np.ndarray, sample: np.ndarray, pair: np.ndarray) -> np.ndarray:

@@ -52,6 +52,9 @@ __all__ = ["SLACK", "PairBounds", "pair_bounds", "pair_bounds_into"]
 #: tolerance (GJK 1e-9) can never make a pair the bound clears closer than delta.
 SLACK = 1e-7
 
+#: Kinds of geometry in the kernel: a sphere-swept segment, a halfspace, a box.
+_SWEPT, _HALFSPACE, _BOX = 0, 1, 2
+
 _jit = njit(cache=True, nogil=True, error_model="numpy")
 _inner = njit(cache=True, nogil=True, error_model="numpy", inline="always")
 
@@ -106,6 +109,9 @@ def pair_bounds_into(
     geometry_center: np.ndarray,
     geometry_half: np.ndarray,
     geometry_radius: np.ndarray,
+    geometry_kind: np.ndarray,
+    box_axes: np.ndarray,
+    box_half: np.ndarray,
     pairs: np.ndarray,
     slack: float,
     ee_out: np.ndarray,
@@ -126,6 +132,13 @@ def pair_bounds_into(
         geometry_center, geometry_half: ``(G, 3)`` centre and half axis of its
             sphere-swept segment in the parent joint's frame [m].
         geometry_radius: ``(G,)`` its radius [m].
+        geometry_kind: ``(G,)`` 0: a sphere-swept segment; 1: a halfspace of
+            the world (centre: a point of its surface, half axis: its unit
+            outward normal); 2: a box of the world, also bounded by its three
+            slabs (the segment's farthest slab gap: exact where a face is
+            nearest).  Halfspaces and boxes are only ever the second of a pair.
+        box_axes: ``(G, 3, 3)`` a box's unit axes in the world (rows).
+        box_half: ``(G, 3)`` its half extents [m].
         pairs: ``(P, 2)`` geometry indices of each collision pair.
         slack: Subtracted from each bound [m].
         ee_out: Output ``(M, 3)`` world end effector [m].
@@ -203,12 +216,42 @@ def pair_bounds_into(
                 full[g, i] = 2.0 * acc_h
         for p in range(pairs.shape[0]):
             g1, g2 = pairs[p, 0], pairs[p, 1]
+            kind = geometry_kind[g2]
+            if kind == _HALFSPACE:  # {x: n.(x - c) <= 0}: c = start + full / 2, n = full / 2
+                lo = math.inf
+                for e in range(2):
+                    acc = 0.0
+                    for i in range(3):
+                        x = start[g1, i] + e * full[g1, i]
+                        c = start[g2, i] + 0.5 * full[g2, i]
+                        acc += 0.5 * full[g2, i] * (x - c)
+                    lo = min(lo, acc)
+                bound_out[b, p] = lo - geometry_radius[g1] - slack
+                continue
             d = _segment_distance(start, full, length2, g1, g2)
-            bound_out[b, p] = d - geometry_radius[g1] - geometry_radius[g2] - slack
+            d -= geometry_radius[g2]
+            if kind == _BOX:  # the box lies in each of its three slabs: the farthest slab
+                for k in range(3):
+                    pa = 0.0
+                    pb = 0.0
+                    for i in range(3):
+                        c = start[g2, i] + 0.5 * full[g2, i]
+                        pa += box_axes[g2, k, i] * (start[g1, i] - c)
+                        pb += box_axes[g2, k, i] * (start[g1, i] + full[g1, i] - c)
+                    gap = max(min(pa, pb) - box_half[g2, k], -box_half[g2, k] - max(pa, pb))
+                    d = max(d, gap)
+            bound_out[b, p] = d - geometry_radius[g1] - slack
 
 
 def _swept_segment(geometry: coal.CollisionGeometry) -> tuple[np.ndarray, np.ndarray, float]:
-    """Centre, half axis [m] and radius [m] of a capsule containing a Coal shape (local frame)."""
+    """Centre, half axis [m] and radius [m] of a capsule containing a Coal shape (local frame).
+
+    A halfspace is no capsule: its surface point and unit normal (the kernel
+    tells it by its kind, :func:`pair_bounds_into`).
+    """
+    if isinstance(geometry, coal.Halfspace):
+        normal = np.asarray(geometry.n, dtype=float)
+        return normal * float(geometry.d), normal, 0.0
     if isinstance(geometry, coal.Capsule | coal.Cylinder):
         return (
             np.zeros(3),
@@ -233,8 +276,9 @@ class PairBounds:
     Args:
         collision: Link and obstacle geometry (any serial revolute arm).
 
-    Link i's distance to obstacle k is the least over its geometries' pairs
-    with k (:attr:`planner.model.collision.CollisionModel.pair_index`).
+    Link i's distance to target k (an obstacle, or a body it is checked
+    against for self-collision) is the least over its geometries' pairs with
+    k (:meth:`planner.model.collision.CollisionModel.reduce_pairs`).
     """
 
     def __init__(self, collision: CollisionModel) -> None:
@@ -242,11 +286,7 @@ class PairBounds:
         robot = collision.robot
         model = robot.model
         n = robot.nq
-        #: first pair of each (link, obstacle) group: the pairs are ordered by
-        #: link, obstacle, then geometry
-        self._groups = np.ascontiguousarray(collision.pair_index.reshape(-1))
         self._shape = collision.pair_index.shape
-        self._one_per_pair = len(collision.geometry_model.collisionPairs) == self._groups.size
         self._chain = (
             np.ascontiguousarray([model.jointPlacements[j].rotation for j in range(1, n + 1)]),
             np.ascontiguousarray([model.jointPlacements[j].translation for j in range(1, n + 1)]),
@@ -254,7 +294,7 @@ class PairBounds:
             np.ascontiguousarray(model.frames[robot.ee_frame_id].placement.translation),
         )
         gm = collision.geometry_model
-        joint, center, half, radius = [], [], [], []
+        joint, center, half, radius, kind, axes, extent = [], [], [], [], [], [], []
         for obj in gm.geometryObjects:
             c, h, r = _swept_segment(obj.geometry)
             R, t = np.asarray(obj.placement.rotation), np.asarray(obj.placement.translation)
@@ -262,15 +302,35 @@ class PairBounds:
             center.append(t + R @ c)
             half.append(R @ h)
             radius.append(r)
+            world = obj.parentJoint == 0
+            if isinstance(obj.geometry, coal.Halfspace):
+                kind.append(_HALFSPACE)
+            elif isinstance(obj.geometry, coal.Box) and world:
+                kind.append(_BOX)
+            else:
+                kind.append(_SWEPT)
+            axes.append(R.T)
+            box = isinstance(obj.geometry, coal.Box)
+            extent.append(np.asarray(obj.geometry.halfSide, dtype=float) if box else np.zeros(3))
         self._geometry = (
             np.array(joint, dtype=np.int64).reshape(-1),
             np.array(center, dtype=float).reshape(-1, 3),
             np.array(half, dtype=float).reshape(-1, 3),
             np.array(radius, dtype=float).reshape(-1),
+            np.array(kind, dtype=np.int64).reshape(-1),
+            np.ascontiguousarray(np.array(axes, dtype=float).reshape(-1, 3, 3)),
+            np.array(extent, dtype=float).reshape(-1, 3),
         )
         self._pairs = np.array(
             [(p.first, p.second) for p in gm.collisionPairs], dtype=np.int64
         ).reshape(-1, 2)
+        # pairs whose bound is the distance itself (less SLACK): capsules and spheres
+        # against each other or against a halfspace; the others go to Coal near delta
+        swept = [isinstance(o.geometry, coal.Capsule | coal.Sphere) for o in gm.geometryObjects]
+        plane = [isinstance(o.geometry, coal.Halfspace) for o in gm.geometryObjects]
+        self._closed_form = np.array(
+            [swept[a] and (swept[b] or plane[b]) for a, b in self._pairs], dtype=bool
+        )
 
     def pair_bounds(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """End effector and collision-pair distance bounds at configurations ``(M, n)``.
@@ -288,12 +348,8 @@ class PairBounds:
         return ee, out
 
     def _links(self, pairs: np.ndarray) -> np.ndarray:
-        """``(M, n_pairs)`` pair values -> ``(M, n_links * n_obstacles)``, least per group."""
-        if self._one_per_pair:
-            return pairs
-        if not self._groups.size:
-            return np.empty((pairs.shape[0], 0))
-        return np.minimum.reduceat(pairs, self._groups, axis=1)
+        """``(M, n_pairs)`` pair values -> ``(M, n_links * n_targets)``, least per group."""
+        return self.collision.reduce_pairs(pairs)
 
     def bounds(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """End effector and link-obstacle distance bounds at configurations ``(..., n)``.
@@ -315,16 +371,22 @@ class PairBounds:
             delta: Pairs whose bound is below it get Coal's distance [m].
 
         Returns:
-            ``(..., 3)`` end effector [m]; ``(..., n_links, n_obstacles)``
-            distances [m]: Coal's where the bound is below ``delta``, the
-            bound (>= delta) elsewhere; ``(...)`` whether a sample had a
-            pair sent to Coal.
+            ``(..., 3)`` end effector [m]; ``(..., n_links, n_targets)``
+            distances [m]: below ``delta``, Coal's, or the closed form where
+            the bound is exact (capsules and spheres against each other or a
+            halfspace: the segment distance less both radii, the plane
+            distance less the radius); the bound (>= delta) elsewhere;
+            ``(...)`` whether a sample had a pair sent to Coal.
         """
         q = np.asarray(q, dtype=float)
         lead = q.shape[:-1]
         qf = q.reshape(-1, q.shape[-1])
         ee, pairs = self.pair_bounds(qf)
         sample, pair = np.nonzero(pairs < delta)
+        closed = self._closed_form[pair]
+        if closed.any():  # the bound is the distance
+            pairs[sample[closed], pair[closed]] += SLACK
+        sample, pair = sample[~closed], pair[~closed]
         if sample.size:
             pairs[sample, pair] = self.collision.pair_distances(qf, sample, pair)
         queried = np.zeros(pairs.shape[0], dtype=bool)

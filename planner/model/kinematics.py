@@ -36,6 +36,7 @@ __all__ = [
     "PlanarChain",
     "PlanarGoalIK",
     "end_effector_angle",
+    "end_effector_path_points",
     "end_effector_xy",
     "forward_kinematics",
     "inverse_kinematics",
@@ -139,6 +140,17 @@ def point_positions_xy(robot: Robot, q: np.ndarray) -> np.ndarray:
 def end_effector_xy(robot: Robot, q: np.ndarray) -> np.ndarray:
     """End-effector position E in the paper plane, ``(..., 2)`` [m]."""
     return point_positions_xy(robot, q)[..., -1, :]
+
+
+def end_effector_path_points(robot: Robot, q: np.ndarray) -> np.ndarray:
+    """E along a motion, in the coordinates its path length is measured in [m].
+
+    Planar arms: the paper plane, ``(..., 2)`` (:func:`end_effector_xy`);
+    other arms: the world frame, ``(..., 3)``.
+    """
+    if robot.planar:
+        return end_effector_xy(robot, q)
+    return forward_kinematics(robot, q)[..., -1, :]
 
 
 def pinocchio_end_effector_xy(robot: Robot, q: np.ndarray) -> np.ndarray:

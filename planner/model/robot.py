@@ -32,6 +32,7 @@ joint where urdfdom would only say "not a valid URDF model", then by Pinocchio.
 from __future__ import annotations
 
 import xml.etree.ElementTree as ET
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -40,7 +41,7 @@ import pinocchio as pin
 
 from planner.exceptions import FrameNotFound, ModelError
 
-__all__ = ["Robot", "to_model_point", "to_plane_point"]
+__all__ = ["Robot", "mesh_dirs", "to_model_point", "to_plane_point"]
 
 #: Model-frame direction of the paper's out-of-plane axis (joint axis of planar arms).
 PLANE_NORMAL = np.array([0.0, -1.0, 0.0])
@@ -87,6 +88,8 @@ class Robot:
         planar: Every joint turns about the paper's plane normal (model -Y)
             and every link lies in the plane Y = 0 (:meth:`require_planar`
             says why not).
+        package_dirs: Folders that resolve ``package://`` mesh URIs.
+        locked_joints: The joints locked out of the URDF's model, with values.
     """
 
     model: pin.Model
@@ -103,6 +106,8 @@ class Robot:
     lower_limits: np.ndarray
     upper_limits: np.ndarray
     planar: bool
+    package_dirs: tuple[Path, ...] = ()
+    locked_joints: tuple[tuple[str, float], ...] = ()
 
     @property
     def nq(self) -> int:
@@ -143,31 +148,48 @@ class Robot:
                 )
 
     @classmethod
-    def from_urdf(cls, path: str | Path, end_effector: str = "tool") -> Robot:
+    def from_urdf(
+        cls,
+        path: str | Path,
+        end_effector: str = "tool",
+        package_dirs: Sequence[str | Path] = (),
+        locked_joints: Mapping[str, float] | None = None,
+    ) -> Robot:
         """Load and check a URDF.
 
         Args:
             path: URDF file.
             end_effector: Name of the end-effector frame (a link or joint name).
+            package_dirs: Folders that resolve ``package://`` mesh URIs (the
+                URDF's folder and its parents are searched after them).
+            locked_joints: Joints to freeze, by name, at a value [rad] ([m] for
+                a prismatic joint): ``pinocchio.buildReducedModel`` removes
+                them, their bodies joining their parents'.  Any joint type
+                may be locked (the Panda's prismatic fingers).
 
         Raises:
-            ModelError: The file is missing or malformed, or the model is not a
-                serial chain of revolute joints with positive link lengths,
-                masses and torque limits (the message names the joint: a
-                prismatic, continuous, floating, planar or spherical joint, a
-                link where the chain branches).
+            ModelError: The file is missing or malformed, a locked joint is
+                unknown or locked outside its limits, or the model (after
+                locking) is not a serial chain of revolute joints with
+                positive masses and torque limits (the message names the
+                joint: a prismatic, continuous, floating, planar or spherical
+                joint, a link where the chain branches); planar arms need
+                positive link lengths too.
             FrameNotFound: No frame is called ``end_effector``.
         """
         path = Path(path)
         if not path.is_file():
             raise ModelError(str(path), "no such file")
+        locked = dict(locked_joints or {})
         tree = _UrdfTree.read(path)
         if tree is not None:
-            tree.check_joints(str(path))
+            tree.check_joints(str(path), skip=locked)
         try:
             model = pin.buildModelFromUrdf(str(path))
         except Exception as exc:  # Pinocchio raises ValueError/RuntimeError
             raise ModelError(str(path), f"cannot be parsed: {exc}") from exc
+        if locked:
+            model = _lock(str(path), model, locked)
         _check_joint_types(str(path), model)
         _check_chain(str(path), model, tree)
         n = model.nq
@@ -176,7 +198,7 @@ class Robot:
         names = tuple(model.names[1:])
         if not model.existFrame(end_effector):
             raise FrameNotFound(str(path), end_effector, [f.name for f in model.frames])
-        ee_id = model.getFrameId(end_effector)
+        ee_id = _frame_id(model, end_effector)
         ee_frame = model.frames[ee_id]
         if ee_frame.parentJoint != n:
             raise ModelError(
@@ -189,8 +211,10 @@ class Robot:
         lengths = np.linalg.norm(segments, axis=1)
         masses = np.array([model.inertias[j].mass for j in range(1, n + 1)])
         limits = np.array(model.effortLimit, dtype=float)
+        axes = _joint_axes(model)
+        planar = _planar_violation(model, axes, segments, names) is None
         for i, name in enumerate(names):
-            if not lengths[i] > 0:
+            if planar and not lengths[i] > 0:
                 raise ModelError(str(path), f"link after joint '{name}' has zero length")
             if not masses[i] > 0:
                 raise ModelError(str(path), f"link after joint '{name}' has no mass")
@@ -198,7 +222,6 @@ class Robot:
                 raise ModelError(
                     str(path), f"joint '{name}' needs a positive effort (torque) limit"
                 )
-        axes = _joint_axes(model)
         robot = cls(
             model=model,
             axes=axes,
@@ -213,9 +236,76 @@ class Robot:
             velocity_limits=np.array(model.velocityLimit, dtype=float),
             lower_limits=np.array(model.lowerPositionLimit, dtype=float),
             upper_limits=np.array(model.upperPositionLimit, dtype=float),
-            planar=_planar_violation(model, axes, segments, names) is None,
+            planar=planar,
+            package_dirs=tuple(Path(d) for d in package_dirs),
+            locked_joints=tuple(locked.items()),
         )
         return robot
+
+
+def mesh_dirs(robot: Robot) -> list[str]:
+    """Where ``package://`` URIs of the robot's meshes are looked up, in order.
+
+    The robot's :attr:`Robot.package_dirs`, then the URDF's folder and each of
+    its parents (``package://NAME/...`` then resolves when the URDF sits in
+    ``.../NAME/urdf/``).
+    """
+    here = robot.urdf_path.resolve().parent
+    return [str(d) for d in robot.package_dirs] + [str(p) for p in (here, *here.parents)]
+
+
+def _lock(path: str, model: pin.Model, locked: dict[str, float]) -> pin.Model:
+    """``model`` with the ``locked`` joints frozen (``pinocchio.buildReducedModel``).
+
+    Raises:
+        ModelError: A locked joint is not in the model, is not a 1-DoF joint,
+            or its value lies outside its position limits.
+    """
+    names = list(model.names)[1:]
+    q = pin.neutral(model)
+    ids = []
+    for name, value in locked.items():
+        if not model.existJointName(name):
+            raise ModelError(
+                path,
+                f"robot.locked_joints: no joint '{name}' (joints: {', '.join(names)})",
+            )
+        j = model.getJointId(name)
+        if model.joints[j].nq != 1:
+            raise ModelError(path, f"robot.locked_joints: joint '{name}' is not a 1-DoF joint")
+        i = model.joints[j].idx_q
+        lo, hi = model.lowerPositionLimit[i], model.upperPositionLimit[i]
+        if not lo <= value <= hi:
+            raise ModelError(
+                path,
+                f"robot.locked_joints: {name} = {value:g} lies outside its limits "
+                f"[{lo:g}, {hi:g}]",
+            )
+        q[i] = value
+        ids.append(j)
+    # buildReducedModel looks each locked joint's frame up by name alone, which fails
+    # where a link shares the joint's name (the SO-100's "gripper"): rename such frames
+    # for the call, then give their names back
+    clash = {
+        f: model.frames[f].name
+        for f in range(len(model.frames))
+        if model.frames[f].name in locked and model.frames[f].type != pin.FrameType.JOINT
+    }
+    for f in clash:
+        model.frames[f].name += "\x00link"
+    reduced = pin.buildReducedModel(model, ids, q)
+    for f in range(len(reduced.frames)):
+        name = reduced.frames[f].name
+        if name.endswith("\x00link"):
+            reduced.frames[f].name = name[: -len("\x00link")]
+    return reduced
+
+
+def _frame_id(model: pin.Model, name: str) -> int:
+    """The frame called ``name``; where a link and a joint share it, the link's (BODY)."""
+    ids = [f for f in range(len(model.frames)) if model.frames[f].name == name]
+    bodies = [f for f in ids if model.frames[f].type == pin.FrameType.BODY]
+    return (bodies or ids)[0]
 
 
 #: Why each non-revolute joint type is refused (completes "joint 'NAME' ...").
@@ -350,10 +440,13 @@ class _UrdfTree:
             )
         return cls(tuple(joints))
 
-    def check_joints(self, path: str) -> None:
-        """Refuse non-revolute joints and revolute joints without full limits, by name."""
+    def check_joints(self, path: str, skip: Mapping[str, float] | None = None) -> None:
+        """Refuse non-revolute joints and revolute joints without full limits, by name.
+
+        Joints named in ``skip`` (locked ones) are not checked.
+        """
         for jt in self.joints:
-            if jt.type == "fixed":
+            if jt.type == "fixed" or (skip is not None and jt.name in skip):
                 continue
             if jt.type != "revolute":
                 why = _REFUSED.get(

@@ -5,11 +5,18 @@
 * ``fig06_path.png``: the end effector's Cartesian path in the paper's (x, y)
   plane with the obstacles (and their outlines grown by the link capsule
   radius, the boundary a link axis must stay outside), arm snapshots along the
-  motion, and the start, via point(s), goal and base.
+  motion, and the start, via point(s), goal and base.  For a spatial plan:
+  the path in three orthogonal views side by side (top x-y, front x-z, side
+  y-z; equal aspect, one scale), the obstacles as their projections (a
+  halfspace shaded below its plane where a view sees it edge-on), the arm's
+  skeleton (base, joint origins, end effector) at the start, via point(s)
+  and goal, and the start, via, goal and base markers.
 * ``fig07_angles.png`` .. ``fig10_torques.png``: joint angles, velocities,
   accelerations and RNEA torques against time, one curve per joint in the
   paper's colours (joint 1 green, joint 2 blue, joint 3 black), the via
-  point(s) as red dots, and on the torque figure each joint's +-limit.
+  point(s) as red dots, and on the torque figure each joint's +-limit.  For a
+  spatial plan the curves carry the robot's joint names, and joints that
+  share a torque limit share its pair of lines.
 * ``fig11_time.png`` .. ``fig13_path_length.png``: convergence of the best
   individual's travel time, joint distance and path length over the
   generations (generations before the first feasible individual are left out).
@@ -40,12 +47,13 @@ import zlib
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING, Any, cast
 
 import numpy as np
 
 from planner.files import write_atomic
-from planner.model.kinematics import point_positions_xy
+from planner.model.collision import obstacle_geometry
+from planner.model.kinematics import forward_kinematics, point_positions_xy
 from planner.task.problem import Problem, build_problem
 
 if TYPE_CHECKING:  # matplotlib is imported when a figure is drawn, not with this module
@@ -55,13 +63,17 @@ if TYPE_CHECKING:  # matplotlib is imported when a figure is drawn, not with thi
     from matplotlib.lines import Line2D
 
     from planner.planning import Plan
+    from planner.task.scenario import Obstacle
     from planner.task.trajectory import TrajectorySamples
 
 __all__ = [
     "DPI",
     "FIGURE_NAMES",
+    "convex_hull",
     "figure_names",
+    "halfspace_region",
     "joint_colour",
+    "obstacle_projection",
     "render_figures",
     "write_figures",
 ]
@@ -89,6 +101,7 @@ _VIA_COLOUR = "red"
 _SIZE = (7.0, 4.8)  # inches
 _SNAPSHOTS = 9  # arm configurations drawn in Fig. 6, evenly spaced in time
 _PAD = 3 / 72  # space around the axes' decorations and a figure legend [in]
+_LIMIT_STYLES: tuple[Any, ...] = ("--", ":", "-.", (0, (6, 2, 1, 2, 1, 2)))  # shared limits
 _PNG_LEVEL = 3  # zlib level of the PNG files; 6 would save ~12 % of the bytes for 2x the time
 
 
@@ -118,6 +131,10 @@ class _Motion:
         ends: ``(m + 2,)`` start, via and final times [s].
         ends_xy: ``(m + 2, n + 1, 2)`` arm points at those times [m].
         xy: ``(N, n + 1, 2)`` arm points at the dense samples [m].
+        ends_xyz: Spatial plans: ``(m + 2, n + 2, 3)`` the world origin (the
+            base), the joint origins and the end effector at the start, via
+            and final times [m]; None for planar plans.
+        xyz: Spatial plans: ``(N, n + 2, 3)`` the same at the dense samples.
     """
 
     problem: Problem
@@ -129,6 +146,15 @@ class _Motion:
     ends: np.ndarray
     ends_xy: np.ndarray
     xy: np.ndarray
+    ends_xyz: np.ndarray | None = None
+    xyz: np.ndarray | None = None
+
+
+def _skeleton(problem: Problem, q: np.ndarray) -> np.ndarray:
+    """``(..., n + 2, 3)``: the world origin, then :func:`forward_kinematics`'s points."""
+    pts = forward_kinematics(problem.robot, q)
+    origin = np.zeros(pts.shape[:-2] + (1, 3))
+    return np.concatenate([origin, pts], axis=-2)
 
 
 def _motion(plan: Plan) -> _Motion:
@@ -141,6 +167,10 @@ def _motion(plan: Plan) -> _Motion:
     via_times = ends[1:-1]
     via = traj.at(via_times)
     via_tau = problem.dynamics.torques(via.q[0], via.qd[0], via.qdd[0])
+    q_ends = traj.at(ends).q[0]
+    spatial: dict[str, np.ndarray] = {}
+    if problem.spatial:
+        spatial = {"ends_xyz": _skeleton(problem, q_ends), "xyz": _skeleton(problem, dense.q[0])}
     return _Motion(
         problem=problem,
         dense=dense,
@@ -149,8 +179,9 @@ def _motion(plan: Plan) -> _Motion:
         via=via,
         via_tau=via_tau,
         ends=ends,
-        ends_xy=point_positions_xy(problem.robot, traj.at(ends).q[0]),
+        ends_xy=point_positions_xy(problem.robot, q_ends),
         xy=point_positions_xy(problem.robot, dense.q[0]),
+        **spatial,
     )
 
 
@@ -336,15 +367,17 @@ def _fig_path(plan: Plan, mo: _Motion) -> Figure:
     # The circles are added as plain artists: the limits are set below, and
     # add_patch's update of the data limits (exact Bezier extents) costs.
     for k, ob in enumerate(sc.obstacles):
-        ax.add_artist(Circle(ob.center, ob.radius, fc="0.55", ec="0.25", lw=1.0, zorder=2))
+        assert ob.center is not None and ob.radius is not None  # circles (a planar task)
+        center = cast("tuple[float, float]", ob.center)
+        ax.add_artist(Circle(center, ob.radius, fc="0.55", ec="0.25", lw=1.0, zorder=2))
         if radius > 0:
             ax.add_artist(
                 Circle(
-                    ob.center, ob.radius + radius, fill=False, ec="0.25", ls="--", lw=0.9, zorder=2
+                    center, ob.radius + radius, fill=False, ec="0.25", ls="--", lw=0.9, zorder=2
                 )
             )
         ax.annotate(
-            f"O{k + 1}", ob.center, ha="center", va="center", fontsize=7, color="white", zorder=3
+            f"O{k + 1}", center, ha="center", va="center", fontsize=7, color="white", zorder=3
         )
     if sc.obstacles:
         handles.append(
@@ -495,6 +528,405 @@ def _fig_path(plan: Plan, mo: _Motion) -> Figure:
     return fig
 
 
+# -- Fig. 6, spatial plans -----------------------------------------------------
+
+#: The views of a spatial Fig. 6: name, then the world axes (0 x, 1 y, 2 z)
+#: along the view's horizontal and vertical.
+_VIEWS = (("top", 0, 1), ("front", 0, 2), ("side", 1, 2))
+_AXIS_NAMES = "xyz"
+_VIEWS_SIZE = (12.0, 5.0)  # inches
+_CIRCLE_POINTS = 72  # points on each circle of a cylinder's or capsule's outline
+_EDGE_ON = 1e-3  # a halfspace's normal within this of a view's plane: seen edge-on
+_OBSTACLE_LOOK: dict[str, Any] = {"fc": "0.55", "ec": "0.25", "lw": 1.0, "alpha": 0.5}
+_HALFSPACE_LOOK: dict[str, Any] = {"fc": "#d8c7a4", "ec": "none", "alpha": 0.7}
+
+
+def convex_hull(points: np.ndarray) -> np.ndarray:
+    """Vertices of the convex hull of 2D points, counter-clockwise (monotone chain).
+
+    Args:
+        points: ``(k, 2)`` points.
+
+    Returns:
+        ``(h, 2)`` the hull's vertices, counter-clockwise from the lowest-x
+        (then lowest-y) point, without collinear points.
+    """
+    pts = np.unique(np.asarray(points, dtype=float).reshape(-1, 2), axis=0)  # sorted by x, y
+    if len(pts) < 3:
+        return pts
+
+    def half(seq: np.ndarray) -> list[np.ndarray]:
+        chain: list[np.ndarray] = []
+        for p in seq:
+            while len(chain) >= 2:
+                (ax_, ay), (bx, by) = chain[-2], chain[-1]
+                if (bx - ax_) * (p[1] - ay) - (by - ay) * (p[0] - ax_) > 0:
+                    break
+                chain.pop()
+            chain.append(p)
+        return chain
+
+    lower, upper = half(pts), half(pts[::-1])
+    return np.array(lower[:-1] + upper[:-1])
+
+
+def _circle(center: np.ndarray, u: np.ndarray, v: np.ndarray, r: float) -> np.ndarray:
+    """``(_CIRCLE_POINTS, d)`` points of the circle ``center + r (cos a u + sin a v)``."""
+    a = np.linspace(0.0, 2.0 * np.pi, _CIRCLE_POINTS, endpoint=False)
+    return center + r * (np.cos(a)[:, None] * u + np.sin(a)[:, None] * v)
+
+
+def obstacle_projection(ob: Obstacle, h: int, v: int) -> np.ndarray | tuple[np.ndarray, float]:
+    """A solid obstacle's orthogonal projection on the world axes ``h``, ``v`` (0 x, 1 y, 2 z).
+
+    Args:
+        ob: A sphere, box, cylinder or capsule (placed and turned as
+            :func:`planner.model.collision.obstacle_geometry` places it).
+        h: World axis along the view's horizontal.
+        v: World axis along the view's vertical.
+
+    Returns:
+        A sphere: its projected centre ``(2,)`` and radius [m].  Else the
+        projection's outline, ``(k, 2)`` counter-clockwise [m]: the convex
+        hull of a box's 8 projected corners (exact), of the projections of a
+        cylinder's two rims (:data:`_CIRCLE_POINTS` points each, inscribed in
+        the exact outline), or of two discs about a capsule's projected axis
+        ends (its exact outline, likewise inscribed).
+
+    Raises:
+        ValueError: ``ob`` is a halfspace or a circle (no bounded solid).
+    """
+    if ob.planar or ob.shape == "halfspace":
+        raise ValueError(f"a {ob.shape} has no bounded projection")
+    _, placement = obstacle_geometry(ob)
+    R, c = np.asarray(placement.rotation), np.asarray(placement.translation)
+    if ob.shape == "sphere":
+        assert ob.radius is not None
+        return c[[h, v]], float(ob.radius)
+    if ob.shape == "box":
+        assert ob.size is not None
+        signs = np.array([[sx, sy, sz] for sx in (-1, 1) for sy in (-1, 1) for sz in (-1, 1)])
+        pts = c + (signs * np.asarray(ob.size, dtype=float) / 2.0) @ R.T
+        return convex_hull(pts[:, [h, v]])
+    assert ob.radius is not None and ob.length is not None
+    r, half = float(ob.radius), float(ob.length) / 2.0
+    axis = R[:, 2]
+    ends = (c - half * axis, c + half * axis)
+    if ob.shape == "cylinder":
+        rims = [_circle(e, R[:, 0], R[:, 1], r) for e in ends]
+        return convex_hull(np.concatenate(rims)[:, [h, v]])
+    e2 = np.eye(2)
+    discs = [_circle(e[[h, v]], e2[0], e2[1], r) for e in ends]  # capsule
+    return convex_hull(np.concatenate(discs))
+
+
+def _halfspace_normal(ob: Obstacle) -> tuple[np.ndarray, float]:
+    """A halfspace's unit normal (world) and offset: it is ``{p : n . p <= d}``."""
+    _, placement = obstacle_geometry(ob)
+    n = np.asarray(placement.rotation)[:, 2]
+    return n, float(n @ np.asarray(placement.translation))
+
+
+def _halfspace_text(ob: Obstacle) -> str:
+    """``"halfspace z ≤ -0.01 m"`` for an axis-aligned halfspace, else ``"tilted halfspace"``."""
+    n, d = _halfspace_normal(ob)
+    k = int(np.argmax(np.abs(n)))
+    if 1.0 - abs(n[k]) < _EDGE_ON**2:
+        return f"halfspace {_AXIS_NAMES[k]} {'≤' if n[k] > 0 else '≥'} {d * np.sign(n[k]):.3g} m"
+    return "tilted halfspace"
+
+
+def halfspace_region(
+    ob: Obstacle,
+    h: int,
+    v: int,
+    xlim: tuple[float, float],
+    ylim: tuple[float, float],
+) -> np.ndarray | None:
+    """The part of the view rectangle a halfspace covers, if the view sees its plane edge-on.
+
+    Args:
+        ob: A halfspace.
+        h: World axis along the view's horizontal (0 x, 1 y, 2 z).
+        v: World axis along the view's vertical.
+        xlim: The view's horizontal limits [m].
+        ylim: The view's vertical limits [m].
+
+    Returns:
+        ``(k, 2)`` the polygon of the rectangle on the halfspace's side of
+        its plane (empty if none of it is), or None when the plane is not
+        seen edge-on (its normal has a component along the view direction).
+    """
+    n, d = _halfspace_normal(ob)
+    depth = 3 - h - v  # the axis the view looks along
+    if abs(n[depth]) > _EDGE_ON:
+        return None
+    m = n[[h, v]] / np.linalg.norm(n[[h, v]])
+    d = d / float(np.linalg.norm(n[[h, v]]))
+    (x0, x1), (y0, y1) = sorted(xlim), sorted(ylim)
+    rect = np.array([[x0, y0], [x1, y0], [x1, y1], [x0, y1]])
+    s = rect @ m - d  # <= 0 inside
+    out: list[np.ndarray] = []
+    for k in range(4):  # Sutherland-Hodgman against the one line
+        p, q, sp, sq = rect[k], rect[(k + 1) % 4], s[k], s[(k + 1) % 4]
+        if sp <= 0:
+            out.append(p)
+        if (sp < 0 < sq) or (sq < 0 < sp):
+            out.append(p + (q - p) * (sp / (sp - sq)))
+    return np.array(out).reshape(-1, 2)
+
+
+def _views_figure() -> tuple[Figure, list[Axes]]:
+    """A figure on its own Agg canvas with the views' axes (:func:`_fit_views` places them)."""
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+
+    fig = Figure(figsize=_VIEWS_SIZE, dpi=DPI, layout="none")  # type: ignore[arg-type]
+    FigureCanvasAgg(fig)
+    return fig, [fig.add_subplot(1, len(_VIEWS), k + 1) for k in range(len(_VIEWS))]
+
+
+def _fit_views(fig: Figure, axes: Sequence[Axes], legend: Legend, title: Any) -> None:
+    """Place the square ``axes`` side by side between the ``title`` text and the ``legend`` below.
+
+    :func:`_fit` for a row of equal-aspect views of equal limits: each square
+    as large as the room allows, the rows of decorations aligned, the room
+    left over shared between the gaps; measured once, at the default
+    positions (again if the ticks moved), and the axis labels then fixed.
+    """
+    from matplotlib.transforms import ScaledTranslation
+
+    renderer = fig.canvas.get_renderer()  # type: ignore[attr-defined]
+    width, height, dpi = fig.bbox.width, fig.bbox.height, fig.dpi
+    pad = _PAD * dpi
+    bottom = legend.get_window_extent(renderer).height + 2 * pad
+    top = title.get_window_extent(renderer).height + pad
+
+    def ticks() -> list[np.ndarray]:
+        return [
+            t for ax in axes for t in (ax.xaxis.get_majorticklocs(), ax.yaxis.get_majorticklocs())
+        ]
+
+    for _ in range(2):
+        before = ticks()
+        measured = []
+        for ax in axes:
+            tight = ax.get_tightbbox(renderer, for_layout_only=True)
+            at = ax.bbox.frozen()
+            if tight is None:  # pragma: no cover - an axes always has a frame
+                tight = at
+            measured.append(
+                (at, at.x0 - tight.x0, tight.x1 - at.x1, at.y0 - tight.y0, tight.y1 - at.y1)
+            )
+        sides = sum(m[1] + m[2] for m in measured)
+        y0 = bottom + max(m[3] for m in measured) + pad
+        y1 = height - top - max(m[4] for m in measured) - pad
+        side = min(y1 - y0, (width - 2 * pad - sides - 4 * pad * (len(axes) - 1)) / len(axes))
+        gap = (width - 2 * pad - sides - len(axes) * side) / (len(axes) - 1)
+        x = pad
+        for ax, (_, left, right, _, _) in zip(axes, measured, strict=True):
+            ax.set_position(
+                (
+                    (x + left) / width,
+                    (y1 - side) / height,
+                    side / width,
+                    side / height,
+                )
+            )
+            x += left + side + right + gap
+        if all(np.array_equal(a, b) for a, b in zip(before, ticks(), strict=True)):
+            break
+    else:
+        return  # the ticks moved again: leave the labels to the automatic placement
+    inches = fig.dpi_scale_trans
+    for ax, (at, *_) in zip(axes, measured, strict=True):
+        below = (at.y0 - ax.xaxis.label.get_position()[1]) / dpi
+        left = (at.x0 - ax.yaxis.label.get_position()[0]) / dpi
+        ax.xaxis.set_label_coords(0.5, 0.0, ax.transAxes + ScaledTranslation(0, -below, inches))
+        ax.yaxis.set_label_coords(0.0, 0.5, ax.transAxes + ScaledTranslation(-left, 0, inches))
+
+
+def _fig_path_spatial(plan: Plan, mo: _Motion) -> Figure:
+    """Fig. 6 of a spatial plan: the top, front and side views of the motion."""
+    from matplotlib.lines import Line2D
+    from matplotlib.patches import Circle, Patch, Polygon
+
+    assert mo.xyz is not None and mo.ends_xyz is not None
+    sc = plan.scenario
+    fig, axes = _views_figure()
+    solids = [(k, ob) for k, ob in enumerate(sc.obstacles) if ob.shape != "halfspace"]
+    planes = [(k, ob) for k, ob in enumerate(sc.obstacles) if ob.shape == "halfspace"]
+    outlines = {(k, h, v): obstacle_projection(ob, h, v) for k, ob in solids for _, h, v in _VIEWS}
+
+    # One scale for all three views: a cube about everything but the
+    # halfspaces (the path, the arm at the key times, the goal, the base and
+    # the obstacles' projections), the limits set before the halfspaces are cut.
+    target = np.asarray(sc.goal.position, dtype=float)
+    pts = np.concatenate(
+        [mo.xyz[:, -1], mo.ends_xyz.reshape(-1, 3), target[None], np.zeros((1, 3))]
+    )
+    pts = pts[np.isfinite(pts).all(axis=1)]
+    lo, hi = pts.min(axis=0), pts.max(axis=0)
+    for (_, h, v), out in outlines.items():
+        if isinstance(out, tuple):
+            c, r = out
+            o_lo, o_hi = c - r, c + r
+        else:
+            o_lo, o_hi = out.min(axis=0), out.max(axis=0)
+        lo[[h, v]] = np.minimum(lo[[h, v]], o_lo)
+        hi[[h, v]] = np.maximum(hi[[h, v]], o_hi)
+    span = float(np.max(hi - lo))
+    span = 1.1 * span + 0.02 if span > 0 else 1.0
+    mid = (lo + hi) / 2.0
+    lims = [(float(mid[k] - span / 2), float(mid[k] + span / 2)) for k in range(3)]
+
+    m = len(mo.via_times)
+    keys = [
+        ("start", "tab:green"),
+        *[(f"via {k + 1}" if m > 1 else "via", _VIA_COLOUR) for k in range(m)],
+        ("goal", "tab:blue"),
+    ]
+    ee = mo.xyz[:, -1]
+    e_start = mo.ends_xyz[0, -1]
+    vias = mo.ends_xyz[1:-1, -1]
+    handles: list[Any] = []
+    for i, (name, h, v) in enumerate(_VIEWS):
+        ax = axes[i]
+        first = i == 0
+
+        def lab(text: str, first: bool = first) -> str | None:
+            return text if first else None
+
+        for k, _ in solids:
+            out = outlines[(k, h, v)]
+            if isinstance(out, tuple):
+                (x, y), r = out
+                patch: Any = Circle((float(x), float(y)), r, zorder=2, **_OBSTACLE_LOOK)
+            else:
+                patch = Polygon(out, closed=True, zorder=2, **_OBSTACLE_LOOK)
+            patch.set_gid(f"O{k + 1}")
+            ax.add_artist(patch)  # not add_patch: the limits are set here
+        ax.set_xlim(*lims[h])
+        ax.set_ylim(*lims[v])
+        for k, ob in planes:
+            region = halfspace_region(ob, h, v, lims[h], lims[v])
+            if region is None or len(region) < 3:
+                continue
+            shade = Polygon(region, closed=True, zorder=1, **_HALFSPACE_LOOK)
+            shade.set_gid(f"O{k + 1}")
+            ax.add_artist(shade)
+            n, d = _halfspace_normal(ob)
+            hv = n[[h, v]]
+            edge = region[np.abs(region @ hv - d) <= 1e-9 * max(1.0, span)]
+            if len(edge) >= 2:
+                ax.plot(*edge[[0, -1]].T, "-", color="0.35", lw=1.0, zorder=1.5)
+
+        for k, (key, colour) in enumerate(keys):
+            arm = mo.ends_xyz[k]
+            (line,) = ax.plot(
+                arm[:, h],
+                arm[:, v],
+                "-",
+                color=colour,
+                lw=1.5,
+                alpha=0.55,
+                zorder=4,
+                solid_capstyle="round",
+                label=lab(f"arm at {key} (t = {mo.ends[k]:.3f} s)"),
+            )
+            ax.plot(
+                arm[1:-1, h],
+                arm[1:-1, v],
+                "o",
+                color=colour,
+                ms=3.5,
+                mfc="white",
+                mew=1.0,
+                alpha=0.55,
+                zorder=4.1,
+            )
+            if first:
+                handles.append(line)
+        (path,) = ax.plot(
+            ee[:, h],
+            ee[:, v],
+            "-",
+            color="tab:orange",
+            lw=2.0,
+            zorder=6,
+            label=lab(f"end-effector path ({plan.evaluation.f_traj:.3f} m)"),
+        )
+        start = ax.plot(
+            e_start[h],
+            e_start[v],
+            "o",
+            color="tab:green",
+            ms=8,
+            mec="black",
+            zorder=7,
+            label=lab("start E ({:.3f}, {:.3f}, {:.3f})".format(*e_start)),
+        )[0]
+        via = ax.plot(
+            vias[:, h],
+            vias[:, v],
+            "o",
+            color=_VIA_COLOUR,
+            ms=7,
+            mec="black",
+            zorder=7,
+            label=lab(_via_label(mo.via_times)),
+        )[0]
+        goal = ax.plot(
+            target[h],
+            target[v],
+            "*",
+            color="tab:blue",
+            ms=13,
+            mec="black",
+            zorder=7,
+            label=lab("goal ({:g}, {:g}, {:g})".format(*target)),
+        )[0]
+        base = ax.plot(0.0, 0.0, "s", color="black", ms=7, zorder=7, label=lab("base"))[0]
+        if first:
+            handles[:0] = [path]
+            handles += [start, via, goal, base]
+        ax.set_aspect("equal", adjustable="box")
+        ax.set_xlabel(f"{_AXIS_NAMES[h]} [m]")
+        ax.set_ylabel(f"{_AXIS_NAMES[v]} [m]")
+        _title(ax, f"{name} view ({_AXIS_NAMES[h]}–{_AXIS_NAMES[v]})")
+        ax.grid(True, alpha=0.3)
+
+    if solids:
+        handles.insert(1, Patch(label="obstacle (its projection)", **_OBSTACLE_LOOK))
+    at = 1 + bool(solids)
+    for k, ob in planes:
+        normal = _halfspace_normal(ob)[0]
+        seen = [name for name, h, v in _VIEWS if abs(normal[3 - h - v]) <= _EDGE_ON]
+        text = f"O{k + 1}: {_halfspace_text(ob)}"
+        if seen:
+            views = " and ".join(seen) + (" views" if len(seen) > 1 else " view")
+            handles.insert(at, Patch(label=f"{text}, shaded in the {views}", **_HALFSPACE_LOOK))
+        else:
+            note = f"{text}, not drawn (no view sees it edge-on)"
+            handles.insert(at, Line2D([], [], ls="none", label=note))
+        at += 1
+    ok = "collision-free" if plan.verification.collision_free else "COLLIDES"
+    clearances = plan.verification.min_clearance
+    clear = f"min clearance {min(clearances):.3f} m" if clearances else "no obstacles"
+    title = fig.text(
+        0.5,
+        1.0 - _PAD * fig.dpi / fig.bbox.height,
+        f"Fig. 6: Cartesian path with obstacle avoidance, in three views\n"
+        f"{ok}, {clear}, t_total {plan.evaluation.t_total:.3f} s",
+        ha="center",
+        va="top",
+        fontsize=10,
+    )
+    legend = fig.legend(handles=handles, loc="outside lower center", fontsize=8, ncols=4)
+    _fit_views(fig, axes, legend, title)
+    return fig
+
+
 # -- Figs 7-10 ----------------------------------------------------------------
 
 
@@ -510,15 +942,20 @@ def _fig_time(
     fig, ax = _new_figure()
     t = mo.dense.t[0]
     n = values.shape[1]
+    spatial = mo.problem.spatial
+    names = mo.problem.robot.joint_names
     for i in range(n):
         c = joint_colour(i)
-        ax.plot(t, values[:, i], color=c, lw=1.6, label=f"joint {i + 1}")
-        if limits is not None:
+        label = f"joint {i + 1}: {names[i]}" if spatial else f"joint {i + 1}"
+        ax.plot(t, values[:, i], color=c, lw=1.6, label=label)
+        if limits is not None and not spatial:
             lim = float(limits[i])
             ax.axhline(lim, color=c, ls="--", lw=0.9, alpha=0.8)
             ax.axhline(
                 -lim, color=c, ls="--", lw=0.9, alpha=0.8, label=f"joint {i + 1} limit ±{lim:g}"
             )
+    if limits is not None and spatial:
+        _shared_limits(ax, limits)
     for tv in mo.via_times:
         ax.axvline(tv, color="0.4", ls="--", lw=0.9)
     ax.plot(
@@ -537,9 +974,39 @@ def _fig_time(
     ax.set_ylabel(ylabel)
     _title(ax, f"Fig. {number}: {title}")
     ax.grid(True, alpha=0.3)
-    legend = fig.legend(loc="outside lower center", fontsize=8, ncols=min(n + 1, 4))
+    ncols = 3 if spatial else min(n + 1, 4)  # the joint names are wider than "joint i"
+    legend = fig.legend(loc="outside lower center", fontsize=8, ncols=ncols)
     _fit(fig, ax, legend, "bottom")
     return fig
+
+
+def _joint_list(idx: Sequence[int]) -> str:
+    """``"joint 5"``, ``"joints 1-4"`` or ``"joints 1, 3"`` (0-based ``idx``, ascending)."""
+    k = [i + 1 for i in idx]
+    if len(k) == 1:
+        return f"joint {k[0]}"
+    if k == list(range(k[0], k[-1] + 1)):
+        return f"joints {k[0]}–{k[-1]}"
+    return "joints " + ", ".join(str(i) for i in k)
+
+
+def _shared_limits(ax: Axes, limits: np.ndarray) -> None:
+    """One pair of +-limit lines per distinct limit: the joint's colour, grey if shared.
+
+    The pairs take turns at the dash patterns, so that two grey pairs differ.
+    """
+    groups: dict[float, list[int]] = {}
+    for i, lim in enumerate(np.asarray(limits, dtype=float)):
+        groups.setdefault(float(lim), []).append(i)
+    for k, (lim, idx) in enumerate(groups.items()):
+        look: dict[str, Any] = {
+            "color": joint_colour(idx[0]) if len(idx) == 1 else "0.35",
+            "ls": _LIMIT_STYLES[k % len(_LIMIT_STYLES)],
+            "lw": 0.9,
+            "alpha": 0.8,
+        }
+        ax.axhline(lim, **look)
+        ax.axhline(-lim, label=f"±{lim:g} limit, {_joint_list(idx)}", **look)
 
 
 # -- Figs 11-13 ---------------------------------------------------------------
@@ -612,7 +1079,9 @@ def _makers(plan: Plan) -> dict[str, Callable[[], Figure]]:
     d, v = mo.dense, mo.via
     limits = mo.problem.robot.torque_limits
     makers: dict[str, Callable[[], Figure]] = {
-        FIGURE_NAMES[0]: lambda: _fig_path(plan, mo),
+        FIGURE_NAMES[0]: lambda: (_fig_path_spatial if mo.problem.spatial else _fig_path)(
+            plan, mo
+        ),
         FIGURE_NAMES[1]: lambda: _fig_time(
             mo, d.q[0], v.q[0], 7, "Joint angles versus traveling time", "joint angle [rad]"
         ),

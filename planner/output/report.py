@@ -132,11 +132,11 @@ def format_tables(plan: Plan) -> str:
         f"{v.within_torque_limits}; within joint limits: {v.within_joint_limits}",
         "  min clearance per obstacle [m]: " + ", ".join(f"{c:.4f}" for c in v.min_clearance),
     ]
+    if v.min_self_clearance is not None:
+        lines.append(f"  min self-collision clearance [m]: {v.min_self_clearance:.4f}")
     if v.first_contact is not None:
         c = v.first_contact
-        lines.append(
-            f"  first contact: link {c.link} with obstacle {c.obstacle} at t={c.time:.3f} s"
-        )
+        lines.append(f"  first contact: link {c.link} with {c.what} at t={c.time:.3f} s")
     if v.worst_torque is not None:
         w = v.worst_torque
         lines.append(

@@ -62,6 +62,8 @@ def planar_unavailable(problem: Problem) -> str | None:
     repair's gravity from RNEA.)
     """
     robot, collision = problem.robot, problem.collision
+    if problem.spatial:
+        return "the task is spatial (a goal in space among solids)"
     if not robot.planar:
         return (
             "the arm is not planar (every joint about the plane normal, every link in the plane)"

@@ -305,13 +305,15 @@ class SearchEvaluator(CachedEvaluator):
         self.backend = select_backend(problem, self.settings.backend) if analytic else "general"
         planar = self.backend == "planar"
         self.clearance = planar_clearance(problem) if planar else None
-        self._bounds = None if planar else distance.pair_bounds(problem.collision)
+        self._bounds = None if planar else distance.pair_bounds(problem.search_collision)
         robot = problem.robot
         self._limits = robot.torque_limits
         self._target = robot.torque_limits * (1.0 - self.settings.torque_margin)
         # how far link points reach from each joint axis (the capsule chain for planar)
-        collision = problem.collision
+        collision = problem.search_collision
         self._rho = collision.link_reach()
+        #: the same per (link, target) column (self-collision has its own reach)
+        self._target_rho = collision.target_reach()
         try:
             self._planar: PlanarDynamics | None = PlanarDynamics(robot)
         except ValueError:
@@ -517,13 +519,14 @@ class SearchEvaluator(CachedEvaluator):
         assert self._bounds is not None
         ee, d, _ = self._bounds.distances(s.q, delta)
         link = d.min(axis=-1) if d.shape[-1] else np.full(s.q.shape, np.inf)
+        columns = d.reshape(d.shape[:-2] + (-1,))  # (B, N, n * T): the between-sample check's
         nearest = link.min(axis=-1)
         if exact:
             band = self.settings.coal_band
             count = (nearest < -band).sum(axis=1)
             rows, cols = np.nonzero(np.abs(nearest) <= band)
             if rows.size:
-                hit = problem.collision.collides(s.q[rows, cols])
+                hit = problem.search_collision.collides(s.q[rows, cols])
                 np.add.at(count, rows[hit], 1)
         else:
             count = (nearest < 0.0).sum(axis=1)
@@ -534,7 +537,7 @@ class SearchEvaluator(CachedEvaluator):
         depth_sum = (CONTACT_VIOLATION * touching + depth).sum(axis=1)
         graze = CONTACT_VIOLATION  # Coal's contact without a negative distance
         contact = np.where(count > 0, np.where(touching.any(axis=1), depth_sum, graze), 0.0)
-        f_theta, f_traj = path_indices(s.q, to_plane_point(ee))
+        f_theta, f_traj = path_indices(s.q, to_plane_point(ee) if robot.planar else ee)
         return _Pass(
             traj,
             s,
@@ -547,6 +550,7 @@ class SearchEvaluator(CachedEvaluator):
             excess + contact,
             None,
             link,
+            columns,
         )
 
     def _search_values(
@@ -660,7 +664,8 @@ class SearchEvaluator(CachedEvaluator):
             repaired,
         )
         if p.link is not None:
-            self._stash = (self.computed, p.traj, p.samples.q, p.link)
+            clear = p.columns if p.columns is not None else p.link
+            self._stash = (self.computed, p.traj, p.samples.q, clear)
         return ev
 
     def screen(self, genes: np.ndarray) -> SearchBatch:
@@ -771,7 +776,8 @@ class SearchEvaluator(CachedEvaluator):
                 return traj.coefficients[local], traj.durations[local], sq[local], sl[local]
         p = self._pass(self._genes[rows], self.samples_per_segment, exact=False)
         assert p.link is not None
-        return p.traj.coefficients, p.traj.durations, p.samples.q, p.link
+        clear = p.columns if p.columns is not None else p.link
+        return p.traj.coefficients, p.traj.durations, p.samples.q, clear
 
     def _between_general(self, rows: np.ndarray) -> np.ndarray:
         """:meth:`_between_samples` of the general backend [m].
@@ -786,16 +792,25 @@ class SearchEvaluator(CachedEvaluator):
         """
         assert self._bounds is not None
         k = self.samples_per_segment
-        coefficients, durations, q, link = self._samples_of(rows)
+        coefficients, durations, q, cols = self._samples_of(rows)
         delta = self.settings.clearance_margin
-        rho = self._rho
+        rho = self._target_rho
+        n_links = q.shape[-1]
+
+        targets = cols.shape[-1] // n_links
+        if targets == 0:  # nothing to touch
+            return np.zeros(len(rows))
+
+        def per_link(values: np.ndarray) -> np.ndarray:  # (..., n * T) -> (..., n)
+            return values.reshape(values.shape[:-1] + (n_links, targets)).min(axis=-1)
+
         total = np.zeros(len(rows))
-        low = _interval_low(q[:, :-1], q[:, 1:], link[:, :-1], link[:, 1:], rho)
+        low = _interval_low(q[:, :-1], q[:, 1:], cols[:, :-1], cols[:, 1:], rho)
         row, r = np.nonzero((low < delta).any(axis=-1))
         seg = r // k
         lo = (r % k) * (durations[row, seg] / k)
         hi = lo + durations[row, seg] / k
-        qa, qb, da, db = q[row, r], q[row, r + 1], link[row, r], link[row, r + 1]
+        qa, qb, da, db = q[row, r], q[row, r + 1], cols[row, r], cols[row, r + 1]
         low = low[row, r]
         for m in self._levels:
             if not row.size:
@@ -807,8 +822,8 @@ class SearchEvaluator(CachedEvaluator):
                 c[..., 1] + t * (c[..., 2] + t * (c[..., 3] + t * (c[..., 4] + t * c[..., 5])))
             )
             _, dc, _ = self._bounds.distances(qc, delta)
-            lc = dc.min(axis=-1) if dc.shape[-1] else np.full(qc.shape, np.inf)
-            np.add.at(total, row, np.maximum(delta - lc, 0.0).sum(axis=(1, 2)))
+            lc = dc.reshape(dc.shape[:-2] + (-1,))  # (I, m - 1, n * T)
+            np.add.at(total, row, np.maximum(delta - per_link(lc), 0.0).sum(axis=(1, 2)))
             ends_q = np.concatenate([qa[:, None], qc, qb[:, None]], axis=1)  # (I, m + 1, n)
             ends_d = np.concatenate([da[:, None], lc, db[:, None]], axis=1)
             pieces = _interval_low(
@@ -829,7 +844,7 @@ class SearchEvaluator(CachedEvaluator):
             )
             low = pieces[i, piece]
         # the pieces left below delta after the last level
-        np.add.at(total, row, np.maximum(delta - low, 0.0).sum(axis=-1))
+        np.add.at(total, row, np.maximum(delta - per_link(low), 0.0).sum(axis=-1))
         return total
 
 
@@ -850,6 +865,9 @@ class _Pass:
         link: ``(B, N, n)`` link clearances [m]: analytic (planar backend), or
             Coal's below delta and lower bounds of at least delta elsewhere
             (general backend).
+        columns: General backend: ``(B, N, n * T)`` the same per (link,
+            target) (:meth:`planner.model.collision.CollisionModel.distances`),
+            for the between-sample check; None on the planar backend.
     """
 
     traj: Trajectory
@@ -863,14 +881,15 @@ class _Pass:
     fit: np.ndarray
     gravity: np.ndarray | None
     link: np.ndarray | None
+    columns: np.ndarray | None = None
 
 
 def _interval_low(
     qa: np.ndarray, qb: np.ndarray, da: np.ndarray, db: np.ndarray, rho: np.ndarray
 ) -> np.ndarray:
-    """Lower bounds ``(..., n)`` of each link's clearance between two samples [m].
+    """Lower bounds ``(..., C)`` of each clearance column between two samples [m].
 
-    min(d_a, d_b, (d_a + d_b - B) / 2), B = sum_i |q_b,i - q_a,i| rho[i, link]
+    min(d_a, d_b, (d_a + d_b - B) / 2), B = sum_i |q_b,i - q_a,i| rho[i, column]
     (:func:`planner.planar.kernels.between_samples`'s bound, for arrays).
     """
     travel = np.abs(qb - qa) @ rho

@@ -64,16 +64,39 @@ class Chromosome:
         bounds: Gene ranges from the scenario.
         fixed_orientation: The goal fixes the end effector's orientation (no
             ``theta_g`` gene).
+        posture_joints: Spatial arms: the joints (0-based) whose goal angles
+            are the posture genes; None: the planar layout.
+        joint_limits: ``(lower, upper)`` joint limits [rad] that the via-angle
+            and posture gene ranges are cut to (spatial arms); None: the
+            scenario's ranges as they are (the paper's).
     """
 
     n_joints: int
     n_via: int
     bounds: GeneBounds
     fixed_orientation: bool = False
+    posture_joints: tuple[int, ...] | None = None
+    joint_limits: tuple[tuple[float, ...], tuple[float, ...]] | None = None
+
+    def __post_init__(self) -> None:
+        if self.joint_limits is not None:
+            lo, hi = self.joint_limits
+            if len(lo) != self.n_joints or len(hi) != self.n_joints:
+                raise ValueError(f"joint_limits needs {self.n_joints} lower and upper limits")
+        if self.posture_joints is not None and any(
+            not 0 <= i < self.n_joints for i in self.posture_joints
+        ):
+            raise ValueError(f"posture joints {self.posture_joints} out of range")
 
     @property
     def posture_names(self) -> tuple[str, ...]:
-        """Names of the posture genes (:func:`planner.model.kinematics.posture_gene_names`)."""
+        """Names of the posture genes.
+
+        Planar arms: :func:`planner.model.kinematics.posture_gene_names`;
+        spatial arms: ``theta{i}_goal`` of each posture joint i (1-based).
+        """
+        if self.posture_joints is not None:
+            return tuple(f"theta{i + 1}_goal" for i in self.posture_joints)
         return posture_gene_names(self.n_joints, self.fixed_orientation)
 
     @property
@@ -124,15 +147,28 @@ class Chromosome:
     def _bound(self, side: int) -> np.ndarray:
         mn = self.n_via * self.n_joints
         b = self.bounds
-        out = np.concatenate(
-            [
-                np.full(mn, b.via_angle[side]),
-                np.full(mn, b.via_velocity[side]),
-                np.full(self.n_via + 1, b.segment_time[side]),
+        angles = np.full(self.n_joints, b.via_angle[side])
+        if self.posture_joints is not None:
+            posture = np.full(len(self.posture_joints), b.goal_angle[side])
+        else:
+            posture = np.array(
                 [
                     b.final_orientation[side] if name == "theta_g" else b.goal_angle[side]
                     for name in self.posture_names
-                ],
+                ]
+            )
+        if self.joint_limits is not None:  # the gene ranges within the joint limits
+            limit = np.asarray(self.joint_limits[side], dtype=float)
+            pick = np.maximum if side == 0 else np.minimum
+            angles = pick(angles, limit)
+            if self.posture_joints is not None:
+                posture = pick(posture, limit[list(self.posture_joints)])
+        out = np.concatenate(
+            [
+                np.tile(angles, self.n_via),
+                np.full(mn, b.via_velocity[side]),
+                np.full(self.n_via + 1, b.segment_time[side]),
+                posture,
             ]
         )
         out.setflags(write=False)

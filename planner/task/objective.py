@@ -37,7 +37,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from planner.lazy import lazy_import
-from planner.model.kinematics import end_effector_xy, point_positions_xy
+from planner.model.kinematics import PlanarGoalIK, end_effector_path_points, point_positions_xy
 from planner.planar.clearance import PlanarClearance
 from planner.task.problem import Problem, build_problem
 from planner.task.scenario import Scenario
@@ -168,7 +168,7 @@ def indices(
     robot = problem.robot
     w = problem.scenario.weights
     q = samples.q
-    ee = end_effector_xy(robot, q) if points_xy is None else points_xy[..., -1, :]
+    ee = end_effector_path_points(robot, q) if points_xy is None else points_xy[..., -1, :]
     f_theta, f_traj = path_indices(q, ee)
     abs_tau = np.abs(tau)
     f_torque = np.maximum(abs_tau - robot.torque_limits, 0.0).sum(axis=(1, 2))
@@ -286,6 +286,14 @@ def genes_trajectory(problem: Problem, genes: np.ndarray) -> tuple[Trajectory, n
     ch = problem.chromosome
     g = np.ascontiguousarray(genes, dtype=float)
     b, m, n = len(g), ch.n_via, ch.n_joints
+    if problem.spatial:  # the goal from damped least squares, then the segments
+        d = ch.decode(g)
+        q_goal, reachable = problem.goal_configurations(d.posture)
+        q_goal = np.where(reachable[:, None], q_goal, problem.q_start)
+        traj = Trajectory.through_vias(problem.q_start, d.q_via, d.v_via, q_goal, d.durations)
+        return traj, reachable
+    ik = problem.goal_ik
+    assert isinstance(ik, PlanarGoalIK)
     coeffs, durations = np.empty((b, m + 1, n, 6)), np.empty((b, m + 1))
     reachable = np.empty(b, dtype=bool)
     kernels.genes_trajectory_into(
@@ -293,7 +301,7 @@ def genes_trajectory(problem: Problem, genes: np.ndarray) -> tuple[Trajectory, n
         m,
         problem.q_start,
         problem.goal,
-        *problem.goal_ik.kernel_args,
+        *ik.kernel_args,
         coeffs,
         durations,
         reachable,
@@ -351,7 +359,7 @@ def evaluate_batch(
     g = problem.chromosome.check(genes)
     k = samples_per_segment or problem.scenario.trajectory.samples_per_segment
     s, durations, reachable = sample_genes(problem, g, k)
-    points = point_positions_xy(problem.robot, s.q)
+    points = point_positions_xy(problem.robot, s.q) if problem.robot.planar else None
     if prune:  # coarse to fine: a trajectory is done at its first colliding sample found
         collides = problem.collision.trajectories_collide(s.q, points)[:, None]
     else:
@@ -388,13 +396,14 @@ def evaluate(
     k = samples_per_segment or problem.scenario.trajectory.samples_per_segment
     s, durations, reachable = sample_genes(problem, g, k)
     tau = problem.dynamics.torques(s.q, s.qd, s.qdd)
-    points = point_positions_xy(problem.robot, s.q)
+    points = point_positions_xy(problem.robot, s.q) if problem.robot.planar else None
     collides = problem.collision.collides(s.q, points)
     e = indices(problem, s, tau, durations, collides, reachable, points)
+    k_obs = problem.collision.n_obstacles
     if reachable[0]:
-        clearance = problem.collision.distances(s.q[0]).min(axis=(0, 1))
+        clearance = problem.collision.distances(s.q[0])[..., :k_obs].min(axis=(0, 1))
     else:
-        clearance = np.full(problem.collision.n_obstacles, np.nan)
+        clearance = np.full(k_obs, np.nan)
     return Evaluation(
         genes=problem.chromosome.as_dict(g[0]),
         t_total=float(e.t_total[0]),

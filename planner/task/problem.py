@@ -7,21 +7,26 @@ Pinocchio model, the Coal geometry, the chromosome layout.
 
 from __future__ import annotations
 
+import xml.etree.ElementTree as ET
 from dataclasses import dataclass
 from functools import lru_cache
+from pathlib import Path
 
 import numpy as np
+import pinocchio as pin
 
-from planner.exceptions import ScenarioError, UnreachableError
-from planner.model.collision import CollisionModel
+from planner.exceptions import ModelError, ScenarioError, UnreachableError
+from planner.model import fitting
+from planner.model.collision import CollisionModel, self_collision_pairs, srdf_disabled_pairs
 from planner.model.dynamics import Dynamics
 from planner.model.kinematics import PlanarGoalIK, inverse_kinematics, point_positions_xy
-from planner.model.robot import Robot
+from planner.model.robot import Robot, mesh_dirs
+from planner.model.spatial_ik import SpatialGoalIK, pose_from_spec
 from planner.task.chromosome import Chromosome
 from planner.task.scenario import Scenario
 from planner.task.trajectory import Trajectory
 
-__all__ = ["Problem", "build_problem"]
+__all__ = ["Problem", "build_problem", "collision_geometry", "load_robot"]
 
 
 @dataclass(frozen=True, eq=False)
@@ -36,8 +41,13 @@ class Problem:
         chromosome: Gene layout and bounds.
         q_start: ``(n,)`` start configuration [rad]: the scenario's, or the
             inverse kinematics of its start pose.
-        goal: ``(2,)`` goal position of E in the paper plane [m].
-        goal_ik: The map from posture genes to goal configurations.
+        goal: Goal position of E [m]: ``(2,)`` in the paper plane, or
+            ``(3,)`` in the world frame (spatial tasks).
+        goal_ik: The map from posture genes to goal configurations: closed
+            form for planar arms, damped least squares for spatial ones.
+        search_geometry: Spatial tasks: the collision model of the search
+            (capsules fitted to the meshes); None: the search checks
+            :attr:`collision` itself.
     """
 
     scenario: Scenario
@@ -47,7 +57,23 @@ class Problem:
     chromosome: Chromosome
     q_start: np.ndarray
     goal: np.ndarray
-    goal_ik: PlanarGoalIK
+    goal_ik: PlanarGoalIK | SpatialGoalIK
+    search_geometry: CollisionModel | None = None
+
+    @property
+    def spatial(self) -> bool:
+        """A spatial task (goal in space among solids), not a planar one."""
+        return isinstance(self.goal_ik, SpatialGoalIK)
+
+    @property
+    def search_collision(self) -> CollisionModel:
+        """The geometry the search checks: fitted capsules for meshes, else :attr:`collision`.
+
+        Every mesh vertex lies inside its body's capsule, so a motion clear
+        for it is clear for :attr:`collision` (the meshes' convex hulls),
+        which the verification checks.
+        """
+        return self.search_geometry if self.search_geometry is not None else self.collision
 
     @property
     def elbow(self) -> str:
@@ -61,6 +87,10 @@ class Problem:
             posture: ``(B, P)`` posture genes (``(B,)`` theta_g [rad] when P = 1,
                 as for the paper's arm).
         """
+        if isinstance(self.goal_ik, SpatialGoalIK):
+            g = np.asarray(posture, dtype=float)
+            spatial = self.goal_ik.solve(g.reshape(g.shape[0], self.goal_ik.n_posture))
+            return spatial.q, spatial.reachable
         sol = self.goal_ik.solve(self.goal, posture)
         return sol.q, sol.reachable
 
@@ -75,9 +105,26 @@ class Problem:
         return Trajectory.through_vias(self.q_start, d.q_via, d.v_via, q_goal, d.durations)
 
 
+def load_robot(scenario: Scenario) -> Robot:
+    """The scenario's robot: its URDF, end effector, mesh folders and locked joints.
+
+    Raises:
+        ModelError: The URDF is missing or unsuitable, or a locked joint is unknown.
+        FrameNotFound: No frame is the end effector.
+    """
+    return Robot.from_urdf(
+        scenario.urdf_path(),
+        scenario.end_effector(),
+        scenario.package_dirs(),
+        scenario.locked_joints(),
+    )
+
+
 @lru_cache(maxsize=16)
 def _build(scenario: Scenario, num_threads: int | None) -> Problem:
-    robot = Robot.from_urdf(scenario.urdf_path(), scenario.robot.end_effector)
+    robot = load_robot(scenario)
+    if scenario.spatial:
+        return _build_spatial(scenario, robot, num_threads)
     robot.require_planar()  # the task (a goal in the plane, circles) is planar
     if scenario.constraints.velocity_limits:
         robot.require_velocity_limits()
@@ -108,6 +155,234 @@ def _build(scenario: Scenario, num_threads: int | None) -> Problem:
     )
 
 
+def collision_geometry(robot: Robot) -> pin.GeometryModel:
+    """The URDF's ``<collision>`` geometry, meshes loaded (``pinocchio.buildGeomFromUrdf``).
+
+    A moving body with no ``<collision>`` at all (the SO-100's gripper) takes
+    its ``<visual>`` meshes instead: a link without geometry would pass
+    through obstacles unseen.
+
+    Raises:
+        ModelError: A mesh cannot be found or read (the message names it), or
+            the URDF has no collision geometry on any moving link.
+    """
+    path = str(robot.urdf_path)
+    for mesh in _mesh_uris(path):
+        if _resolve_mesh(mesh, robot) is None:
+            raise ModelError(
+                path,
+                f"collision mesh '{mesh}' not found (searched robot.package_dirs and the "
+                "URDF's folder and its parents)",
+            )
+    try:
+        gm = pin.buildGeomFromUrdf(
+            robot.model, path, pin.GeometryType.COLLISION, None, mesh_dirs(robot)
+        )
+    except Exception as exc:  # Pinocchio raises ValueError/RuntimeError
+        raise ModelError(path, f"cannot load its <collision> geometry: {exc}") from exc
+    moving = {int(obj.parentJoint) for obj in gm.geometryObjects}
+    bare = set(range(1, robot.nq + 1)) - moving
+    if bare:  # links without <collision> (the SO-100's gripper): their <visual> meshes
+        try:
+            visual = pin.buildGeomFromUrdf(
+                robot.model, path, pin.GeometryType.VISUAL, None, mesh_dirs(robot)
+            )
+        except Exception as exc:  # Pinocchio raises ValueError/RuntimeError
+            raise ModelError(path, f"cannot load its <visual> geometry: {exc}") from exc
+        for obj in visual.geometryObjects:
+            if int(obj.parentJoint) in bare:
+                gm.addGeometryObject(pin.GeometryObject(obj))
+    missing = set(range(1, robot.nq + 1)) - {int(o.parentJoint) for o in gm.geometryObjects}
+    if missing:
+        names = ", ".join(f"'{robot.joint_names[j - 1]}'" for j in sorted(missing))
+        raise ModelError(
+            path, f"the links moved by joint(s) {names} have neither <collision> nor <visual>"
+        )
+    return gm
+
+
+def _mesh_uris(path: str) -> list[str]:
+    """The mesh file names of the URDF's ``<collision>`` elements."""
+    try:
+        root = ET.parse(path).getroot()
+    except (ET.ParseError, OSError):
+        return []
+    return [
+        el.get("filename", "")
+        for link in root.findall("link")
+        for col in link.findall("collision")
+        for el in col.iter("mesh")
+    ]
+
+
+def _resolve_mesh(uri: str, robot: Robot) -> Path | None:
+    """The file a mesh URI names, or None where it is found nowhere."""
+    if uri.startswith("package://"):
+        rel = uri[len("package://") :]
+        for d in mesh_dirs(robot):
+            if (Path(d) / rel).is_file():
+                return Path(d) / rel
+        return None
+    if uri.startswith("file://"):
+        uri = uri[len("file://") :]
+    p = Path(uri)
+    if not p.is_absolute():
+        p = robot.urdf_path.parent / p
+    return p if p.is_file() else None
+
+
+def _joint_indices(robot: Robot, key: str, names: tuple[str, ...]) -> tuple[int, ...]:
+    """Indices of named joints (errors name the key and list the joints)."""
+    out = []
+    for name in names:
+        if name not in robot.joint_names:
+            raise ScenarioError(
+                key,
+                f"no joint '{name}' (joints: {', '.join(robot.joint_names)})",
+                name,
+            )
+        out.append(robot.joint_names.index(name))
+    return tuple(out)
+
+
+def _build_spatial(scenario: Scenario, robot: Robot, num_threads: int | None) -> Problem:
+    """:func:`build_problem` of a spatial task: capsules for the search, hulls to verify."""
+    if scenario.constraints.velocity_limits:
+        robot.require_velocity_limits()
+    q_start = _start_configuration(scenario, robot)
+    _check_start_limits(robot, q_start)
+    urdf_geometry = collision_geometry(robot)
+    srdf = scenario.srdf_path()
+    disabled = srdf_disabled_pairs(srdf) if srdf is not None else set()
+    pairs = self_collision_pairs(robot, urdf_geometry, disabled)
+    capsules, _ = fitting.capsule_geometry_model(robot.model, urdf_geometry)
+    hulls = fitting.convex_geometry_model(urdf_geometry)
+    radius = scenario.robot.link_radius
+    obstacles = scenario.obstacles
+    search = CollisionModel(robot, obstacles, radius, num_threads, capsules, pairs)
+    exact = CollisionModel(robot, obstacles, radius, num_threads, hulls, pairs)
+    goal = scenario.goal
+    quaternion = goal.orientation if isinstance(goal.orientation, tuple) else None
+    position, rotation = pose_from_spec(
+        np.asarray(goal.position, dtype=float),
+        None if quaternion is None else np.asarray(quaternion, dtype=float),
+        None if goal.rpy is None else np.asarray(goal.rpy, dtype=float),
+    )
+    task = 6 if rotation is not None else 3
+    if robot.nq < task:
+        raise ScenarioError(
+            "goal.orientation" if rotation is not None else "goal.position",
+            f"a {'pose' if task == 6 else 'position'} goal needs an arm of {task} joints or "
+            f"more; '{robot.urdf_path.name}' has {robot.nq} ({', '.join(robot.joint_names)})",
+        )
+    solved = None
+    if scenario.robot.ik_joints:
+        solved = _joint_indices(robot, "robot.ik_joints", scenario.robot.ik_joints)
+        if len(solved) != task:
+            raise ScenarioError(
+                "robot.ik_joints",
+                f"a {'pose' if task == 6 else 'position'} goal solves {task} joints, "
+                f"got {len(solved)}",
+                scenario.robot.ik_joints,
+            )
+    ik = SpatialGoalIK(
+        model=robot.model,
+        frame_id=robot.ee_frame_id,
+        position=position,
+        rotation=rotation,
+        lower=robot.lower_limits,
+        upper=robot.upper_limits,
+        q_ref=q_start,
+        solved=solved,
+    )
+    posture = ik.posture_joints
+    b = scenario.bounds
+    chromosome = Chromosome(
+        robot.nq,
+        scenario.trajectory.via_points,
+        b,
+        fixed_orientation=rotation is not None,
+        posture_joints=tuple(posture),
+        joint_limits=(tuple(robot.lower_limits), tuple(robot.upper_limits)),
+    )
+    for model, what in ((exact, ""), (search, "the search's capsule of ")):
+        _check_start_clear(scenario, model, q_start, what)
+    _check_spatial_goal(scenario, ik, chromosome)
+    return Problem(
+        scenario=scenario,
+        robot=robot,
+        collision=exact,
+        dynamics=Dynamics(robot, num_threads),
+        chromosome=chromosome,
+        q_start=q_start,
+        goal=position,
+        goal_ik=ik,
+        search_geometry=search,
+    )
+
+
+def _check_start_limits(robot: Robot, q_start: np.ndarray) -> None:
+    bad = np.flatnonzero((q_start < robot.lower_limits) | (q_start > robot.upper_limits))
+    if bad.size:
+        i = int(bad[0])
+        raise ScenarioError(
+            "start.configuration",
+            f"joint '{robot.joint_names[i]}' starts at {q_start[i]:g} rad, outside its limits "
+            f"[{robot.lower_limits[i]:g}, {robot.upper_limits[i]:g}]",
+            tuple(q_start),
+        )
+
+
+def _check_start_clear(
+    scenario: Scenario, collision: CollisionModel, q_start: np.ndarray, what: str = ""
+) -> None:
+    """Reject a start configuration in contact, naming the link and what it touches."""
+    if not collision.pair_link.size:
+        return
+    d = collision.distances(q_start)
+    if d.min() > 0:
+        return
+    link, target = np.unravel_index(int(np.argmin(d)), d.shape)
+    name = collision.robot.joint_names[link]
+    hint = ""
+    if what:
+        hint = (
+            " (the meshes are clear: the capsule fitted around them is not; move the start "
+            "or the obstacle a little)"
+        )
+    raise ScenarioError(
+        "start",
+        f"the start configuration collides: {what}link {link + 1} ('{name}') touches "
+        f"{collision.target_names[target]} (distance {d[link, target]:.4g} m){hint}",
+        tuple(scenario.start.configuration or ()),
+    )
+
+
+#: Posture genes drawn to test that some posture reaches a spatial goal.
+_SPATIAL_REACH_SAMPLES = 256
+
+
+def _check_spatial_goal(scenario: Scenario, ik: SpatialGoalIK, chromosome: Chromosome) -> None:
+    """Reject a spatial goal that no posture within the gene bounds reaches."""
+    cols = chromosome.posture_columns
+    lo, hi = chromosome.lower[cols], chromosome.upper[cols]
+    rng = np.random.default_rng(0)
+    posture = lo + (hi - lo) * rng.random((_SPATIAL_REACH_SAMPLES, len(lo)))
+    if ik.n_posture == 0:
+        posture = np.empty((1, 0))
+    sol = ik.solve(posture)
+    if sol.reachable.any():
+        return
+    what = "pose" if ik.rotation is not None else "position"
+    raise ScenarioError(
+        "goal.position",
+        f"no configuration within the joint limits reaches the goal {what} "
+        f"(inverse kinematics from {len(posture)} postures within the gene bounds: "
+        f"{ik.reason(posture[0])})",
+        tuple(scenario.goal.position),
+    )
+
+
 def _goal_ik(scenario: Scenario, robot: Robot) -> PlanarGoalIK:
     if scenario.goal.orientation is not None and robot.nq < 3:
         raise ScenarioError(
@@ -115,7 +390,9 @@ def _goal_ik(scenario: Scenario, robot: Robot) -> PlanarGoalIK:
             f"a {robot.nq}-joint arm cannot reach a position at a fixed orientation; leave it out",
             scenario.goal.orientation,
         )
-    return PlanarGoalIK(robot, scenario.robot.elbow, scenario.goal.orientation)
+    o = scenario.goal.orientation
+    assert not isinstance(o, tuple)  # a planar goal's orientation is one angle
+    return PlanarGoalIK(robot, scenario.robot.elbow, o)
 
 
 def _start_configuration(scenario: Scenario, robot: Robot) -> np.ndarray:
@@ -186,6 +463,7 @@ def _check_task(
     base = point_positions_xy(robot, q_start)[0]
     goal = np.asarray(scenario.goal.position, dtype=float)
     for k, ob in enumerate(scenario.obstacles):
+        assert ob.center is not None and ob.radius is not None  # circles
         c = np.asarray(ob.center)
         if np.hypot(*(c - base)) <= ob.radius + r:
             raise ScenarioError(

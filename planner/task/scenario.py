@@ -43,6 +43,8 @@ __all__ = [
 ]
 
 BUILTIN_PREFIX = "builtin:"
+#: Prefix of the arms of the installed example-robot-data package.
+ROBOT_LIBRARY_PREFIX = "example-robot-data:"
 
 #: Limits that keep a run within memory: via points per trajectory, and
 #: verification samples per segment (samples_per_segment * verify_factor).
@@ -85,21 +87,54 @@ class RobotSpec:
     """The robot and how its links are modelled for collisions.
 
     Attributes:
-        urdf: ``"builtin:NAME"`` for a packaged model, else a filesystem path.
-        end_effector: Name of the end-effector frame E.
-        link_radius: Capsule radius of every link [m].
-        elbow: Inverse-kinematics branch, ``"up"`` (theta2 >= 0) or ``"down"``.
+        urdf: ``"builtin:NAME"`` for a packaged model,
+            ``"example-robot-data:NAME"`` for an arm of the installed
+            example-robot-data package (:func:`planner.model.catalog.example_robot_names`:
+            ``ur5``, ``panda``, ``so100``, ...), else a filesystem path.
+        end_effector: Name of the end-effector frame E; None: ``tool``, or
+            the example-robot-data arm's (``tool0``, ``panda_hand_tcp``, ...).
+        link_radius: Capsule radius of every link without collision geometry
+            [m] (planar arms).
+        elbow: Inverse-kinematics branch of planar arms, ``"up"`` (theta2 >= 0)
+            or ``"down"``.
+        package_dirs: Folders that ``package://`` mesh URIs are resolved in
+            (relative ones against the scenario's folder); the URDF's folder
+            and its parents are always searched.
+        locked_joints: Joints frozen at a value [rad] (or [m] for a
+            prismatic joint), TOML ``{name = value, ...}``: the Panda's
+            fingers.  ``pinocchio.buildReducedModel`` removes them.
+        srdf: SRDF file whose ``<disable_collisions>`` pairs are not checked
+            for self-collision (found automatically for example-robot-data).
+        ik_joints: Spatial arms: the joints the goal's inverse kinematics
+            solves (3 for a position goal, 6 for a pose); the others take the
+            posture genes.  Empty: chosen automatically
+            (:func:`planner.model.spatial_ik.choose_solved_joints`).
     """
 
     urdf: str = "builtin:planar3r.urdf"
-    end_effector: str = "tool"
+    end_effector: str | None = None
     link_radius: float = 0.05
     elbow: str = "up"
+    package_dirs: tuple[str, ...] = ()
+    locked_joints: tuple[tuple[str, float], ...] = ()
+    srdf: str | None = None
+    ik_joints: tuple[str, ...] = ()
 
     def __post_init__(self) -> None:
         if not self.urdf:
             raise ScenarioError("robot.urdf", "must not be empty", self.urdf)
-        if not self.end_effector:
+        if self.urdf.startswith(ROBOT_LIBRARY_PREFIX):
+            from planner.model.catalog import example_robot
+
+            example_robot(self.urdf[len(ROBOT_LIBRARY_PREFIX) :])  # an unknown name fails here
+        names = [name for name, _ in self.locked_joints]
+        for name, value in self.locked_joints:
+            _finite(f"robot.locked_joints.{name}", value)
+        if len(set(names)) != len(names):
+            raise ScenarioError("robot.locked_joints", "names a joint twice", names)
+        if len(set(self.ik_joints)) != len(self.ik_joints):
+            raise ScenarioError("robot.ik_joints", "names a joint twice", self.ik_joints)
+        if self.end_effector is not None and not self.end_effector:
             raise ScenarioError("robot.end_effector", "must not be empty")
         _finite("robot.link_radius", self.link_radius)
         if self.link_radius < 0:
@@ -159,21 +194,85 @@ PAPER_START = StartSpec(position=(0.686, 2.268), orientation=math.radians(40.0))
 class GoalSpec:
     """Goal of the end effector: a position, and optionally its orientation.
 
+    Planar arms take a position in the paper plane (x, y) and an optional
+    angle; spatial arms a position (x, y, z) in the world frame and an
+    optional orientation, a quaternion ``orientation = [x, y, z, w]`` or
+    ``rpy = [roll, pitch, yaw]`` [rad] (the frame's rotation is
+    Rz(yaw) Ry(pitch) Rx(roll), as URDF's).
+
     Attributes:
-        position: E at the final time, paper plane (x, y) [m].
-        orientation: Absolute angle of the end-effector frame at the final
-            time [rad]; None (the default) leaves it to the search (the
-            paper's theta_g gene).  Needs an arm of 3 joints or more.
+        position: E at the final time [m]: ``(x, y)`` in the paper plane, or
+            ``(x, y, z)`` in the world frame (a spatial task).
+        orientation: Planar: absolute angle of the end-effector frame at the
+            final time [rad]; None (the default) leaves it to the search (the
+            paper's theta_g gene), and needs an arm of 3 joints or more.
+            Spatial: a quaternion ``(x, y, z, w)`` of the end-effector frame
+            (normalized when the problem is built), or None.
+        rpy: Spatial only: the orientation as roll, pitch, yaw [rad].
     """
 
-    position: tuple[float, float] = (-2.0, -0.5)
-    orientation: float | None = None
+    position: tuple[float, ...] = (-2.0, -0.5)
+    orientation: float | tuple[float, ...] | None = None
+    rpy: tuple[float, ...] | None = None
 
     def __post_init__(self) -> None:
+        if len(self.position) not in (2, 3):
+            raise ScenarioError(
+                "goal.position",
+                "must be (x, y) in the paper plane or (x, y, z) in space [m]",
+                self.position,
+            )
         for v in self.position:
             _finite("goal.position", v)
-        if self.orientation is not None:
-            _finite("goal.orientation", self.orientation)
+        o = self.orientation
+        if len(self.position) == 2:
+            if isinstance(o, tuple):
+                raise ScenarioError(
+                    "goal.orientation",
+                    "a planar goal's orientation is one angle [rad]; a quaternion needs "
+                    "a spatial goal (x, y, z)",
+                    o,
+                )
+            if self.rpy is not None:
+                raise ScenarioError("goal.rpy", "needs a spatial goal (x, y, z)", self.rpy)
+            if o is not None:
+                _finite("goal.orientation", o)
+            return
+        if o is not None and not isinstance(o, tuple):
+            raise ScenarioError(
+                "goal.orientation",
+                "a spatial goal's orientation is a quaternion [x, y, z, w] (or give rpy)",
+                o,
+            )
+        if o is not None and self.rpy is not None:
+            raise ScenarioError("goal", "give either 'orientation' or 'rpy', not both")
+        if o is not None:
+            _quaternion("goal.orientation", o)
+        if self.rpy is not None:
+            _vector("goal.rpy", self.rpy, 3)
+
+    @property
+    def spatial(self) -> bool:
+        """The goal is a point (x, y, z) in space."""
+        return len(self.position) == 3
+
+    @property
+    def oriented(self) -> bool:
+        """The goal fixes the end effector's orientation."""
+        return self.orientation is not None or self.rpy is not None
+
+
+def _vector(key: str, value: tuple[float, ...], size: int) -> None:
+    if len(value) != size:
+        raise ScenarioError(key, f"must be a list of {size} numbers", value)
+    for v in value:
+        _finite(key, v)
+
+
+def _quaternion(key: str, value: tuple[float, ...]) -> None:
+    _vector(key, value, 4)
+    if not math.hypot(*value) > 1e-9:
+        raise ScenarioError(key, "must be a non-zero quaternion [x, y, z, w]", value)
 
 
 @dataclass(frozen=True)
@@ -183,28 +282,110 @@ class ConstraintsSpec:
     Attributes:
         velocity_limits: Every sample's joint speed must stay within the
             URDF's velocity limits [rad/s] (a sample above zeroes the fitness,
-            like a collision).  Off for the paper's scenario.
+            like a collision).  Unset: on for spatial tasks, off for planar
+            ones (the paper's scenario).
     """
 
-    velocity_limits: bool = False
+    velocity_limits: bool | None = None
+
+
+#: Obstacle shapes: the paper's circle (planar tasks), then the solids of space.
+OBSTACLE_SHAPES = ("circle", "sphere", "box", "cylinder", "capsule", "halfspace")
+#: The dimensions [m] each shape needs (besides its placement).
+_DIMENSIONS = {
+    "circle": ("center", "radius"),
+    "sphere": ("radius",),
+    "box": ("size",),
+    "cylinder": ("radius", "length"),
+    "capsule": ("radius", "length"),
+    "halfspace": (),
+}
+_OPTIONAL = ("center", "radius", "size", "length", "position", "rpy", "quaternion")
 
 
 @dataclass(frozen=True)
 class Obstacle:
-    """A circular obstacle of the paper's plane (a cylinder across the plane).
+    """An obstacle: a circle of the paper's plane, or a solid in space.
+
+    A circle (the default shape, planar tasks) is a cylinder across the
+    plane.  The solids (spatial tasks) sit at ``position`` in the world frame,
+    turned by ``rpy`` (Rz(yaw) Ry(pitch) Rx(roll)) or ``quaternion``:
+
+    * ``sphere``: ``radius``;
+    * ``box``: ``size`` = full extents along its x, y, z [m];
+    * ``cylinder``, ``capsule``: ``radius`` and ``length`` along its z axis
+      (a capsule's length is that of its axis segment, without the caps);
+    * ``halfspace``: everything below the plane through ``position`` normal
+      to its z axis (a floor or a table top: with no rotation, z <= position z).
 
     Attributes:
-        center: Centre (x, y) [m].
-        radius: Radius [m].
+        center: Circle: centre (x, y) [m].
+        radius: Circle, sphere, cylinder, capsule: radius [m].
+        shape: ``circle``, ``sphere``, ``box``, ``cylinder``, ``capsule`` or
+            ``halfspace``.
+        position: Solids: position (x, y, z) of the centre (a point of a
+            halfspace's surface) [m].
+        size: Box: full extents [m].
+        length: Cylinder, capsule: length along z [m].
+        rpy: Solids: orientation, roll pitch yaw [rad].
+        quaternion: Solids: orientation, ``(x, y, z, w)``.
     """
 
-    center: tuple[float, float]
-    radius: float
+    center: tuple[float, ...] | None = None
+    radius: float | None = None
+    shape: str = "circle"
+    position: tuple[float, ...] | None = None
+    size: tuple[float, ...] | None = None
+    length: float | None = None
+    rpy: tuple[float, ...] | None = None
+    quaternion: tuple[float, ...] | None = None
 
     def __post_init__(self) -> None:
-        for v in self.center:
-            _finite("obstacles.center", v)
-        _positive("obstacles.radius", self.radius)
+        if self.shape not in OBSTACLE_SHAPES:
+            close = get_close_matches(str(self.shape), OBSTACLE_SHAPES, n=1)
+            hint = f" (did you mean '{close[0]}'?)" if close else ""
+            raise ScenarioError(
+                "obstacles.shape",
+                f"must be one of {', '.join(repr(n) for n in OBSTACLE_SHAPES)}{hint}",
+                self.shape,
+            )
+        needs = _DIMENSIONS[self.shape]
+        allowed = set(needs) if self.planar else {*needs, "position", "rpy", "quaternion"}
+        for name in _OPTIONAL:
+            value = getattr(self, name)
+            if value is not None and name not in allowed:
+                raise ScenarioError(
+                    f"obstacles.{name}", f"does not apply to a {self.shape}", value
+                )
+        for name in needs:
+            if getattr(self, name) is None:
+                raise ScenarioError(f"obstacles.{name}", f"is required for a {self.shape}")
+        if self.center is not None:
+            _vector("obstacles.center", self.center, 2)
+        if self.radius is not None:
+            _positive("obstacles.radius", self.radius)
+        if self.length is not None:
+            _positive("obstacles.length", self.length)
+        if self.size is not None:
+            _vector("obstacles.size", self.size, 3)
+            for v in self.size:
+                _positive("obstacles.size", v)
+        if self.planar:
+            return
+        if self.position is None:
+            raise ScenarioError("obstacles.position", f"is required for a {self.shape} [m]")
+        _vector("obstacles.position", self.position, 3)
+        if self.rpy is not None and self.quaternion is not None:
+            raise ScenarioError("obstacles.rpy", "give either 'rpy' or 'quaternion', not both")
+        if self.rpy is not None:
+            _vector("obstacles.rpy", self.rpy, 3)
+        if self.quaternion is not None:
+            _quaternion("obstacles.quaternion", self.quaternion)
+
+    @property
+    def planar(self) -> bool:
+        """A circle of the paper's plane (not a solid in space)."""
+        return self.shape == "circle"
 
 
 @dataclass(frozen=True)
@@ -366,13 +547,14 @@ class Scenario:
         robot: Robot model and collision geometry.
         start: Start configuration, or pose of the end effector.
         goal: Goal position (and optional orientation) of the end effector.
-        obstacles: Circular obstacles.
+        obstacles: Circles (planar tasks) or solids (spatial tasks).
         trajectory: Trajectory structure and sampling.
         bounds: Gene ranges.
         weights: Penalty weights.
         ga: GA settings.
         constraints: Constraints beyond the paper's.
-        base_dir: Folder that relative paths (the URDF) are resolved against.
+        base_dir: Folder that relative paths (URDF, SRDF, package_dirs) are
+            resolved against.
     """
 
     robot: RobotSpec = field(default_factory=RobotSpec)
@@ -386,16 +568,90 @@ class Scenario:
     constraints: ConstraintsSpec = field(default_factory=ConstraintsSpec)
     base_dir: str | None = None
 
+    def __post_init__(self) -> None:
+        spatial = self.goal.spatial
+        if self.constraints.velocity_limits is None:  # on by default for spatial arms
+            resolved = dataclasses.replace(self.constraints, velocity_limits=spatial)
+            object.__setattr__(self, "constraints", resolved)
+        for k, ob in enumerate(self.obstacles):
+            if ob.planar == spatial:
+                task = "a spatial task (goal (x, y, z))" if spatial else "a planar task"
+                want = "solids (" + ", ".join(OBSTACLE_SHAPES[1:]) + ")" if spatial else "circles"
+                raise ScenarioError(f"obstacles[{k}].shape", f"{task} takes {want}", ob.shape)
+        if spatial and self.start.position is not None:
+            raise ScenarioError(
+                "start.position",
+                "a spatial arm starts from a configuration: give start.configuration "
+                "(one angle per joint [rad])",
+                self.start.position,
+            )
+
+    @property
+    def spatial(self) -> bool:
+        """The task is in space (a goal (x, y, z) among solids), not in the paper's plane."""
+        return self.goal.spatial
+
+    def _path(self, ref: str) -> Path:
+        path = Path(ref).expanduser()
+        if not path.is_absolute() and self.base_dir is not None:
+            path = Path(self.base_dir) / path
+        return path
+
     def urdf_path(self) -> Path:
         """Resolve :attr:`RobotSpec.urdf` to a file path (it may not exist)."""
         ref = self.robot.urdf
         if ref.startswith(BUILTIN_PREFIX):
             name = ref[len(BUILTIN_PREFIX) :]
             return Path(str(resources.files("planner.models").joinpath(name)))
-        path = Path(ref).expanduser()
-        if not path.is_absolute() and self.base_dir is not None:
-            path = Path(self.base_dir) / path
-        return path
+        if ref.startswith(ROBOT_LIBRARY_PREFIX):
+            from planner.model.catalog import example_robot
+
+            return example_robot(ref[len(ROBOT_LIBRARY_PREFIX) :]).urdf
+        return self._path(ref)
+
+    def srdf_path(self) -> Path | None:
+        """The SRDF of self-collision pairs to skip: :attr:`RobotSpec.srdf`, or the library's."""
+        if self.robot.srdf is not None:
+            return self._path(self.robot.srdf)
+        ref = self.robot.urdf
+        if ref.startswith(ROBOT_LIBRARY_PREFIX):
+            from planner.model.catalog import example_robot
+
+            return example_robot(ref[len(ROBOT_LIBRARY_PREFIX) :]).srdf
+        return None
+
+    def _library(self) -> Any:
+        """The example-robot-data entry of the robot, or None."""
+        ref = self.robot.urdf
+        if not ref.startswith(ROBOT_LIBRARY_PREFIX):
+            return None
+        from planner.model.catalog import example_robot
+
+        return example_robot(ref[len(ROBOT_LIBRARY_PREFIX) :])
+
+    def end_effector(self) -> str:
+        """The end-effector frame: :attr:`RobotSpec.end_effector`, the library's, or ``tool``."""
+        if self.robot.end_effector is not None:
+            return self.robot.end_effector
+        lib = self._library()
+        return "tool" if lib is None else str(lib.end_effector)
+
+    def locked_joints(self) -> dict[str, float]:
+        """Joints to lock [rad]: the library's defaults, then :attr:`RobotSpec.locked_joints`."""
+        lib = self._library()
+        out = dict(lib.locked_joints) if lib is not None else {}
+        out.update(self.robot.locked_joints)
+        return out
+
+    def package_dirs(self) -> tuple[Path, ...]:
+        """Folders for ``package://`` URIs: :attr:`RobotSpec.package_dirs`, then the library's."""
+        dirs = [self._path(d) for d in self.robot.package_dirs]
+        ref = self.robot.urdf
+        if ref.startswith(ROBOT_LIBRARY_PREFIX):
+            from planner.model.catalog import example_robot
+
+            dirs.extend(example_robot(ref[len(ROBOT_LIBRARY_PREFIX) :]).package_dirs)
+        return tuple(dirs)
 
     def replace(self, **sections: Any) -> Scenario:
         """Return a copy with whole sections replaced (validated again)."""
@@ -410,7 +666,18 @@ class Scenario:
         out: dict[str, Any] = {}
         for name in _SECTIONS:
             out[name] = _plain(dataclasses.asdict(getattr(self, name)))
-        out["obstacles"] = [_plain(dataclasses.asdict(o)) for o in self.obstacles]
+        robot = out["robot"]
+        for key in ("package_dirs", "locked_joints", "ik_joints"):
+            if not robot[key]:
+                del robot[key]
+        if "locked_joints" in robot:
+            robot["locked_joints"] = dict(self.robot.locked_joints)
+        out["obstacles"] = []
+        for o in self.obstacles:
+            d = _plain(dataclasses.asdict(o))
+            if o.planar:
+                del d["shape"]
+            out["obstacles"].append(d)
         return out
 
 
@@ -461,6 +728,18 @@ def _convert(key: str, value: Any, annotation: str) -> Any:
         if not isinstance(value, list):
             raise ScenarioError(key, "must be a list of numbers", value)
         return tuple(_convert(key, v, "float") for v in value)
+    if annotation == "float | tuple[float, ...]":
+        if isinstance(value, list):
+            return _convert(key, value, "tuple[float, ...]")
+        return _convert(key, value, "float")
+    if annotation == "tuple[str, ...]":
+        if not isinstance(value, list):
+            raise ScenarioError(key, "must be a list of strings", value)
+        return tuple(_convert(key, v, "str") for v in value)
+    if annotation == "tuple[tuple[str, float], ...]":  # a TOML table {name = number, ...}
+        if not isinstance(value, Mapping):
+            raise ScenarioError(key, "must be a table {name = value, ...}", value)
+        return tuple((str(k), _convert(f"{key}.{k}", v, "float")) for k, v in value.items())
     raise AssertionError(f"unhandled annotation {annotation}")  # pragma: no cover
 
 
@@ -482,6 +761,18 @@ def _build(cls: type, key: str, table: Any) -> Any:
         raise ScenarioError(f"{key}.{missing[0] if missing else '?'}", "is required") from exc
 
 
+def _obstacle(index: int, table: Any) -> Obstacle:
+    """``obstacles[index]``, its errors keyed by its index (``obstacles[2].radius``)."""
+    key = f"obstacles[{index}]"
+    try:
+        return _build(Obstacle, key, table)
+    except ScenarioError as exc:
+        if not exc.key.startswith("obstacles."):
+            raise
+        fixed = ScenarioError(key + exc.key[len("obstacles") :], exc.reason, exc.value)
+        raise fixed from None
+
+
 def scenario_from_dict(data: Mapping[str, Any], base_dir: str | None = None) -> Scenario:
     """Build a :class:`Scenario` from plain data (parsed TOML).
 
@@ -497,9 +788,7 @@ def scenario_from_dict(data: Mapping[str, Any], base_dir: str | None = None) -> 
         if name == "obstacles":
             if not isinstance(value, list):
                 raise ScenarioError("obstacles", "must be an array of tables", value)
-            kwargs["obstacles"] = tuple(
-                _build(Obstacle, f"obstacles[{i}]", v) for i, v in enumerate(value)
-            )
+            kwargs["obstacles"] = tuple(_obstacle(i, v) for i, v in enumerate(value))
         elif name in _SECTIONS:
             kwargs[name] = _build(_SECTIONS[name], name, value)
         else:

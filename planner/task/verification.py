@@ -29,14 +29,23 @@ class Contact:
     Attributes:
         time: Time from the start [s].
         link: Link index, 1-based.
-        obstacle: Obstacle index, 1-based (scenario order).
+        obstacle: Target index, 1-based: an obstacle (scenario order), or
+            beyond the obstacles a body of the arm (self-collision).
         distance: Coal distance there [m] (<= 0: penetration).
+        target: What the link touches, in words (``obstacle 2``, ``link 2
+            ('shoulder_lift_joint')``).
     """
 
     time: float
     link: int
     obstacle: int
     distance: float
+    target: str = ""
+
+    @property
+    def what(self) -> str:
+        """What the link touches: ``obstacle 2``, or a body of the arm (self-collision)."""
+        return self.target or f"obstacle {self.obstacle}"
 
 
 @dataclass(frozen=True)
@@ -110,6 +119,8 @@ class Verification:
         within_velocity_limits: |dq_i/dt| <= the URDF velocity limit at every
             dense sample (True when not checked).
         worst_velocity: Largest velocity excess, if any (checked only).
+        min_self_clearance: Smallest distance between two bodies of the arm
+            checked for self-collision [m], or None (no self-collision check).
     """
 
     samples_per_segment: int
@@ -129,6 +140,7 @@ class Verification:
     velocity_checked: bool = False
     within_velocity_limits: bool = True
     worst_velocity: VelocityExcess | None = None
+    min_self_clearance: float | None = None
 
     @property
     def passed(self) -> bool:
@@ -177,7 +189,7 @@ def verify(problem: Problem, genes: np.ndarray, factor: int | None = None) -> Ve
             torque_limits=tuple(float(v) for v in limits),
             first_contact=None,
             worst_torque=None,
-            velocity_checked=problem.scenario.constraints.velocity_limits,
+            velocity_checked=bool(problem.scenario.constraints.velocity_limits),
             within_velocity_limits=False,
         )
     t, q = s.t[0], s.q[0]
@@ -191,7 +203,13 @@ def verify(problem: Problem, genes: np.ndarray, factor: int | None = None) -> Ve
         tc = cert.contact_time
         dc = problem.collision.distances(trajectory.at(np.array([tc])).q[0, 0])
         link, obst = np.unravel_index(int(np.argmin(dc)), dc.shape)
-        first_contact = Contact(tc, int(link) + 1, int(obst) + 1, float(dc[link, obst]))
+        first_contact = Contact(
+            tc,
+            int(link) + 1,
+            int(obst) + 1,
+            float(dc[link, obst]),
+            problem.collision.target_names[obst],
+        )
     excess = np.abs(tau) - limits
     worst = None
     if (excess > 0).any():
@@ -199,7 +217,7 @@ def verify(problem: Problem, genes: np.ndarray, factor: int | None = None) -> Ve
         worst = TorqueExcess(int(i) + 1, float(t[j]), float(tau[j, i]), float(limits[i]))
     robot = problem.robot
     within_q = bool(((q >= robot.lower_limits) & (q <= robot.upper_limits)).all())
-    checked = problem.scenario.constraints.velocity_limits
+    checked = bool(problem.scenario.constraints.velocity_limits)
     worst_v = None
     if checked:
         over = np.abs(s.qd[0]) - robot.velocity_limits
@@ -218,7 +236,10 @@ def verify(problem: Problem, genes: np.ndarray, factor: int | None = None) -> Ve
         certificate_queries=cert.distance_queries,
         within_torque_limits=worst is None,
         within_joint_limits=within_q,
-        min_clearance=tuple(float(v) for v in dist.min(axis=(0, 1))) if n_obs else (),
+        min_clearance=tuple(float(v) for v in dist[..., :n_obs].min(axis=(0, 1))) if n_obs else (),
+        min_self_clearance=(
+            float(dist[..., n_obs:].min()) if problem.collision.self_collision else None
+        ),
         max_abs_torque=tuple(float(v) for v in np.abs(tau).max(axis=0)),
         torque_limits=tuple(float(v) for v in limits),
         first_contact=first_contact,
@@ -238,8 +259,7 @@ def violations(v: Verification) -> list[str]:
     if v.first_contact is not None:
         c = v.first_contact
         out.append(
-            f"link {c.link} touches obstacle {c.obstacle} at t = {c.time:.3f} s "
-            f"(distance {c.distance:.4f} m)"
+            f"link {c.link} touches {c.what} at t = {c.time:.3f} s (distance {c.distance:.4f} m)"
         )
     elif not v.collision_free:
         out.append("a contact cannot be ruled out (grazing at the certificate's resolution)")
