@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import asyncio
 import base64
+import dataclasses
 import io
 import json
 import os
@@ -28,12 +29,14 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+import umsgpack
 from PIL import Image
 from plans import COLLIDING_GENES, FREE_GENES
 
 import planner
+from planner.cli import main
 from planner.output.replay import load_result, replay_data
-from planner.output.report import write_json
+from planner.output.report import result_dict, write_json
 from planner.output.viewer import ReplayScene, write_html
 
 WIDTH, HEIGHT = 800, 600
@@ -437,3 +440,144 @@ def test_live_viewer_serves_the_arm_and_stops_on_ctrl_c(browser, pages):
     assert "viewer stopped" in err and "Traceback" not in err, err
     with pytest.raises((urllib.error.URLError, ConnectionError)):  # the server is gone
         urllib.request.urlopen(url, timeout=5)
+
+
+# --------------------------------------------------------------- spatial arms
+
+
+@pytest.fixture(scope="module")
+def ur5_page(tmp_path_factory):
+    """A quick UR5 shelf plan (8 x 2 GA, feasible or not) replayed by ``planner replay --html``."""
+    tmp = tmp_path_factory.mktemp("ur5")
+    sc = planner.load_scenario("builtin:ur5_shelf.toml")
+    sc = sc.replace(ga=dataclasses.replace(sc.ga, population=8, generations=2))
+    result = write_json(result_dict(planner.plan(sc)), tmp / "result.json")
+    page = tmp / "ur5.html"
+    assert main(["replay", str(result), "--html", str(page)]) == 0
+    return page, ReplayScene(load_result(result)), result
+
+
+VISUALS = ["meshcat", "replay", "robot", "visuals"]
+
+
+def _mesh_vertices(browser: Browser) -> dict[str, list[int]]:
+    """Vertex counts of the three.js meshes under each visual node of the robot."""
+    return browser.js(
+        f"Object.fromEntries(viewer.scene_tree.find({json.dumps(VISUALS)}).object.children.map("
+        "c => [c.name, c.children.filter(m => m.isMesh && m.geometry.attributes.normal"
+        " && m.geometry.attributes.color).map(m => m.geometry.attributes.position.count)]))"
+    )
+
+
+def _arm_at(browser: Browser, t: float) -> tuple[np.ndarray, np.ndarray]:
+    """A screenshot at time ``t`` and the arm's pixels: those that change when it is hidden."""
+    browser.js(f"plannerReplay.seek({t})")
+    shot = browser.screenshot()
+    hide = f"viewer.scene_tree.find({json.dumps(VISUALS)}).object.visible"
+    browser.js(f"(() => {{ {hide} = false; viewer.set_dirty(); }})()")
+    time.sleep(0.2)
+    bare = browser.screenshot()
+    browser.js(f"(() => {{ {hide} = true; viewer.set_dirty(); }})()")
+    time.sleep(0.2)
+    return shot, in_view(np.abs(shot - bare).sum(axis=2) > 60)
+
+
+def test_spatial_html_shows_the_ur5_meshes_and_moves_them(browser, ur5_page, tmp_path):
+    page, scene, _ = ur5_page
+    free = [k for k, label in enumerate(scene.frames.labels()) if not label]  # no red hulls
+    a = free[0]
+    tool = scene.camera.project(scene.frames.ee, WIDTH, HEIGHT)
+    b = max(free, key=lambda k: np.linalg.norm(tool[k] - tool[a]))
+    t_a, t_b = float(scene.frames.times[a]), float(scene.frames.times[b])
+    browser.open(page.as_uri() + f"?t={t_a:.3f}")
+    browser.wait_for("window.plannerReplay !== undefined", what="the replay script")
+    assert browser.js("document.getElementById('replay-error').hidden")  # WebGL started
+    # The seven links are the UR5's .dae meshes: thousands of vertices each (normals, colours).
+    counts = _mesh_vertices(browser)
+    assert sorted(counts) == sorted(o.name for o in scene.visual_model.geometryObjects)
+    assert all(len(v) == 1 for v in counts.values()), counts
+    assert sum(v[0] > 1000 for v in counts.values()) >= 6, counts
+    assert sum(v[0] for v in counts.values()) > 50_000, counts
+    # The arm covers a region, where the plan has it, and it moves.
+    shot_a, arm_a = _arm_at(browser, t_a)
+    shot_b, arm_b = _arm_at(browser, t_b)
+    Image.fromarray(shot_a.astype(np.uint8)).save(tmp_path / "ur5_a.png")
+    for arm, k in ((arm_a, a), (arm_b, b)):
+        assert arm.sum() > 3000, f"no arm at frame {k}: {arm.sum()} px"
+        assert near(arm, tool[k], 25) > 100, f"no arm around the tool at {tool[k].round()} px"
+    assert np.linalg.norm(tool[a] - tool[b]) > 40
+    changed = in_view(np.abs(shot_a - shot_b).sum(axis=2) > 90)
+    assert changed.sum() > 2000, "the arm does not move"
+    assert (arm_a ^ arm_b).sum() > 2000
+    # only the arm moved: the shelf, the table, the path and the markers stay
+    outside = changed & ~(arm_a | arm_b)
+    assert outside.sum() < 0.03 * changed.sum(), (outside.sum(), changed.sum())
+
+
+def test_spatial_html_is_offline(ur5_page):
+    """The meshes are in the file: no URL, no file name, no package:// of the URDF."""
+    page_path, scene, _ = ur5_page
+    page = page_path.read_text()
+    for text in ("package://", "file:", ".dae", ".stl", "ur_description"):
+        assert text not in page, text
+    assert not re.search(r"<script[^>]*\bsrc\s*=", page, re.I)
+    urls = set(re.findall(r"https?://[^\s\"'<>)]+", page))
+    assert urls <= {"http://www.w3.org/1999/xhtml"}, urls
+    m = re.search(r'<script id="planner-replay-data" type="application/json">(.*?)</script>', page)
+    cmds = [umsgpack.unpackb(base64.b64decode(c)) for c in json.loads(m.group(1))["commands"]]
+
+    def strings(x):
+        if isinstance(x, str):
+            yield x
+        elif isinstance(x, dict):
+            for v in x.values():
+                yield from strings(v)
+        elif isinstance(x, list):
+            for v in x:
+                yield from strings(v)
+
+    assert not [s for c in cmds for s in strings(c) if "://" in s or s.startswith("data:")]
+    objects = {c["path"]: c["object"] for c in cmds if c["type"] == "set_object"}
+    for obj in scene.visual_model.geometryObjects:  # the triangles themselves, as bytes
+        (geometry,) = objects[f"/meshcat/replay/robot/visuals/{obj.name}"]["geometries"]
+        attrs = geometry["data"]["attributes"]
+        n = len(attrs["color"]["array"].data) // 3  # RGB bytes
+        assert n > 1000 and len(attrs["position"]["array"].data) == 12 * n  # float32 x, y, z
+
+
+def test_live_viewer_serves_the_spatial_arm(browser, ur5_page):
+    _, _, result = ur5_page
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "planner", "replay", str(result), "--no-wait", "--loop"],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        encoding="utf-8",
+    )
+    try:
+        line = proc.stdout.readline()
+        m = re.search(r"meshcat viewer: (http://127\.0\.0\.1:\d+/static/)", line)
+        assert m, f"no viewer URL printed: {line!r}"
+        browser.open(m.group(1))
+        goal = json.dumps(["meshcat", "replay", "markers", "goal", "<object>"])
+        browser.wait_for(
+            f"viewer.scene_tree.find({goal}).object.type === 'Mesh'",
+            timeout=60,
+            what="the scene to arrive over the websocket",
+        )
+        counts = _mesh_vertices(browser)  # sent before the markers
+        assert len(counts) == 7 and sum(v[0] > 1000 for v in counts.values()) >= 6, counts
+        tool = node_position([*VISUALS, "wrist_3_link_0"])
+        p0 = browser.js(tool)
+        time.sleep(0.5)
+        assert browser.js(tool) != p0, "the arm does not move in the live viewer"
+    finally:
+        proc.send_signal(signal.SIGINT)
+        try:
+            _, err = proc.communicate(timeout=20)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            proc.communicate()
+            pytest.fail("the viewer did not stop on SIGINT (Ctrl-C)")
+    assert proc.returncode == 0, err
+    assert "Traceback" not in err, err

@@ -17,7 +17,7 @@ import json
 from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -25,6 +25,9 @@ from planner.exceptions import PlannerError, ResultError
 from planner.output.report import FORMAT, FORMAT_VERSION
 from planner.task.scenario import Scenario, scenario_from_dict
 from planner.task.trajectory import Trajectory
+
+if TYPE_CHECKING:
+    from planner.model.robot import Robot
 
 __all__ = ["LoadedResult", "load_result", "replay_data", "result_from_dict"]
 
@@ -74,6 +77,40 @@ class LoadedResult:
     def via_times(self) -> np.ndarray:
         """``(S - 1,)`` times at which the arm passes the via points [s]."""
         return self.segment_ends[1:-1]
+
+    @property
+    def spatial(self) -> bool:
+        """The plan is for a spatial task (an arm among solids), not a planar one."""
+        return self.scenario.spatial
+
+    def robot(self) -> Robot:
+        """The robot of the plan, loaded from :attr:`urdf_path`.
+
+        As :func:`planner.task.problem.load_robot` loads the scenario's robot:
+        the scenario's end-effector frame (:meth:`Scenario.end_effector
+        <planner.task.scenario.Scenario.end_effector>`), its ``package://``
+        mesh folders and its locked joints, resolved the same way; only the
+        URDF file is the result's (the recorded one when it still exists).
+
+        Raises:
+            ResultError: The URDF does not match the trajectory (another
+                number of joints).
+            ModelError: The URDF is unusable.
+            FrameNotFound: It has no end-effector frame of that name.
+        """
+        from planner.model.robot import Robot
+
+        sc = self.scenario
+        robot = Robot.from_urdf(
+            self.urdf_path, sc.end_effector(), sc.package_dirs(), sc.locked_joints()
+        )
+        if robot.nq != self.q_start.shape[0]:
+            raise ResultError(
+                self.source,
+                f"the trajectory has {self.q_start.shape[0]} joints but "
+                f"'{self.urdf_path}' has {robot.nq}",
+            )
+        return robot
 
 
 def _array(source: str, key: str, value: Any, ndim: int) -> np.ndarray:

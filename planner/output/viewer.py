@@ -1,7 +1,7 @@
 """Replaying a plan in meshcat: a live viewer on localhost, or one HTML file.
 
-The scene, in the model frame (paper (x, y) = model (X, Z), z up; see
-:mod:`planner.model.robot`):
+The scene of a planar plan, in the model frame (paper (x, y) = model (X, Z),
+z up; see :mod:`planner.model.robot`):
 
 * the arm, from the visual geometry of the URDF named in the result, through
   Pinocchio's :class:`~pinocchio.visualize.MeshcatVisualizer`;
@@ -13,6 +13,26 @@ The scene, in the model frame (paper (x, y) = model (X, Z), z up; see
 * contacts: at every frame the Coal link-obstacle distances
   (:meth:`CollisionModel.distances`) are evaluated, and where one is <= 0 the
   link's collision capsule and the obstacle turn red for those frames.
+
+The scene of a spatial plan (an arm among solids, :attr:`Scenario.spatial
+<planner.task.scenario.Scenario.spatial>`), in the world frame:
+
+* the arm, from the URDF's visual meshes (``package://`` URIs resolved in
+  :func:`planner.model.robot.mesh_dirs`), sent whole so that the HTML file
+  needs none of them: an STL file's bytes, a Collada file's triangles in its
+  materials' colours (:func:`collada_mesh`: meshcat's own Collada loader
+  drops parts of the UR5's links);
+* the obstacles as solids (:data:`SOLID_COLOR`): spheres, boxes, cylinders and
+  capsules turned as Coal has them (:func:`planner.model.collision.obstacle_geometry`;
+  meshcat's cylinder axis is its +y, Coal's +z), a halfspace as a wide thin
+  slab (:data:`FLOOR_COLOR`) under its surface;
+* the end effector's path as a tube, markers at the start (E at t = 0), the
+  via points and the goal (the scenario's goal position), sized to the arm;
+* contacts of the exact geometry the verification checks (the convex hulls
+  of the collision meshes, with the self-collision pairs): a link in contact,
+  with an obstacle or another link (both then), shows its hulls in red, an
+  obstacle in contact turns red;
+* a camera from above and behind the arm, at an angle, fitted to its workspace.
 
 :func:`serve` plays the trajectory in real time (scaled by ``speed``) on a
 meshcat server it starts on localhost.  :func:`write_html` writes one
@@ -34,11 +54,13 @@ import json
 import math
 import sys
 import time
+import xml.etree.ElementTree as ET
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, TextIO
 
+import coal
 import meshcat
 import meshcat.geometry as mg
 import meshcat.transformations as tf
@@ -47,12 +69,20 @@ import pinocchio as pin
 import umsgpack
 from meshcat.animation import Animation
 from pinocchio.visualize import MeshcatVisualizer
-from pinocchio.visualize.meshcat_visualizer import applyScalingOnHomegeneousTransform
+from pinocchio.visualize.meshcat_visualizer import (
+    applyScalingOnHomegeneousTransform,
+    createCapsule,
+)
 
-from planner.exceptions import ResultError, ViewerError
+from planner.exceptions import ModelError, ViewerError
 from planner.files import write_text_atomic
-from planner.model.collision import CollisionModel
-from planner.model.robot import Robot, to_model_point
+from planner.model.collision import (
+    CollisionModel,
+    obstacle_geometry,
+    self_collision_pairs,
+    srdf_disabled_pairs,
+)
+from planner.model.robot import Robot, mesh_dirs, to_model_point
 from planner.output.replay import LoadedResult
 
 __all__ = [
@@ -61,12 +91,15 @@ __all__ = [
     "RecordingWindow",
     "ReplayFrames",
     "ReplayScene",
+    "ShadedMeshGeometry",
     "ViewerError",
+    "collada_mesh",
     "contact_flags",
     "frame_times",
     "html_document",
     "replay_html",
     "serve",
+    "spatial_collision_model",
     "start_server",
     "stop_server",
     "write_html",
@@ -96,8 +129,29 @@ MARKER_RADIUS = 0.055
 PATH_WIDTH = 0.025
 #: Vertical field of view of the camera [deg] (narrower than meshcat's 75).
 CAMERA_FOV = 35.0
+#: Spatial scenes: colour of the solid obstacles and of halfspaces (a floor,
+#: a table top).
+SOLID_COLOR = 0xB48A5E
+FLOOR_COLOR = 0xD9D6CF
+#: Spatial scenes: marker radius, path tube radius, halfspace slab thickness
+#: and its margin around the workspace, as fractions of the arm's reach.
+SPATIAL_MARKER_SCALE = 0.03
+SPATIAL_PATH_SCALE = 0.006
+FLOOR_THICKNESS_SCALE = 0.03
+FLOOR_MARGIN_SCALE = 0.6
+#: Spatial scenes: the camera's elevation above the horizon, and its azimuth
+#: from straight behind the arm (base to task, seen from behind) [deg]; the
+#: others tried, in order, where obstacles hide the path from there.
+SPATIAL_CAMERA_ELEVATION = 30.0
+SPATIAL_CAMERA_AZIMUTHS = (45.0, -45.0, 30.0, -30.0, 60.0, -60.0, 15.0, -15.0, 75.0, -75.0)
+#: Spatial scenes: where the fitted view puts the scene, in normalized
+#: device coordinates (x_lo, x_hi, y_lo, y_hi), -1 .. 1 across the view: the
+#: HTML page's control bar covers its bottom.
+SPATIAL_VIEW_BOX = (-0.9, 0.9, -0.72, 0.88)
 #: Background gradient (top, bottom), RGB in [0, 1].
 BACKGROUND = ((0.98, 0.98, 0.99), (0.82, 0.85, 0.89))
+
+_Z = np.array([0.0, 0.0, 1.0])
 
 #: Root of the replay scene in meshcat's tree (under ``/meshcat``).
 ROOT = "replay"
@@ -174,30 +228,64 @@ class ReplayFrames:
         times: ``(F,)`` frame times [s].
         q: ``(F, n)`` joint angles [rad].
         ee: ``(F, 3)`` end-effector position, model frame [m].
-        contact: ``(F, n_links, n_obstacles)`` link i touches obstacle k.
+        contact: ``(F, n_links, n_targets)`` link i touches target k: the
+            obstacles (planar plans: nothing else), then, with
+            self-collision, the fixed base and the links
+            (:attr:`CollisionModel.target_names
+            <planner.model.collision.CollisionModel.target_names>`).
+        n_obstacles: Obstacle columns (the first ones); None: all of them.
     """
 
     times: np.ndarray
     q: np.ndarray
     ee: np.ndarray
     contact: np.ndarray
+    n_obstacles: int | None = None
+
+    @property
+    def _k_obs(self) -> int:
+        return self.contact.shape[2] if self.n_obstacles is None else self.n_obstacles
+
+    @property
+    def self_collision(self) -> bool:
+        """Columns after the obstacles: the base, then each link."""
+        return self.contact.shape[2] > self._k_obs
 
     @property
     def link_contact(self) -> np.ndarray:
-        """``(F, n_links)``: the link touches some obstacle."""
-        return np.asarray(self.contact.any(axis=2))
+        """``(F, n_links)``: the link touches some obstacle (or another link, or the base)."""
+        out = np.asarray(self.contact.any(axis=2))
+        if self.self_collision:  # the link is the other body of a pair, too
+            k = self._k_obs + 1
+            out = out | self.contact[:, :, k : k + out.shape[1]].any(axis=1)
+        return out
+
+    @property
+    def base_contact(self) -> np.ndarray:
+        """``(F,)``: some link touches the fixed base (self-collision)."""
+        if not self.self_collision:
+            return np.zeros(self.contact.shape[0], dtype=bool)
+        return np.asarray(self.contact[:, :, self._k_obs].any(axis=1))
 
     @property
     def obstacle_contact(self) -> np.ndarray:
         """``(F, n_obstacles)``: some link touches the obstacle."""
-        return np.asarray(self.contact.any(axis=1))
+        return np.asarray(self.contact[:, :, : self._k_obs].any(axis=1))
 
     def labels(self) -> list[str]:
         """Per frame, the contacts as text (``""`` when there is none)."""
+        k_obs = self._k_obs
         out = []
         for c in self.contact:
-            pairs = np.argwhere(c)
-            out.append(", ".join(f"link {i + 1} – obstacle {k + 1}" for i, k in pairs))
+            text = []
+            for i, k in np.argwhere(c):
+                if k < k_obs:
+                    text.append(f"link {i + 1} – obstacle {k + 1}")
+                elif k == k_obs:
+                    text.append(f"link {i + 1} – the base")
+                else:  # link k - k_obs - 1 (< i) and link i
+                    text.append(f"link {k - k_obs} – link {i + 1}")
+            out.append(", ".join(text))
         return out
 
 
@@ -294,8 +382,440 @@ def _ribbon(points: np.ndarray, width: float) -> mg.TriangularMeshGeometry:
     return mg.TriangularMeshGeometry(vertices, faces)
 
 
+def _tube(points: np.ndarray, radius: float, sides: int = 10) -> mg.TriangularMeshGeometry | None:
+    """A closed-ring tube of ``radius`` [m] along a 3D polyline (None: no length).
+
+    The rings' frames are carried along the curve by parallel transport, so
+    the tube does not twist; where the curve stops (the arm at rest) the
+    repeated points are dropped.
+    """
+    p = np.asarray(points, dtype=float)
+    if len(p) == 0:
+        return None
+    keep = np.concatenate([[True], np.linalg.norm(np.diff(p, axis=0), axis=1) > 1e-9])
+    p = p[keep]
+    if len(p) < 2:
+        return None
+    tangent = np.gradient(p, axis=0)
+    tangent /= np.maximum(np.linalg.norm(tangent, axis=1, keepdims=True), 1e-12)
+    seed = np.eye(3)[int(np.argmin(np.abs(tangent[0])))]
+    normal = np.cross(tangent[0], seed)
+    normal /= np.linalg.norm(normal)
+    angles = 2.0 * math.pi * np.arange(sides) / sides
+    rings = np.empty((len(p), sides, 3))
+    for k in range(len(p)):
+        t = tangent[k]
+        normal = normal - (normal @ t) * t  # parallel transport: keep it normal to t
+        nn = np.linalg.norm(normal)
+        if nn < 1e-9:  # a cusp: start again from any normal
+            normal = np.cross(t, np.eye(3)[int(np.argmin(np.abs(t)))])
+            nn = np.linalg.norm(normal)
+        normal /= nn
+        binormal = np.cross(t, normal)
+        ring = np.cos(angles)[:, None] * normal + np.sin(angles)[:, None] * binormal
+        rings[k] = p[k] + radius * ring
+    vertices = rings.reshape(-1, 3)
+    ring0 = np.arange(len(p) - 1)[:, None] * sides
+    j = np.arange(sides)[None, :]
+    a, b = ring0 + j, ring0 + (j + 1) % sides
+    c, d = a + sides, b + sides
+    faces = np.concatenate(
+        [np.stack([a, b, d], -1).reshape(-1, 3), np.stack([a, d, c], -1).reshape(-1, 3)]
+    )
+    return mg.TriangularMeshGeometry(vertices, faces)
+
+
+# ------------------------------------------------------------------ Collada
+
+#: Colour of Collada triangles whose material gives no diffuse colour (a texture).
+COLLADA_DEFAULT_RGB = (0.75, 0.75, 0.75)
+
+
+class ShadedMeshGeometry(mg.TriangularMeshGeometry):
+    """A triangle mesh with vertex normals and vertex colours, packed small.
+
+    meshcat's :class:`~meshcat.geometry.TriangularMeshGeometry` sends
+    neither normals nor compact arrays: here the normals go as signed bytes
+    and the colours as bytes (three.js normalizes both), and the faces as
+    16-bit indices where there are fewer than 65536 vertices.
+    """
+
+    def __init__(
+        self, vertices: np.ndarray, faces: np.ndarray, normals: np.ndarray, rgb: np.ndarray
+    ) -> None:
+        super().__init__(vertices, faces)
+        n = np.asarray(normals, dtype=float)
+        self.normals = np.clip(np.round(n * 127.0), -127, 127).astype(np.int8)
+        self.rgb = np.clip(np.round(np.asarray(rgb, dtype=float) * 255.0), 0, 255).astype(np.uint8)
+
+    def lower(self, object_data: Any) -> dict[str, Any]:
+        index = self.faces.astype(np.uint16) if len(self.vertices) < 65536 else self.faces
+        return {
+            "uuid": self.uuid,
+            "type": "BufferGeometry",
+            "data": {
+                "attributes": {
+                    "position": _packed(self.vertices, normalized=False),
+                    "normal": _packed(self.normals, normalized=True),
+                    "color": _packed(self.rgb, normalized=True),
+                },
+                "index": _packed(index, normalized=False),
+            },
+        }
+
+
+#: msgpack extension codes of the typed arrays meshcat's viewer unpacks.
+_EXT_CODES = {
+    np.dtype(np.int8): ("Int8Array", 0x11),
+    np.dtype(np.uint8): ("Uint8Array", 0x12),
+    np.dtype(np.uint16): ("Uint16Array", 0x14),
+    np.dtype(np.uint32): ("Uint32Array", 0x16),
+    np.dtype(np.float32): ("Float32Array", 0x17),
+}
+
+
+def _packed(array: np.ndarray, normalized: bool) -> dict[str, Any]:
+    """A three.js buffer attribute of ``(N, k)`` rows, as ``mg.pack_numpy_array`` packs them."""
+    a = np.ascontiguousarray(array)
+    name, code = _EXT_CODES[a.dtype]
+    return {
+        "itemSize": int(a.shape[1]),
+        "type": name,
+        "array": umsgpack.Ext(code, a.tobytes()),
+        "normalized": normalized,
+    }
+
+
+def _floats(el: ET.Element | None) -> np.ndarray:
+    text = "" if el is None or el.text is None else el.text
+    return np.array(text.split(), dtype=float)
+
+
+def _ref(el: ET.Element | None, key: str) -> str:
+    """The id a Collada URL attribute (``url="#id"``, ``source="#id"``) points to."""
+    value = "" if el is None else el.get(key, "")
+    return value[1:] if value.startswith("#") else value
+
+
+def _node_matrix(node: ET.Element) -> np.ndarray:
+    """The local transform of a Collada ``<node>`` (its transform elements, in order)."""
+    M = np.eye(4)
+    for el in node:
+        if el.tag == "matrix":
+            M = M @ _floats(el).reshape(4, 4)
+        elif el.tag == "translate":
+            M = M @ tf.translation_matrix(_floats(el)[:3])
+        elif el.tag == "rotate":
+            v = _floats(el)
+            M = M @ tf.rotation_matrix(math.radians(v[3]), v[:3])
+        elif el.tag == "scale":
+            M = M @ np.diag([*_floats(el)[:3], 1.0])
+    return M
+
+
+def _corner_indices(prim: ET.Element, stride: int) -> np.ndarray:
+    """``(3 T, stride)`` index rows of a primitive's triangle corners (polygons: fans)."""
+    empty = np.zeros((0, stride), dtype=int)
+    if prim.tag == "polygons":
+        fans = [_fan(_floats(el).astype(int).reshape(-1, stride)) for el in prim.findall("p")]
+        return np.concatenate(fans) if fans else empty
+    rows = [_floats(el).astype(int) for el in prim.findall("p")]
+    flat = np.concatenate(rows).reshape(-1, stride) if rows else empty
+    if prim.tag == "triangles":
+        return flat[: len(flat) // 3 * 3]
+    counts = _floats(prim.find("vcount")).astype(int)  # polylist
+    starts = np.concatenate([[0], np.cumsum(counts)[:-1]]).astype(int)
+    fans = [_fan(flat[a : a + c]) for a, c in zip(starts, counts, strict=True)]
+    return np.concatenate(fans) if fans else empty
+
+
+class _Collada:
+    """A minimal Collada reader: the triangles of the visual scene, with their diffuse colours."""
+
+    PRIMITIVES = ("triangles", "polylist", "polygons")
+
+    def __init__(self, path: str | Path) -> None:
+        root = ET.parse(path).getroot()
+        for el in root.iter():
+            if isinstance(el.tag, str) and "}" in el.tag:
+                el.tag = el.tag.split("}", 1)[1]
+        self.root = root
+        unit = root.find("asset/unit")
+        self.unit = float(unit.get("meter", "1")) if unit is not None else 1.0
+        diffuse: dict[str, tuple[float, float, float]] = {}
+        for effect in root.iter("effect"):
+            c = _floats(effect.find(".//diffuse/color"))
+            if c.size >= 3:
+                diffuse[effect.get("id", "")] = (float(c[0]), float(c[1]), float(c[2]))
+        self.material_rgb = {
+            m.get("id", ""): diffuse.get(
+                _ref(m.find("instance_effect"), "url"), COLLADA_DEFAULT_RGB
+            )
+            for m in root.iter("material")
+        }
+        self.geometries = {g.get("id", ""): g for g in root.iter("geometry")}
+        self.library_nodes = {
+            n.get("id", ""): n for lib in root.iter("library_nodes") for n in lib
+        }
+        #: (positions, normals, faces, colours) of each primitive read
+        self.parts: list[tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]] = []
+
+    def read(self) -> None:
+        """Read every geometry instance of the (first or chosen) visual scene."""
+        scenes = list(self.root.iter("visual_scene"))
+        wanted = _ref(self.root.find("scene/instance_visual_scene"), "url")
+        scenes = [v for v in scenes if v.get("id") == wanted] or scenes
+        for scene in scenes[:1]:
+            for node in scene.findall("node"):
+                self.visit(node, np.eye(4))
+        if not scenes:  # geometry without a scene: as it is
+            for g in self.geometries.values():
+                self.add_geometry(g, np.eye(4), {})
+
+    def visit(self, node: ET.Element, M: np.ndarray, depth: int = 0) -> None:
+        if depth > 64:  # a cycle of instance_node references
+            return
+        M = M @ _node_matrix(node)
+        for el in node:
+            if el.tag == "instance_geometry":
+                g = self.geometries.get(_ref(el, "url"))
+                if g is not None:
+                    bind = {
+                        im.get("symbol", ""): _ref(im, "target")
+                        for im in el.iter("instance_material")
+                    }
+                    self.add_geometry(g, M, bind)
+            elif el.tag == "instance_node":
+                ref = self.library_nodes.get(_ref(el, "url"))
+                if ref is not None:
+                    self.visit(ref, M, depth + 1)
+            elif el.tag == "node":
+                self.visit(el, M, depth + 1)
+
+    def add_geometry(self, geometry: ET.Element, M: np.ndarray, bind: dict[str, str]) -> None:
+        mesh = geometry.find("mesh")
+        if mesh is None:
+            return
+        sources: dict[str, np.ndarray] = {}
+        for src in mesh.findall("source"):
+            acc = src.find("technique_common/accessor")
+            stride = int(acc.get("stride", "1")) if acc is not None else 1
+            values = _floats(src.find("float_array"))
+            sources[src.get("id", "")] = values[: values.size // stride * stride].reshape(
+                -1, stride
+            )
+        vertex_inputs = {
+            vert.get("id", ""): {i.get("semantic", ""): _ref(i, "source") for i in vert}
+            for vert in mesh.findall("vertices")
+        }
+        for prim in mesh:
+            if prim.tag in self.PRIMITIVES:
+                self.add_primitive(prim, sources, vertex_inputs, M, bind)
+
+    def add_primitive(
+        self,
+        prim: ET.Element,
+        sources: dict[str, np.ndarray],
+        vertex_inputs: dict[str, dict[str, str]],
+        M: np.ndarray,
+        bind: dict[str, str],
+    ) -> None:
+        inputs = prim.findall("input")
+        if not inputs:
+            return
+        stride = max(int(i.get("offset", "0")) for i in inputs) + 1
+        positions: np.ndarray | None = None
+        normals: np.ndarray | None = None
+        pos_off = nrm_off = 0
+        for i in inputs:
+            semantic, src, off = i.get("semantic"), _ref(i, "source"), int(i.get("offset", "0"))
+            if semantic == "VERTEX":
+                vin = vertex_inputs.get(src, {})
+                positions, pos_off = sources.get(vin.get("POSITION", "")), off
+                if "NORMAL" in vin and normals is None:
+                    normals, nrm_off = sources.get(vin["NORMAL"]), off
+            elif semantic == "NORMAL":
+                normals, nrm_off = sources.get(src), off
+        idx = _corner_indices(prim, stride)
+        if positions is None or len(idx) == 0:
+            return
+        # one vertex per (position, normal) pair of the corners
+        pi = idx[:, pos_off]
+        ni = idx[:, nrm_off] if normals is not None else np.zeros_like(pi)
+        unique, inverse = np.unique(pi * (int(ni.max()) + 1) + ni, return_inverse=True)
+        first = np.zeros(len(unique), dtype=int)
+        first[inverse[::-1]] = np.arange(len(pi))[::-1]  # a corner of each vertex
+        pos = positions[pi[first], :3] @ (M[:3, :3] * self.unit).T + M[:3, 3] * self.unit
+        faces = inverse.reshape(-1, 3)
+        if normals is not None:
+            nrm = normals[ni[first], :3] @ np.linalg.inv(M[:3, :3])  # the inverse transpose
+            nrm /= np.maximum(np.linalg.norm(nrm, axis=1, keepdims=True), 1e-12)
+        else:
+            nrm = _vertex_normals(pos, faces)
+        symbol = prim.get("material", "")
+        rgb = self.material_rgb.get(bind.get(symbol, symbol), COLLADA_DEFAULT_RGB)
+        self.parts.append((pos, nrm, faces, np.tile(rgb, (len(pos), 1))))
+
+
+def collada_mesh(path: str | Path) -> ShadedMeshGeometry | None:
+    """A Collada (.dae) file as one mesh, each triangle in its material's diffuse colour.
+
+    meshcat's viewer (0.3.2) loads a Collada file whose meshes have several
+    materials with parts of it missing (it merges the meshes, and drops the
+    materials of those with more than one: the UR5's links), so visual
+    meshes go to it as plain triangles instead: positions, the file's
+    normals and a colour per vertex.  Node transforms and the file's unit
+    are applied; the up axis is not (as URDF tools read meshes).  Textures
+    are not read: their triangles take :data:`COLLADA_DEFAULT_RGB`.
+
+    Returns:
+        The mesh, or None when the file holds no triangles this reader
+        understands (``<triangles>``, ``<polylist>``, ``<polygons>``).
+
+    Raises:
+        OSError, ET.ParseError, ValueError: The file cannot be read or parsed.
+    """
+    reader = _Collada(path)
+    reader.read()
+    parts = reader.parts
+    if not parts:
+        return None
+    offsets = np.cumsum([0] + [len(part[0]) for part in parts[:-1]])
+    return ShadedMeshGeometry(
+        np.concatenate([part[0] for part in parts]),
+        np.concatenate([part[2] + o for part, o in zip(parts, offsets, strict=True)]),
+        np.concatenate([part[1] for part in parts]),
+        np.concatenate([part[3] for part in parts]),
+    )
+
+
+def _fan(polygon: np.ndarray) -> np.ndarray:
+    """The corners of the fan triangulation of one polygon's ``(k, stride)`` index rows."""
+    k = len(polygon)
+    if k < 3:
+        return np.zeros((0, polygon.shape[1]), dtype=int)
+    j = np.arange(1, k - 1)
+    return polygon[np.stack([np.zeros_like(j), j, j + 1], axis=1).reshape(-1)]
+
+
+def _vertex_normals(vertices: np.ndarray, faces: np.ndarray) -> np.ndarray:
+    """Area-weighted vertex normals of a triangle mesh."""
+    v = vertices[faces]
+    n = np.cross(v[:, 1] - v[:, 0], v[:, 2] - v[:, 0])
+    out = np.zeros_like(vertices)
+    for c in range(3):
+        np.add.at(out, faces[:, c], n)
+    return out / np.maximum(np.linalg.norm(out, axis=1, keepdims=True), 1e-12)
+
+
+class _Visualizer(MeshcatVisualizer):
+    """Pinocchio's meshcat visualizer, but Collada visuals go as :func:`collada_mesh` meshes."""
+
+    def loadViewerGeometryObject(self, geometry_object, geometry_type, color=None):  # noqa: N802
+        path = str(geometry_object.meshPath)
+        if geometry_type == pin.GeometryType.VISUAL and path.lower().endswith(".dae"):
+            try:
+                mesh = collada_mesh(path)
+            except (OSError, ET.ParseError, ValueError, IndexError, KeyError):
+                mesh = None  # left to Pinocchio's loader
+            if mesh is not None:
+                rgba = geometry_object.meshColor if color is None else color
+                material = mg.MeshPhongMaterial(color=0xFFFFFF, vertexColors=True)
+                if geometry_object.overrideMaterial or color is not None:  # the URDF's colour
+                    material = mg.MeshPhongMaterial(color=_color_int(rgba))
+                if float(rgba[3]) != 1.0:
+                    material.transparent, material.opacity = True, float(rgba[3])
+                node = self.viewer[self.getViewerNodeName(geometry_object, geometry_type)]
+                node.set_object(mesh, material)
+                return
+        super().loadViewerGeometryObject(geometry_object, geometry_type, color)
+
+
+def _hidden_points(eye: np.ndarray, points: np.ndarray, obstacles: Sequence[Any]) -> int:
+    """How many of ``points`` a bounded obstacle hides from ``eye`` (Coal, the sight lines)."""
+    shapes = []
+    for ob in obstacles:
+        if ob.shape in ("halfspace", "circle"):
+            continue
+        shape, placement = obstacle_geometry(ob)
+        shapes.append((shape, coal.Transform3s(placement.rotation, placement.translation)))
+    if not shapes:
+        return 0
+    request = coal.CollisionRequest()
+    hidden = 0
+    for point in np.asarray(points, dtype=float):
+        v = point - eye
+        length = float(np.linalg.norm(v))
+        reach = length - min(0.02, 0.1 * length)  # short of the point: it may touch a face
+        if reach <= 0:
+            continue
+        axis = v / length
+        rotation = np.asarray(pin.Quaternion.FromTwoVectors(_Z, axis).matrix())
+        sight = coal.Capsule(1e-4, reach)
+        where = coal.Transform3s(rotation, eye + 0.5 * reach * axis)
+        for shape, placement in shapes:
+            if coal.collide(sight, where, shape, placement, request, coal.CollisionResult()):
+                hidden += 1
+                break
+    return hidden
+
+
 def _color_int(rgba: Sequence[float]) -> int:
     return int(rgba[0] * 255) * 65536 + int(rgba[1] * 255) * 256 + int(rgba[2] * 255)
+
+
+def spatial_collision_model(robot: Robot, result: LoadedResult) -> CollisionModel:
+    """The geometry a spatial plan's verification checks, for the result's robot.
+
+    As :func:`planner.task.problem.build_problem` builds it: the convex hulls
+    of the URDF's collision meshes (:func:`planner.model.fitting.convex_geometry_model`),
+    the scenario's obstacles, and the self-collision pairs less the SRDF's
+    disabled ones.
+    """
+    from planner.model import fitting
+    from planner.task.problem import collision_geometry
+
+    sc = result.scenario
+    geometry = collision_geometry(robot)
+    srdf = sc.srdf_path()
+    disabled = srdf_disabled_pairs(srdf) if srdf is not None else set()
+    pairs = self_collision_pairs(robot, geometry, disabled)
+    hulls = fitting.convex_geometry_model(geometry)
+    return CollisionModel(robot, sc.obstacles, sc.robot.link_radius, 1, hulls, pairs)
+
+
+#: Rotation taking meshcat's cylinder axis (+y) to Coal's (+z).
+_Y_TO_Z = tf.rotation_matrix(math.pi / 2.0, [1.0, 0.0, 0.0])
+
+
+def _solid(
+    ob: Any, grow: float, floor: tuple[np.ndarray, float, float] | None
+) -> tuple[mg.Geometry, np.ndarray]:
+    """The meshcat geometry of a spatial obstacle, grown by ``grow`` [m], and its 4x4 placement.
+
+    ``floor`` is (centre, width, thickness) [m] of a halfspace's slab: the
+    centre a point of the workspace (projected onto the surface), the slab
+    a square of that width under the surface.
+    """
+    _, placement = obstacle_geometry(ob)
+    M = placement.homogeneous
+    if ob.shape == "sphere":
+        return mg.Sphere(float(ob.radius) + grow), M
+    if ob.shape == "box":
+        return mg.Box([float(v) + 2.0 * grow for v in ob.size]), M
+    if ob.shape == "cylinder":
+        geom = mg.Cylinder(float(ob.length) + 2.0 * grow, float(ob.radius) + grow)
+        return geom, M @ _Y_TO_Z
+    if ob.shape == "capsule":
+        return createCapsule(float(ob.length), float(ob.radius) + grow), M
+    assert ob.shape == "halfspace" and floor is not None
+    centre, width, thickness = floor
+    R, p = M[:3, :3], M[:3, 3]
+    local = R.T @ (np.asarray(centre) - p)
+    local[2] = -0.5 * thickness + grow  # the slab's top is the surface (a hair above: grown)
+    T = M.copy()
+    T[:3, 3] = p + R @ local
+    return mg.Box([width + 2.0 * grow, width + 2.0 * grow, thickness]), T
 
 
 class ReplayScene:
@@ -308,7 +828,7 @@ class ReplayScene:
 
     Raises:
         ResultError: The URDF does not match the trajectory.
-        ModelError: The URDF is unusable.
+        ModelError: The URDF (or a mesh it names) is unusable.
     """
 
     def __init__(
@@ -322,36 +842,47 @@ class ReplayScene:
         self.result = result
         self.fps = float(fps)
         sc = result.scenario
-        self.robot = Robot.from_urdf(result.urdf_path, sc.robot.end_effector)
-        if self.robot.nq != result.q_start.shape[0]:
-            raise ResultError(
-                result.source,
-                f"the trajectory has {result.q_start.shape[0]} joints but "
-                f"'{result.urdf_path}' has {self.robot.nq}",
-            )
-        self.collision = CollisionModel(
-            self.robot, sc.obstacles, sc.robot.link_radius, num_threads=1
-        )
+        #: a spatial plan (an arm among solids), else a planar one
+        self.spatial = bool(sc.spatial)
+        self.robot: Robot = result.robot()
         model = self.robot.model
-        self.visual_model = pin.buildGeomFromUrdf(
-            model,
-            str(result.urdf_path),
-            pin.GeometryType.VISUAL,
-            None,
-            [str(Path(result.urdf_path).parent)],
-        )
+        if self.spatial:
+            self.collision = spatial_collision_model(self.robot, result)
+            # the highlights: the link (and base) hulls, not the obstacles (drawn apart)
+            self.highlight_model = pin.GeometryModel()
+            gm = self.collision.geometry_model
+            for gid in sorted({*self.collision.geometry_link, *self.collision.base_geometries}):
+                self.highlight_model.addGeometryObject(pin.GeometryObject(gm.geometryObjects[gid]))
+        else:
+            self.collision = CollisionModel(
+                self.robot, sc.obstacles, sc.robot.link_radius, num_threads=1
+            )
+            self.highlight_model = self.collision.geometry_model
+        try:
+            self.visual_model = pin.buildGeomFromUrdf(
+                model, str(result.urdf_path), pin.GeometryType.VISUAL, None, mesh_dirs(self.robot)
+            )
+        except Exception as exc:  # Pinocchio raises ValueError/RuntimeError
+            raise ModelError(
+                str(result.urdf_path), f"cannot load its <visual> geometry: {exc}"
+            ) from exc
         self._data = model.createData()
         self._vdata = pin.GeometryData(self.visual_model)
-        self._cdata = pin.GeometryData(self.collision.geometry_model)
+        self._cdata = pin.GeometryData(self.highlight_model)
 
         times = frame_times(result.duration, self.fps)
         q = self.q_at(times)
-        self.frames = ReplayFrames(
-            times=times,
-            q=q,
-            ee=self.ee_positions(q),
-            contact=contact_flags(self.collision, self.q_at, times, contact_substeps),
-        )
+        contact = contact_flags(self.collision, self.q_at, times, contact_substeps)
+        if self.spatial:
+            self.frames = ReplayFrames(
+                times=times,
+                q=q,
+                ee=self.ee_positions(q),
+                contact=contact,
+                n_obstacles=self.collision.n_obstacles,
+            )
+        else:
+            self.frames = ReplayFrames(times=times, q=q, ee=self.ee_positions(q), contact=contact)
         dense_t = np.linspace(0.0, result.duration, 401)
         self.path = self.ee_positions(self.q_at(dense_t))
         # the scenario's start position, or (a start configuration) E at t = 0
@@ -360,9 +891,16 @@ class ReplayScene:
             if sc.start.position is not None
             else self.path[0].copy()
         )
-        self.goal_marker = to_model_point(np.asarray(sc.goal.position))
+        goal = np.asarray(sc.goal.position, dtype=float)
+        self.goal_marker = goal.copy() if self.spatial else to_model_point(goal)
         self.via_markers = self.ee_positions(self.q_at(result.via_times))
-        self.camera = self._fit_camera(q)
+        #: the arm's size [m]: what the spatial markers and path are scaled to
+        self.reach = float(np.sum(self.robot.link_lengths))
+        if self.spatial:
+            self.workspace = self._workspace_points(q)
+            self.camera = self._fit_spatial_camera()
+        else:
+            self.camera = self._fit_camera(q)
         self.viz: MeshcatVisualizer | None = None
         self._shown: dict[str, bool] = {}
 
@@ -415,6 +953,139 @@ class ReplayScene:
         )
         return Camera(target=target, eye=target + dist * direction)
 
+    def _workspace_points(self, q: np.ndarray) -> np.ndarray:
+        """Spatial scenes: points the view must hold (world frame) [m].
+
+        The joint origins and the end effector at every frame, the path, the
+        markers, and the corners of every bounded obstacle's box (not the
+        halfspaces: they have no end).
+        """
+        signs = np.array([[(b >> i & 1) * 2 - 1 for i in range(3)] for b in range(8)], float)
+        pts = [
+            self.joint_positions(q),
+            self.path,
+            self.start_marker[None],
+            self.goal_marker[None],
+            self.via_markers.reshape(-1, 3),
+            self._visual_corners(q[:: max(1, len(q) // 24)], signs),
+        ]
+        for ob in self.result.scenario.obstacles:
+            if ob.shape == "halfspace":
+                continue
+            if ob.shape == "sphere":
+                half = np.full(3, float(ob.radius or 0.0))
+            elif ob.shape == "box":
+                half = 0.5 * np.asarray(ob.size, dtype=float)
+            else:  # cylinder, capsule: along z
+                r, h = float(ob.radius or 0.0), 0.5 * float(ob.length or 0.0)
+                half = np.array([r, r, h + (r if ob.shape == "capsule" else 0.0)])
+            _, placement = obstacle_geometry(ob)
+            corners = (signs * half) @ np.asarray(placement.rotation).T
+            pts.append(corners + np.asarray(placement.translation))
+        return np.concatenate(pts)
+
+    def _visual_corners(self, q: np.ndarray, signs: np.ndarray) -> np.ndarray:
+        """The corners of the visual geometries' boxes at the configurations ``q`` [m]."""
+        model, data = self.robot.model, self._data
+        gm, gd = self.visual_model, self._vdata
+        boxes = []
+        for obj in gm.geometryObjects:
+            try:
+                obj.geometry.computeLocalAABB()
+                box = obj.geometry.aabb_local
+                lo, hi = np.asarray(box.min_, dtype=float), np.asarray(box.max_, dtype=float)
+            except (AttributeError, RuntimeError):
+                lo = hi = np.zeros(3)
+            if not (np.all(np.isfinite(lo)) and np.all(np.isfinite(hi))):
+                lo = hi = np.zeros(3)
+            centre, half = 0.5 * (lo + hi), 0.5 * (hi - lo)
+            boxes.append(centre + signs * half * np.asarray(obj.meshScale, dtype=float))
+        out = []
+        for qk in q:
+            pin.forwardKinematics(model, data, qk)
+            pin.updateGeometryPlacements(model, data, gm, gd)
+            for gid, corners in enumerate(boxes):
+                M = gd.oMg[gid]
+                out.append(corners @ np.asarray(M.rotation).T + np.asarray(M.translation))
+        return np.concatenate(out) if out else np.zeros((0, 3))
+
+    def _fit_spatial_camera(self, aspect: float = 4.0 / 3.0) -> Camera:
+        """Spatial scenes: a camera above and behind the arm, turned aside, that sees it all.
+
+        Behind: opposite the horizontal direction from the base to the task
+        (the start and goal of the end effector), turned to one side by the
+        first of :data:`SPATIAL_CAMERA_AZIMUTHS` (45 degrees) and raised by
+        :data:`SPATIAL_CAMERA_ELEVATION`; far enough that every
+        :meth:`_workspace_points` point lies in the view (leaving room for
+        the HTML page's control bar).  Where obstacles hide some of the path
+        and markers from there (a shelf's side board), the other azimuths are
+        tried in turn, and the camera looks from where they hide the least.
+        """
+        base = self.joint_positions(self.frames.q[:1])[0]
+        task = 0.5 * (self.start_marker + self.goal_marker) - base
+        u = np.array([task[0], task[1]])
+        u = u / np.linalg.norm(u) if np.linalg.norm(u) > 1e-6 else np.array([1.0, 0.0])
+        sights = np.concatenate(
+            [
+                self.path[::10],
+                self.via_markers.reshape(-1, 3),
+                [self.start_marker, self.goal_marker],
+            ]
+        )
+        best: tuple[int, Camera] | None = None
+        for azimuth in SPATIAL_CAMERA_AZIMUTHS:
+            camera = self._spatial_camera(-u, azimuth, SPATIAL_CAMERA_ELEVATION, aspect)
+            hidden = _hidden_points(camera.eye, sights, self.result.scenario.obstacles)
+            if best is None or hidden < best[0]:
+                best = (hidden, camera)
+            if hidden == 0:
+                break
+        assert best is not None
+        return best[1]
+
+    def _spatial_camera(
+        self, back: np.ndarray, azimuth: float, elevation: float, aspect: float
+    ) -> Camera:
+        """The camera looking from horizontal direction ``back`` turned by ``azimuth`` [deg].
+
+        Fitted so that every :meth:`_workspace_points` point lies within the
+        view's middle (the normalized device coordinates in
+        :data:`SPATIAL_VIEW_BOX`: the control bar covers the bottom).
+        """
+        p = self.workspace
+        a, el = math.radians(azimuth), math.radians(elevation)
+        h = np.array(
+            [
+                math.cos(a) * back[0] - math.sin(a) * back[1],
+                math.sin(a) * back[0] + math.cos(a) * back[1],
+            ]
+        )
+        d = np.array([math.cos(el) * h[0], math.cos(el) * h[1], math.sin(el)])  # target -> eye
+        right = np.cross(-d, [0.0, 0.0, 1.0])
+        right /= np.linalg.norm(right)
+        up = np.cross(right, -d)
+        tan_v = math.tan(math.radians(CAMERA_FOV) / 2.0)
+        tan_h = tan_v * aspect
+        x_lo, x_hi, y_lo, y_hi = SPATIAL_VIEW_BOX
+        target = 0.5 * (p.min(axis=0) + p.max(axis=0))
+        size = float(np.linalg.norm(p.max(axis=0) - p.min(axis=0)))
+        dist = max(size / tan_v, 0.5 * self.reach)
+        for _ in range(12):  # perspective: shift and scale until the points fill the box
+            rel = p - (target + dist * d)
+            depth = np.maximum(rel @ -d, 1e-3)
+            x = (rel @ right) / (depth * tan_h)
+            y = (rel @ up) / (depth * tan_v)
+            mean_depth = float(np.mean(depth))
+            shift_x = 0.5 * (x.max() + x.min()) - 0.5 * (x_lo + x_hi)
+            shift_y = 0.5 * (y.max() + y.min()) - 0.5 * (y_lo + y_hi)
+            target = target + right * shift_x * mean_depth * tan_h
+            target = target + up * shift_y * mean_depth * tan_v
+            grow = max((x.max() - x.min()) / (x_hi - x_lo), (y.max() - y.min()) / (y_hi - y_lo))
+            dist *= grow
+            if abs(grow - 1.0) < 1e-3 and abs(shift_x) < 1e-3 and abs(shift_y) < 1e-3:
+                break
+        return Camera(target=target, eye=target + dist * d)
+
     # ------------------------------------------------------------ placements
     def _node(self, obj: pin.GeometryObject, kind: pin.GeometryType) -> str:
         assert self.viz is not None
@@ -431,7 +1102,7 @@ class ReplayScene:
         out = {}
         for gm, gd, kind in (
             (self.visual_model, self._vdata, pin.GeometryType.VISUAL),
-            (self.collision.geometry_model, self._cdata, pin.GeometryType.COLLISION),
+            (self.highlight_model, self._cdata, pin.GeometryType.COLLISION),
         ):
             pin.updateGeometryPlacements(model, data, gm, gd)
             for gid, obj in enumerate(gm.geometryObjects):
@@ -445,17 +1116,26 @@ class ReplayScene:
     def visibility(self, k: int) -> dict[str, bool]:
         """Which contact highlights are shown at frame ``k`` (node -> visible).
 
-        A link in contact shows its (red) Coal capsule; an obstacle in contact
-        is swapped for a red copy.
+        A link in contact shows its (red) Coal capsule (spatial plans: its
+        convex hulls; the base's, when a link touches the base); an obstacle
+        in contact is swapped for a red copy.
         """
         assert self.viz is not None
         gm = self.collision.geometry_model
         links = self.frames.link_contact[k]
         obst = self.frames.obstacle_contact[k]
         out = {}
-        for i in range(self.robot.nq):
-            obj = gm.geometryObjects[gm.getGeometryId(f"link{i + 1}")]
-            out[self._node(obj, pin.GeometryType.COLLISION)] = bool(links[i])
+        if self.spatial:
+            base = bool(self.frames.base_contact[k])
+            for obj in self.highlight_model.geometryObjects:
+                j = int(obj.parentJoint)
+                out[self._node(obj, pin.GeometryType.COLLISION)] = (
+                    bool(links[j - 1]) if j > 0 else base
+                )
+        else:
+            for i in range(self.robot.nq):
+                obj = gm.geometryObjects[gm.getGeometryId(f"link{i + 1}")]
+                out[self._node(obj, pin.GeometryType.COLLISION)] = bool(links[i])
         for j in range(len(obst)):
             out[f"obstacles/obstacle{j + 1}"] = not bool(obst[j])
             out[f"obstacles/obstacle{j + 1}_contact"] = bool(obst[j])
@@ -481,17 +1161,23 @@ class ReplayScene:
         camera.set_property("position", self.camera.local_position)
         root.set_transform(tf.translation_matrix(-np.asarray(self.camera.target)))
 
-        viz = MeshcatVisualizer(self.robot.model, self.collision.geometry_model, self.visual_model)
+        viz = _Visualizer(self.robot.model, self.highlight_model, self.visual_model)
         with _quiet_warnings():
             viz.initViewer(viewer=root)
             viz.loadViewerModel(rootNodeName=ROBOT_NODE, collision_color=list(CONTACT_RGBA))
         self.viz = viz
         viz.displayCollisions(True)
 
+        if self.spatial:
+            self._load_spatial(root)
+            self._shown = {}
+            self.show(vis, 0)
+            return viz
         for obj in self.collision.geometry_model.geometryObjects:
             if obj.parentJoint == 0:  # Coal's obstacle cylinders: drawn below instead
                 root[self._node(obj, pin.GeometryType.COLLISION)].set_property("visible", False)
         for j, ob in enumerate(self.result.scenario.obstacles):
+            assert ob.radius is not None  # a circle
             place = tf.translation_matrix(to_model_point(np.asarray(ob.center)))
             for suffix, color, grow in (
                 ("", OBSTACLE_COLOR, 0.0),
@@ -516,6 +1202,35 @@ class ReplayScene:
         self._shown = {}
         self.show(vis, 0)
         return viz
+
+    def _load_spatial(self, root: meshcat.Visualizer) -> None:
+        """The spatial scene's obstacles, path and markers (below the replay root)."""
+        scale = self.reach
+        p = self.workspace
+        centre = 0.5 * (p.min(axis=0) + p.max(axis=0))
+        width = float(np.max(p.max(axis=0) - p.min(axis=0))) + 2.0 * FLOOR_MARGIN_SCALE * scale
+        floor = (centre, width, FLOOR_THICKNESS_SCALE * scale)
+        for j, ob in enumerate(self.result.scenario.obstacles):
+            base_color = FLOOR_COLOR if ob.shape == "halfspace" else SOLID_COLOR
+            for suffix, color, grow in (
+                ("", base_color, 0.0),
+                ("_contact", _color_int(CONTACT_RGBA), 0.002),
+            ):
+                geometry, matrix = _solid(ob, grow, floor)
+                node = root[f"obstacles/obstacle{j + 1}{suffix}"]
+                node.set_object(geometry, mg.MeshLambertMaterial(color=color))
+                node.set_transform(matrix)
+        tube = _tube(self.path, SPATIAL_PATH_SCALE * scale)
+        if tube is not None:
+            root["path"].set_object(tube, mg.MeshBasicMaterial(color=PATH_COLOR))
+        markers = [("start", self.start_marker, START_COLOR)]
+        markers += [(f"via{i + 1}", q, VIA_COLOR) for i, q in enumerate(self.via_markers)]
+        markers.append(("goal", self.goal_marker, GOAL_COLOR))
+        radius = SPATIAL_MARKER_SCALE * scale
+        for name, point, color in markers:
+            node = root[f"markers/{name}"]
+            node.set_object(mg.Sphere(radius), mg.MeshLambertMaterial(color=color))
+            node.set_transform(tf.translation_matrix(point))
 
     def show(self, vis: meshcat.Visualizer, k: int) -> None:
         """Move the live scene to frame ``k`` (only changed highlights are sent)."""

@@ -313,7 +313,13 @@ class SearchEvaluator(CachedEvaluator):
         collision = problem.search_collision
         self._rho = collision.link_reach()
         #: the same per (link, target) column (self-collision has its own reach)
-        self._target_rho = collision.target_reach()
+        groups = collision.pair_index.reshape(-1)
+        #: the (link, target) columns that have collision pairs (the others are +inf)
+        self._pair_columns = np.flatnonzero(groups >= 0)
+        self._target_rho = collision.target_reach()[:, self._pair_columns]
+        column_link = self._pair_columns // max(collision.pair_index.shape[1], 1)
+        #: links with columns, and where their columns start (for the least per link)
+        self._column_links, self._column_starts = np.unique(column_link, return_index=True)
         try:
             self._planar: PlanarDynamics | None = PlanarDynamics(robot)
         except ValueError:
@@ -519,7 +525,8 @@ class SearchEvaluator(CachedEvaluator):
         assert self._bounds is not None
         ee, d, _ = self._bounds.distances(s.q, delta)
         link = d.min(axis=-1) if d.shape[-1] else np.full(s.q.shape, np.inf)
-        columns = d.reshape(d.shape[:-2] + (-1,))  # (B, N, n * T): the between-sample check's
+        # (B, N, C): the (link, target) columns with pairs, for the between-sample check
+        columns = d.reshape(d.shape[:-2] + (-1,))[..., self._pair_columns]
         nearest = link.min(axis=-1)
         if exact:
             band = self.settings.coal_band
@@ -797,12 +804,14 @@ class SearchEvaluator(CachedEvaluator):
         rho = self._target_rho
         n_links = q.shape[-1]
 
-        targets = cols.shape[-1] // n_links
-        if targets == 0:  # nothing to touch
+        if cols.shape[-1] == 0:  # nothing to touch
             return np.zeros(len(rows))
+        links, starts = self._column_links, self._column_starts
 
-        def per_link(values: np.ndarray) -> np.ndarray:  # (..., n * T) -> (..., n)
-            return values.reshape(values.shape[:-1] + (n_links, targets)).min(axis=-1)
+        def per_link(values: np.ndarray) -> np.ndarray:  # (..., C) -> (..., n): least per link
+            out = np.full(values.shape[:-1] + (n_links,), np.inf)
+            out[..., links] = np.minimum.reduceat(values, starts, axis=-1)
+            return out
 
         total = np.zeros(len(rows))
         low = _interval_low(q[:, :-1], q[:, 1:], cols[:, :-1], cols[:, 1:], rho)
@@ -822,7 +831,7 @@ class SearchEvaluator(CachedEvaluator):
                 c[..., 1] + t * (c[..., 2] + t * (c[..., 3] + t * (c[..., 4] + t * c[..., 5])))
             )
             _, dc, _ = self._bounds.distances(qc, delta)
-            lc = dc.reshape(dc.shape[:-2] + (-1,))  # (I, m - 1, n * T)
+            lc = dc.reshape(dc.shape[:-2] + (-1,))[..., self._pair_columns]  # (I, m - 1, C)
             np.add.at(total, row, np.maximum(delta - per_link(lc), 0.0).sum(axis=(1, 2)))
             ends_q = np.concatenate([qa[:, None], qc, qb[:, None]], axis=1)  # (I, m + 1, n)
             ends_d = np.concatenate([da[:, None], lc, db[:, None]], axis=1)
