@@ -267,16 +267,23 @@ class _Segments(NamedTuple):
     the frame placement) are composed once per solve.
 
     Attributes:
-        rot: ``k + 1`` arrays ``(3, 3, N)``, the rotations of S_0 .. S_k.
-        trans: ``k + 1`` arrays ``(3, N)``, their translations [m].
+        frames: ``k + 1`` arrays ``(3, 4, N)``, the transforms ``[R | t]`` of
+            S_0 .. S_k (translations [m]).
+        goal_pos: ``(3, N)`` each row's goal position [m] (None: no goal).
+        goal_rot: ``(3, 3, N)`` each row's goal orientation (None: a position goal).
     """
 
-    rot: list[np.ndarray]
-    trans: list[np.ndarray]
+    frames: list[np.ndarray]
+    goal_pos: np.ndarray | None = None
+    goal_rot: np.ndarray | None = None
 
     def take(self, rows: np.ndarray) -> _Segments:
         """The segments of the batch rows ``rows``."""
-        return _Segments([r[..., rows] for r in self.rot], [t[..., rows] for t in self.trans])
+        return _Segments(
+            [f[..., rows] for f in self.frames],
+            None if self.goal_pos is None else self.goal_pos[:, rows],
+            None if self.goal_rot is None else self.goal_rot[..., rows],
+        )
 
 
 def _segments(chain: _Chain, solved: tuple[int, ...], q: np.ndarray) -> _Segments:
@@ -284,23 +291,24 @@ def _segments(chain: _Chain, solved: tuple[int, ...], q: np.ndarray) -> _Segment
     b = q.shape[0]
     R = np.broadcast_to(np.eye(3)[:, :, None], (3, 3, b))
     p = np.zeros((3, b))
-    rots, transs = [], []
+    frames = []
+
+    def close(R: np.ndarray, p: np.ndarray) -> None:
+        f = np.empty((3, 4, b))
+        f[:, :3], f[:, 3] = R, p
+        frames.append(f)
+
     for j in range(chain.m):
         p = p + _mv(R, chain.trans[j][:, None])
         R = _mm(R, chain.rot[j][:, :, None])
         if j in solved:
-            R = _mm(R, chain.to_z[j][:, :, None])
-            rots.append(np.ascontiguousarray(R))
-            transs.append(np.ascontiguousarray(p))
+            close(_mm(R, chain.to_z[j][:, :, None]), p)
             R = np.broadcast_to(chain.to_z[j].T[:, :, None], (3, 3, b))
             p = np.zeros((3, b))
         else:
             R = _mm(R, _axis_rotations(chain.axes[j], q[:, j]))
-    p = p + _mv(R, chain.frame_trans[:, None])
-    R = _mm(R, chain.frame_rot[:, :, None])
-    rots.append(np.ascontiguousarray(R))
-    transs.append(np.ascontiguousarray(p))
-    return _Segments(rots, transs)
+    close(_mm(R, chain.frame_rot[:, :, None]), p + _mv(R, chain.frame_trans[:, None]))
+    return _Segments(frames)
 
 
 def _evaluate(
@@ -322,22 +330,20 @@ def _evaluate(
     k, b = qs.shape
     angles = np.ascontiguousarray(qs)  # one memory layout whatever the batch: same sin / cos
     cos, sin = np.cos(angles), np.sin(angles)
-    R, p = seg.rot[0], seg.trans[0]
+    T = seg.frames[0]
     J = np.empty((6, k, b))
     origins = np.empty((3, k, b))
     for i in range(k):
-        J[3:, i] = R[:, 2]
+        x, y, z, p = T[:, 0], T[:, 1], T[:, 2], T[:, 3]
+        J[3:, i] = z
         origins[:, i] = p
         c, s = cos[i], sin[i]
-        x, y = R[:, 0], R[:, 1]
-        Rq = np.empty((3, 3, b))  # R @ Rz(q)
-        np.multiply(x, c, out=Rq[:, 0])
-        Rq[:, 0] += y * s
-        np.multiply(y, c, out=Rq[:, 1])
-        Rq[:, 1] -= x * s
-        Rq[:, 2] = R[:, 2]
-        p = p + _mv(Rq, seg.trans[i + 1])
-        R = _mm(Rq, seg.rot[i + 1])
+        xq = x * c + y * s  # the columns of R @ Rz(q)
+        yq = y * c - x * s
+        S = seg.frames[i + 1]
+        T = xq[:, None] * S[0][None] + yq[:, None] * S[1][None] + z[:, None] * S[2][None]
+        T[:, 3] += p
+    R, p = T[:, :3], T[:, 3]
     if not jacobian:
         return R, p, None
     z = J[3:]
@@ -528,10 +534,11 @@ class SpatialGoalIK:
     * step ``dq = J^T (J J^T + lambda^2 I)^-1 e``, scaled as a whole so that
       ``max |dq| <= max_step`` [rad];
     * joint limits by projection: the solved joints are clipped onto
-      ``[lower, upper]`` after every step, and a joint sitting on a limit
-      whose step points out of the range gets its column zeroed for that
-      step (so the other joints do the work rather than the clipping
-      swallowing the step);
+      ``[lower, upper]`` after every step (a joint whose range spans a full
+      turn is first wrapped into it by whole turns), and a joint sitting on a limit
+      that the gradient ``J^T e`` pushes out of the range gets its column
+      zeroed for that step (so the other joints do the work rather than the
+      clipping swallowing the step);
     * lambda adapts per row, Levenberg-Marquardt style: it starts at
       ``damping``, a step that lowers ``|e|`` is taken and divides lambda by
       3 (down to 1e-3), a step that does not is refused and multiplies it by
@@ -599,6 +606,10 @@ class SpatialGoalIK:
     rotation_tolerance: float = 1e-6
     extra_seeds: int | None = None
     _chain: _Chain = field(init=False, repr=False)
+    _seeds: np.ndarray = field(init=False, repr=False)
+    _solved_lower: np.ndarray = field(init=False, repr=False)  # (k, 1)
+    _solved_upper: np.ndarray = field(init=False, repr=False)  # (k, 1)
+    _solved_wraps: np.ndarray = field(init=False, repr=False)  # solved joints spanning a turn
 
     #: Bounds of the adaptive damping lambda.
     _LAMBDA_MIN = 1e-3
@@ -665,6 +676,21 @@ class SpatialGoalIK:
                     f"frame), got {self.solved!r}"
                 )
         setattr_(self, "solved", solved)
+        s = np.array(solved)
+        lo, hi = self.lower[s], self.upper[s]
+        setattr_(self, "_solved_lower", lo[:, None])
+        setattr_(self, "_solved_upper", hi[:, None])
+        setattr_(self, "_solved_wraps", np.flatnonzero(hi - lo >= 2.0 * np.pi))
+        halton = [
+            [_halton(i, _HALTON_PRIMES[d]) for d in range(s.size)]
+            for i in range(1, (self.extra_seeds or 0) + 1)
+        ]
+        seeds = np.array(
+            [np.clip(self.q_ref[s], lo, hi), 0.5 * (lo + hi)]
+            + [lo + np.array(u) * (hi - lo) for u in halton]
+        )
+        seeds.setflags(write=False)
+        setattr_(self, "_seeds", seeds)
 
     # -- properties --------------------------------------------------------
 
@@ -697,15 +723,7 @@ class SpatialGoalIK:
     @property
     def seeds(self) -> np.ndarray:
         """``(2 + extra_seeds, task_dim)`` seeds of the solved joints [rad], in order."""
-        s = np.array(self.solved_joints)
-        lo, hi = self.lower[s], self.upper[s]
-        halton = [
-            [_halton(i, _HALTON_PRIMES[d]) for d in range(s.size)]
-            for i in range(1, (self.extra_seeds or 0) + 1)
-        ]
-        rows = [np.clip(self.q_ref[s], lo, hi), 0.5 * (lo + hi)]
-        rows += [lo + np.array(u) * (hi - lo) for u in halton]
-        return np.array(rows)
+        return self._seeds
 
     # -- public API --------------------------------------------------------
 
@@ -734,6 +752,8 @@ class SpatialGoalIK:
 
     def reasons(self, posture: np.ndarray) -> list[str]:
         """Why each row of ``posture`` is unreachable (``""`` for reachable rows).
+
+        Solves the batch again (the same result as :meth:`solve`).
 
         Returns:
             One message per row: ``"posture gene outside the joint limits: ..."``
@@ -769,7 +789,9 @@ class SpatialGoalIK:
             for a position goal).
         """
         R, p, _ = frame_kinematics(self.model, self.frame_id, np.atleast_2d(q))
-        _, ep, er = self._error(R.transpose(1, 2, 0), p.T)
+        b = p.shape[0]
+        goal = _Segments([], *self._goal_columns(b))
+        _, ep, er = self._error(R.transpose(1, 2, 0), p.T, goal)
         return ep, er
 
     def residual(self, q: np.ndarray) -> np.ndarray:
@@ -788,6 +810,8 @@ class SpatialGoalIK:
         g = np.asarray(posture, dtype=float)
         if p == 1 and g.ndim == 1:
             g = g[:, None]
+        if p == 0 and g.ndim == 1 and g.size == 0:
+            g = g.reshape(1, 0)
         if g.ndim != 2 or g.shape[1] != p:
             names = " ".join(self.posture_names) or "none"
             raise ValueError(
@@ -806,13 +830,26 @@ class SpatialGoalIK:
                 )
         return "posture gene outside the joint limits: " + "; ".join(parts)
 
-    def _error(self, R: np.ndarray, p: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """Task error ``(task_dim, N)`` of frame poses, its position [m] and angle [rad] norms."""
-        e = self.position[:, None] - p
-        ep = _norm3(e)
+    def _goal_columns(self, b: int) -> tuple[np.ndarray, np.ndarray | None]:
+        """This goal for ``b`` rows: ``(3, b)`` position, ``(3, 3, b)`` orientation (or None)."""
+        gp = np.repeat(self.position[:, None], b, axis=1)
         if self.rotation is None:
+            return gp, None
+        return gp, np.repeat(self.rotation[:, :, None], b, axis=2)
+
+    def _error(
+        self, R: np.ndarray, p: np.ndarray, seg: _Segments
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Task error ``(task_dim, N)`` of frame poses, its position [m] and angle [rad] norms.
+
+        The goals are the rows' ``seg.goal_pos`` and ``seg.goal_rot``.
+        """
+        assert seg.goal_pos is not None
+        e = seg.goal_pos - p
+        ep = _norm3(e)
+        if seg.goal_rot is None:
             return e, ep, np.zeros_like(ep)
-        w = _log3(_mm(self.rotation[:, :, None], R.transpose(1, 0, 2)))
+        w = _log3(_mm(seg.goal_rot, R.transpose(1, 0, 2)))
         return np.concatenate([e, w]), ep, _norm3(w)
 
     def _step(self, J: np.ndarray, e: np.ndarray, lam: np.ndarray, qs: np.ndarray) -> np.ndarray:
@@ -824,8 +861,7 @@ class SpatialGoalIK:
             lam: ``(N,)`` damping.
             qs: ``(k, N)`` solved joints [rad].
         """
-        s = np.array(self.solved_joints)
-        lo, hi = self.lower[s, None], self.upper[s, None]
+        lo, hi = self._solved_lower, self._solved_upper
         d, k = J.shape[:2]
 
         def dls(J: np.ndarray, e: np.ndarray, lam2: np.ndarray) -> np.ndarray:
@@ -849,32 +885,57 @@ class SpatialGoalIK:
         scale = np.where(big > self.max_step, self.max_step / np.maximum(big, 1e-300), 1.0)
         return dq * scale
 
-    def _descend(self, seg: _Segments, qs: np.ndarray) -> _Descent:
-        """Run the adaptive DLS from ``(k, N)`` seeds ``qs`` on the chains ``seg`` (N rows)."""
-        s = np.array(self.solved_joints)
-        lo, hi = self.lower[s, None], self.upper[s, None]
+    def _project(self, qs: np.ndarray) -> np.ndarray:
+        """Solved joints ``(k, N)`` brought onto their limits.
+
+        A joint whose range spans a full turn or more is first wrapped by
+        whole turns into it (the same rotation); then every joint is clipped.
+        """
+        lo, hi = self._solved_lower, self._solved_upper
+        wrap = self._solved_wraps
+        if wrap.size:
+            a = qs[wrap]
+            out = (a < lo[wrap]) | (a > hi[wrap])
+            qs[wrap] = np.where(out, lo[wrap] + np.mod(a - lo[wrap], 2.0 * np.pi), a)
+        return np.clip(qs, lo, hi)
+
+    def _descend(self, seg: _Segments, qs: np.ndarray, seeds_per_row: int = 1) -> _Descent:
+        """Run the adaptive DLS from ``(k, N)`` seeds ``qs`` on the chains ``seg`` (N rows).
+
+        With ``seeds_per_row`` m > 1, the N runs are m seeds (in their order)
+        for each of N / m batch rows, row-major; a run stops as soon as an
+        earlier seed of its row has converged, since only the first
+        converged seed of a row counts.  That changes no row's result.
+        """
         d = self.task_dim
         tol_p, tol_r = self.position_tolerance, self.rotation_tolerance
         qs = np.array(qs, dtype=float)
         R, p, J = _evaluate(seg, qs)
         assert J is not None
-        e, ep, er = self._error(R, p)
+        e, ep, er = self._error(R, p, seg)
         out_ep, out_er = ep.copy(), er.copy()
         converged = (ep < tol_p) & (er < tol_r)
+        m = seeds_per_row
+        winner = np.full(qs.shape[1] // m, m)  # each row's first converged seed so far
+        if m > 1:
+            hit = np.flatnonzero(converged)
+            np.minimum.at(winner, hit // m, hit % m)
         # the state of the rows still descending
-        act = np.flatnonzero(~converged)
+        act = np.flatnonzero(~converged & (np.arange(qs.shape[1]) % m < winner.repeat(m)))
         seg = seg.take(act)
         qa, ea, Ja = qs[:, act], e[:, act], J[:d, :, act]
         na = _norm(ea)
         lam = np.full(act.size, self.damping)
-        mark = na.copy()  # |e| at the last stall checkpoint
+        window = self._STALL_WINDOW
+        past = np.empty((window, act.size))  # |e| of the last `window` iterations, cyclically
+        past[0] = na
         for it in range(1, self.max_iterations + 1):
             if act.size == 0:
                 break
-            qt = np.clip(qa + self._step(Ja, ea, lam, qa), lo, hi)
+            qt = self._project(qa + self._step(Ja, ea, lam, qa))
             R, p, Jt = _evaluate(seg, qt)
             assert Jt is not None
-            et, ept, ert = self._error(R, p)
+            et, ept, ert = self._error(R, p, seg)
             nt = _norm(et)
             ok = (ept < tol_p) & (ert < tol_r)
             take = ok | (nt < na)
@@ -890,28 +951,66 @@ class SpatialGoalIK:
                 np.maximum(lam / 3.0, self._LAMBDA_MIN),
                 np.minimum(lam * 4.0, self._LAMBDA_MAX),
             )
-            if it % self._STALL_WINDOW == 0:
-                stuck |= na > 0.5 * mark
-                mark = na.copy()
+            slot = it % window
+            if it >= window:
+                stuck |= na > 0.5 * past[slot]  # |e| did not halve in `window` iterations
+            past[slot] = na
             end = ok | stuck
+            if m > 1 and ok.any():
+                hit = act[ok]
+                np.minimum.at(winner, hit // m, hit % m)
+                end |= act % m > winner[act // m]
             if end.any():
                 qs[:, act[end]] = qa[:, end]
                 converged[act[ok]] = True
                 keep = np.flatnonzero(~end)
-                act, seg, lam, mark, na = (
+                act, seg, lam, past, na = (
                     act[keep],
                     seg.take(keep),
                     lam[keep],
-                    mark[keep],
+                    past[:, keep],
                     na[keep],
                 )
                 qa, ea, Ja = qa[:, keep], ea[:, keep], Ja[..., keep]
         qs[:, act] = qa
         return _Descent(qs, converged, out_ep, out_er)
 
-    def _run(self, g: np.ndarray) -> _Attempts:
-        """Solve a batch of ``(B, P)`` genes, keeping what :meth:`reasons` needs."""
+    def _solve_goals(
+        self, positions: np.ndarray, rotations: np.ndarray | None, posture: np.ndarray
+    ) -> IKSolution:
+        """:meth:`solve` with a goal of its own for each row (tests, diagnostics).
+
+        The same computation as :meth:`solve` (which gives every row this
+        object's goal), so row i's result is the one a :class:`SpatialGoalIK`
+        with goal ``(positions[i], rotations[i])`` gives for ``posture[i]``.
+
+        Args:
+            positions: ``(B, 3)`` goal positions [m].
+            rotations: ``(B, 3, 3)`` goal orientations, or None (position goals);
+                None exactly when this object's goal is a position.
+            posture: ``(B, P)`` posture genes [rad].
+        """
+        g = self._genes(posture)
+        b = g.shape[0]
+        gp = np.array(positions, dtype=float).reshape(b, 3).T.copy()
+        if (rotations is None) != (self.rotation is None):
+            raise ValueError("rotations must be given exactly when this goal is a pose")
+        gR = None
+        if rotations is not None:
+            gR = np.array(rotations, dtype=float).reshape(b, 3, 3).transpose(1, 2, 0).copy()
+        run = self._run(g, (gp, gR))
+        return IKSolution(q=run.q, reachable=run.reachable)
+
+    def _run(
+        self, g: np.ndarray, goal: tuple[np.ndarray, np.ndarray | None] | None = None
+    ) -> _Attempts:
+        """Solve a batch of ``(B, P)`` genes, keeping what :meth:`reasons` needs.
+
+        ``goal``: each row's ``(3, B)`` position and ``(3, 3, B)`` orientation
+        (default: this object's goal for every row).
+        """
         b, n = g.shape[0], self._chain.n
+        gp, gR = self._goal_columns(b) if goal is None else goal
         s = np.array(self.solved_joints)
         post = np.array(self.posture_joints, dtype=int)
         in_limits = np.all((g >= self.lower[post]) & (g <= self.upper[post]), axis=1)  # NaN: False
@@ -924,7 +1023,9 @@ class SpatialGoalIK:
             return _Attempts(q, reachable, in_limits, best_p, best_r)
         qfix = np.zeros((rows.size, n))
         qfix[:, post] = g[rows]
-        seg = _segments(self._chain, self.solved_joints, qfix)
+        seg = _segments(self._chain, self.solved_joints, qfix)._replace(
+            goal_pos=gp[:, rows], goal_rot=None if gR is None else gR[..., rows]
+        )
         seeds = self.seeds
         # stage 1: q_ref for every row
         d = self._descend(seg, np.repeat(seeds[0][:, None], rows.size, axis=1))
@@ -938,7 +1039,7 @@ class SpatialGoalIK:
         m = seeds.shape[0] - 1
         if left.size and m:
             pairs = np.repeat(left, m)  # row-major: (row, seed 1), (row, seed 2), ...
-            d = self._descend(seg.take(pairs), np.tile(seeds[1:].T, (1, left.size)))
+            d = self._descend(seg.take(pairs), np.tile(seeds[1:].T, (1, left.size)), m)
             conv = d.converged.reshape(left.size, m)
             err = (d.position_error + d.rotation_error).reshape(left.size, m)
             first = np.argmax(conv, axis=1)  # the first converged seed (0 if none)
