@@ -291,3 +291,16 @@ def _toml(v):
     if isinstance(v, list):
         return "[" + ", ".join(str(x) for x in v) + "]"
     return str(v)
+
+
+def test_an_unreachable_posture_says_why(problems):
+    from planner.task.verification import verify, violations
+
+    p = problems["ur5_shelf"]
+    genes = p.chromosome.random(np.random.default_rng(0), 1)[0]
+    cols = p.chromosome.posture_columns
+    genes[cols] = 7.0  # beyond the wrist joints' limits of +-2 pi
+    v = verify(p, genes)
+    assert not v.reachable and not v.passed
+    assert "outside the joint limits" in v.unreachable_reason
+    assert "outside the joint limits" in violations(v)[0]

@@ -121,6 +121,8 @@ class Verification:
         worst_velocity: Largest velocity excess, if any (checked only).
         min_self_clearance: Smallest distance between two bodies of the arm
             checked for self-collision [m], or None (no self-collision check).
+        unreachable_reason: Spatial arms whose goal map failed: why (a posture
+            gene outside its joint's limits, or no convergence).
     """
 
     samples_per_segment: int
@@ -141,6 +143,7 @@ class Verification:
     within_velocity_limits: bool = True
     worst_velocity: VelocityExcess | None = None
     min_self_clearance: float | None = None
+    unreachable_reason: str = ""
 
     @property
     def passed(self) -> bool:
@@ -174,7 +177,12 @@ def verify(problem: Problem, genes: np.ndarray, factor: int | None = None) -> Ve
     limits = problem.robot.torque_limits
     if not reachable[0]:
         nan = tuple([float("nan")] * n_obs)
+        why = ""
+        if problem.spatial:  # the goal map's own words: a gene out of limits, no convergence
+            posture = problem.chromosome.decode(g).posture[0]
+            why = problem.goal_ik.reason(posture)  # type: ignore[union-attr]
         return Verification(
+            unreachable_reason=why,
             samples_per_segment=k,
             n_samples=s.t.shape[1],
             reachable=False,
@@ -254,7 +262,10 @@ def violations(v: Verification) -> list[str]:
     """What a failed verification breaks, one phrase each (empty when it passed)."""
     out = []
     if not v.reachable:
-        out.append("the goal is out of reach for the plan's posture genes (no configuration)")
+        why = f": {v.unreachable_reason}" if v.unreachable_reason else ""
+        out.append(
+            f"the goal is out of reach for the plan's posture genes (no configuration){why}"
+        )
         return out
     if v.first_contact is not None:
         c = v.first_contact
