@@ -517,6 +517,55 @@ def _cpu_name() -> str:
     return platform.processor()
 
 
+#: The issue's target: a UR5 shelf plan at most this many times the paper's, same run.
+SPATIAL_RATIO_TARGET = 3.0
+
+
+def spatial(runs: int, seed: int, json_path: Path | None, quick: bool = False) -> int:
+    """``planner.plan`` on each shipped spatial scenario against the paper's, interleaved.
+
+    Medians of ``runs`` runs each, at the paper's budget (``--quick``: population
+    10, 6 generations), after one warm-up run of each (imports, compiled kernels).
+    """
+    import dataclasses
+
+    names = ("paper", "ur5_shelf", "panda_table", "so100_desk")
+    problems = {}
+    for name in names:
+        sc = planner.load_scenario(None if name == "paper" else f"builtin:{name}.toml")
+        if quick:
+            sc = sc.replace(ga=dataclasses.replace(sc.ga, population=10, generations=6))
+        problems[name] = planner.build_problem(sc)
+    seconds: dict[str, list[float]] = {n: [] for n in names}
+    feasible: dict[str, bool] = {}
+    for name in names:  # warm-up
+        feasible[name] = planner.plan(problems[name], seed=seed).feasible
+    for _ in range(runs):
+        for name in names:
+            t0 = time.perf_counter()
+            planner.plan(problems[name], seed=seed)
+            seconds[name].append(time.perf_counter() - t0)
+    med = {n: statistics.median(v) for n, v in seconds.items()}
+    ratio = {n: med[n] / med["paper"] for n in names}
+    for n in names:
+        print(f"{n:12s} {med[n]:8.3f} s  {ratio[n]:6.2f} x paper  verified: {feasible[n]}")
+    met = ratio["ur5_shelf"] <= SPATIAL_RATIO_TARGET
+    print(f"target ur5_shelf <= {SPATIAL_RATIO_TARGET:g} x paper: {'met' if met else 'NOT met'}")
+    if json_path is not None:
+        data = {
+            "machine": machine(problems["paper"]),
+            "runs": runs,
+            "quick": quick,
+            "seconds": seconds,
+            "median_seconds": med,
+            "ratio_to_paper": ratio,
+            "verified_seed": feasible,
+            "target_met": met,
+        }
+        json_path.write_text(json.dumps(data, indent=2) + "\n")
+    return 0
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--runs", type=int, default=5, help="runs per measurement (>= 1)")
@@ -533,9 +582,16 @@ def main(argv: list[str] | None = None) -> int:
         help="a new virtual environment and a cold compile cache: the first and a later "
         "planner plan command, against (c)",
     )
+    parser.add_argument(
+        "--spatial",
+        action="store_true",
+        help="instead: planner.plan on the shipped spatial scenarios against the paper's",
+    )
     args = parser.parse_args(argv)
     if args.runs < 1:
         parser.error("--runs must be >= 1")
+    if args.spatial:
+        return spatial(args.runs, args.seed, args.json, args.quick)
     if args.fresh:
         return fresh_install(args.runs, args.seed, args.json)
     scenario = planner.load_scenario()
