@@ -41,7 +41,7 @@ import pinocchio as pin
 
 from planner.exceptions import FrameNotFound, ModelError
 
-__all__ = ["Robot", "mesh_dirs", "to_model_point", "to_plane_point"]
+__all__ = ["Robot", "joint_axes", "mesh_dirs", "to_model_point", "to_plane_point"]
 
 #: Model-frame direction of the paper's out-of-plane axis (joint axis of planar arms).
 PLANE_NORMAL = np.array([0.0, -1.0, 0.0])
@@ -211,7 +211,7 @@ class Robot:
         lengths = np.linalg.norm(segments, axis=1)
         masses = np.array([model.inertias[j].mass for j in range(1, n + 1)])
         limits = np.array(model.effortLimit, dtype=float)
-        axes = _joint_axes(model)
+        axes = joint_axes(model)
         planar = _planar_violation(model, axes, segments, names) is None
         for i, name in enumerate(names):
             if planar and not lengths[i] > 0:
@@ -499,7 +499,7 @@ class _UrdfTree:
         return None
 
 
-def _joint_axes(model: pin.Model) -> np.ndarray:
+def joint_axes(model: pin.Model) -> np.ndarray:
     """Unit axis of each revolute joint in its own joint frame, ``(n, 3)``."""
     data = model.createData()
     q = pin.neutral(model)

@@ -38,6 +38,8 @@ import numpy as np
 import pinocchio as pin
 
 from planner.exceptions import ModelError
+from planner.model.kinematics import IKSolution
+from planner.model.robot import joint_axes
 
 __all__ = [
     "IKSolution",
@@ -49,18 +51,6 @@ __all__ = [
 
 #: Pinocchio joint models accepted as 1-DoF revolute joints.
 _REVOLUTE = ("JointModelRX", "JointModelRY", "JointModelRZ", "JointModelRevoluteUnaligned")
-
-
-class IKSolution(NamedTuple):
-    """Batched inverse-kinematics result.
-
-    Attributes:
-        q: ``(B, n)`` joint angles [rad]; NaN rows where unreachable.
-        reachable: ``(B,)`` whether the goal was reached.
-    """
-
-    q: np.ndarray
-    reachable: np.ndarray
 
 
 # ---------------------------------------------------------------------------
@@ -232,16 +222,10 @@ def _chain(model: pin.Model, frame_id: int) -> _Chain:
         raise ModelError(name, f"no frame {frame_id} (the model has {model.nframes} frames)")
     frame = model.frames[frame_id]
     m = int(frame.parentJoint)
-    # the joint axes, in each joint's own frame, from the joint Jacobians at neutral
-    data = model.createData()
-    q0 = pin.neutral(model)
-    pin.computeJointJacobians(model, data, q0)
-    J = data.J
-    axes = np.empty((m, 3))
-    for j in range(1, m + 1):
-        a = data.oMi[j].rotation.T @ J[3:, model.joints[j].idx_v]
-        a = a / np.linalg.norm(a)
-        axes[j - 1] = np.where(np.abs(a) < 1e-15, 0.0, a)  # exact 0 / +-1 for aligned axes
+    # the joint axes in each joint's own frame (robot.joint_axes), unit length
+    axes = joint_axes(model)[:m]
+    axes = axes / np.linalg.norm(axes, axis=1, keepdims=True)
+    axes = np.where(np.abs(axes) < 1e-15, 0.0, axes)  # exact 0 / +-1 for aligned axes
     rot = np.array([model.jointPlacements[j].rotation for j in range(1, m + 1)]).reshape(m, 3, 3)
     trans = np.array([model.jointPlacements[j].translation for j in range(1, m + 1)]).reshape(m, 3)
     to_z = np.array([_z_alignment(a) for a in axes]).reshape(m, 3, 3)

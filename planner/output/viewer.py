@@ -79,8 +79,6 @@ from planner.files import write_text_atomic
 from planner.model.collision import (
     CollisionModel,
     obstacle_geometry,
-    self_collision_pairs,
-    srdf_disabled_pairs,
 )
 from planner.model.robot import Robot, mesh_dirs, to_model_point
 from planner.output.replay import LoadedResult
@@ -772,16 +770,10 @@ def spatial_collision_model(robot: Robot, result: LoadedResult) -> CollisionMode
     the scenario's obstacles, and the self-collision pairs less the SRDF's
     disabled ones.
     """
-    from planner.model import fitting
-    from planner.task.problem import collision_geometry
+    from planner.task.problem import spatial_collision
 
-    sc = result.scenario
-    geometry = collision_geometry(robot)
-    srdf = sc.srdf_path()
-    disabled = srdf_disabled_pairs(srdf) if srdf is not None else set()
-    pairs = self_collision_pairs(robot, geometry, disabled)
-    hulls = fitting.convex_geometry_model(geometry)
-    return CollisionModel(robot, sc.obstacles, sc.robot.link_radius, 1, hulls, pairs)
+    exact, _ = spatial_collision(result.scenario, robot, num_threads=1, search=False)
+    return exact
 
 
 #: Rotation taking meshcat's cylinder axis (+y) to Coal's (+z).

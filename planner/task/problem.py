@@ -26,7 +26,7 @@ from planner.task.chromosome import Chromosome
 from planner.task.scenario import Scenario
 from planner.task.trajectory import Trajectory
 
-__all__ = ["Problem", "build_problem", "collision_geometry", "load_robot"]
+__all__ = ["Problem", "build_problem", "collision_geometry", "load_robot", "spatial_collision"]
 
 
 @dataclass(frozen=True, eq=False)
@@ -231,6 +231,31 @@ def _resolve_mesh(uri: str, robot: Robot) -> Path | None:
     return p if p.is_file() else None
 
 
+def spatial_collision(
+    scenario: Scenario, robot: Robot, num_threads: int | None = None, search: bool = True
+) -> tuple[CollisionModel, CollisionModel | None]:
+    """The collision models of a spatial task: the verification's and the search's.
+
+    Both check the scenario's obstacles and the self-collision pairs (every
+    pair of bodies but adjacent ones and those the SRDF disables,
+    :func:`planner.model.collision.self_collision_pairs`).  The verification's
+    links are the convex hulls of the URDF's collision meshes; the search's
+    (with ``search``; else None) one capsule per body containing every vertex
+    of them (:mod:`planner.model.fitting`).
+    """
+    urdf_geometry = collision_geometry(robot)
+    srdf = scenario.srdf_path()
+    disabled = srdf_disabled_pairs(srdf) if srdf is not None else set()
+    pairs = self_collision_pairs(robot, urdf_geometry, disabled)
+    radius, obstacles = scenario.robot.link_radius, scenario.obstacles
+    hulls = fitting.convex_geometry_model(urdf_geometry)
+    exact = CollisionModel(robot, obstacles, radius, num_threads, hulls, pairs)
+    if not search:
+        return exact, None
+    capsules, _ = fitting.capsule_geometry_model(robot.model, urdf_geometry)
+    return exact, CollisionModel(robot, obstacles, radius, num_threads, capsules, pairs)
+
+
 def _joint_indices(robot: Robot, key: str, names: tuple[str, ...]) -> tuple[int, ...]:
     """Indices of named joints (errors name the key and list the joints)."""
     out = []
@@ -251,16 +276,8 @@ def _build_spatial(scenario: Scenario, robot: Robot, num_threads: int | None) ->
         robot.require_velocity_limits()
     q_start = _start_configuration(scenario, robot)
     _check_start_limits(robot, q_start)
-    urdf_geometry = collision_geometry(robot)
-    srdf = scenario.srdf_path()
-    disabled = srdf_disabled_pairs(srdf) if srdf is not None else set()
-    pairs = self_collision_pairs(robot, urdf_geometry, disabled)
-    capsules, _ = fitting.capsule_geometry_model(robot.model, urdf_geometry)
-    hulls = fitting.convex_geometry_model(urdf_geometry)
-    radius = scenario.robot.link_radius
-    obstacles = scenario.obstacles
-    search = CollisionModel(robot, obstacles, radius, num_threads, capsules, pairs)
-    exact = CollisionModel(robot, obstacles, radius, num_threads, hulls, pairs)
+    exact, search = spatial_collision(scenario, robot, num_threads)
+    assert search is not None
     goal = scenario.goal
     quaternion = goal.orientation if isinstance(goal.orientation, tuple) else None
     position, rotation = pose_from_spec(
