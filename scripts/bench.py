@@ -155,7 +155,7 @@ PROFILE_PARTS = {
 #: The same for the general backend's default run.
 PROFILE_PARTS_GENERAL = {
     "rnea": [("planner.model.dynamics:Dynamics", "torques")],
-    "broad_phase": [("run_parts", "pair_bounds_into")],
+    "broad_phase": [("run_parts", "pair_values_into")],
     "coal_distances": [("planner.model.collision:CollisionModel", "pair_distances")],
     "coal_collisions": [("planner.model.collision:CollisionModel", "collides")],
     "repair_and_indices": [("planner.planar.kernels", "search_values_into")],

@@ -202,7 +202,8 @@ def test_backend_names_are_checked(problem, monkeypatch):
 def test_broad_phase_bounds_coal_on_a_non_planar_arm(tmp_path, paper_scenario):
     """The general broad phase on an arm out of the plane: every bound is below
     Coal's distance, the pairs below the margin get Coal's distance exactly,
-    and the end effector is forward_kinematics'."""
+    the others a lower bound of at least the margin, and the end effector is
+    forward_kinematics'."""
     robot = Robot.from_urdf(_near_nonplanar_urdf(tmp_path))
     collision = CollisionModel(robot, paper_scenario.obstacles, 0.05)
     bounds = PairBounds(collision)
@@ -216,7 +217,8 @@ def test_broad_phase_bounds_coal_on_a_non_planar_arm(tmp_path, paper_scenario):
     below = low < 1e-2
     assert below.any() and (~below).any()
     np.testing.assert_array_equal(d[below], coal[below])
-    np.testing.assert_array_equal(d[~below], low[~below])
+    # elsewhere a lower bound, at least delta (a bound of the pair's bounding spheres far away)
+    assert (d[~below] >= 1e-2).all() and (d[~below] <= coal[~below]).all()
     assert np.array_equal(queried, below.any(axis=(1, 2)))
 
 

@@ -46,3 +46,18 @@ def test_bench_quick(tmp_path):
     parts = [v for k, v in profile.items() if k not in ("rest", "total")]
     assert all(v > 0 for v in parts), profile  # every part timed ran
     assert sum(parts) + profile["rest"] == pytest.approx(profile["total"], rel=0.05)
+
+
+def test_bench_spatial_quick(tmp_path):
+    out = tmp_path / "bench_spatial.json"
+    bench = load_script("bench")
+    assert bench.main(["--spatial", "--quick", "--runs", "1", "--json", str(out)]) == 0
+    data = json.loads(out.read_text())
+    names = ("paper", "ur5_shelf", "panda_table", "so100_desk")
+    assert set(data["median_seconds"]) == set(names) and data["quick"] is True
+    for name in names:
+        assert data["median_seconds"][name] > 0
+        ratio = data["median_seconds"][name] / data["median_seconds"]["paper"]
+        assert data["ratio_to_paper"][name] == pytest.approx(ratio)
+    target = bench.SPATIAL_RATIO_TARGET
+    assert data["target_met"] == (data["ratio_to_paper"]["ur5_shelf"] <= target)

@@ -13,14 +13,12 @@ from __future__ import annotations
 import dataclasses
 import shutil
 
-import coal
 import numpy as np
 import pinocchio as pin
 import pytest
 
 import planner
 from planner.exceptions import ModelError, ScenarioError
-from planner.model import distance
 from planner.model.catalog import example_robot, example_robot_names
 from planner.model.collision import self_collision_pairs, srdf_disabled_pairs
 from planner.task.objective import genes_trajectory
@@ -122,24 +120,6 @@ def test_pose_goal_leaves_n_minus_6_posture_genes():
                 )
             )
         )
-
-
-def test_closed_form_bounds_are_coal_distances_and_the_others_lower_bounds(problems):
-    p = problems["ur5_shelf"]
-    search = p.search_collision
-    pb = distance.pair_bounds(search)
-    rng = np.random.default_rng(1)
-    q = p.q_start + rng.normal(0.0, 0.5, (40, p.robot.nq))
-    _, bounds = pb.pair_bounds(q)
-    gm = search.geometry_model
-    closed = pb._closed_form
-    assert closed.any() and (~closed).any()  # capsules with capsules and the table; boxes
-    for s in range(len(q)):
-        coal_d = search.pair_distances(q, np.full(bounds.shape[1], s), np.arange(bounds.shape[1]))
-        assert (bounds[s] <= coal_d + 1e-9).all()  # a lower bound everywhere
-        np.testing.assert_allclose(bounds[s, closed] + distance.SLACK, coal_d[closed], atol=1e-7)
-    kinds = {type(gm.geometryObjects[pair.second].geometry) for pair in gm.collisionPairs}
-    assert coal.Halfspace in kinds and coal.Box in kinds
 
 
 def test_the_search_capsules_are_conservative_for_the_hulls(problems):

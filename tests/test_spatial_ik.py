@@ -1,9 +1,13 @@
-"""Spatial goal IK (planner/model/spatial_ik.py) on the UR5, the Panda and the SO-100.
+"""Spatial goal IK (planner/model/spatial_ik.py and its kernels) on the UR5, the Panda, the SO-100.
 
-Forward kinematics and Jacobians against Pinocchio; goals made as the forward
-kinematics of random in-limit configurations (so a solution with the same
-posture genes exists) are reached, within the limits, with the posture joints
-equal to the genes; determinism across batches; the failure modes.
+The kernels' forward kinematics, Jacobians and task errors (the whole chain
+and the chain cut at the solved joints) against Pinocchio; the solver against
+a step-by-step reference of its documented algorithm on Pinocchio's
+kinematics; goals made as the forward kinematics of random in-limit
+configurations (so a solution with the same posture genes exists) are
+reached, within the limits, with the posture joints equal to the genes;
+determinism across batches and thread counts, to the bit; one compiled
+variant of each kernel; the failure modes and their reasons.
 """
 
 from __future__ import annotations
@@ -17,12 +21,16 @@ import numpy as np
 import pinocchio as pin
 import pytest
 
+from planner.model import spatial_ik_kernels as kernels
 from planner.model.spatial_ik import (
     SpatialGoalIK,
+    _chain,
+    _frames,
     choose_solved_joints,
     frame_kinematics,
     pose_from_spec,
 )
+from planner.parallel import run_parts
 
 ROBOTS = md.distribution("example-robot-data").locate_file(
     "cmeel.prefix/share/example-robot-data/robots"
@@ -189,22 +197,59 @@ def test_pose_goal_on_an_unaligned_arm():
 
 
 def test_log3_matches_pinocchio_at_every_angle():
-    from planner.model.spatial_ik import _log3
-
     rng = np.random.default_rng(6)
     axes = rng.normal(size=(40, 3))
     axes /= np.linalg.norm(axes, axis=1, keepdims=True)
     angles = [0.0, 1e-12, 1e-7, 0.3, 2.0, 2.69, 2.7, 3.0, np.pi - 1e-6, np.pi - 1e-10, np.pi]
     ws = np.array([a * t for a in axes for t in angles])
-    R = np.stack([pin.exp3(w) for w in ws], axis=-1)
-    out = _log3(R)
+    R = np.array([pin.exp3(w) for w in ws])
+    out = np.empty((len(ws), 3))
+    kernels.log3_rows(R, out)
     for i, w in enumerate(ws):
-        ref = pin.log3(R[..., i])
+        ref = pin.log3(R[i])
         if np.linalg.norm(w) > np.pi - 1e-6:  # +-axis pi are the same rotation
-            err = min(np.linalg.norm(out[:, i] - ref), np.linalg.norm(out[:, i] + ref))
+            err = min(np.linalg.norm(out[i] - ref), np.linalg.norm(out[i] + ref))
         else:
-            err = np.linalg.norm(out[:, i] - ref)
-        assert err < 1e-9, (w, out[:, i], ref)
+            err = np.linalg.norm(out[i] - ref)
+        assert err < 1e-9, (w, out[i], ref)
+
+
+@pytest.mark.parametrize("name", ["ur5", "panda", "so100", "unaligned"])
+def test_solver_kinematics_on_the_cut_chain_match_pinocchio(name):
+    """What the solver iterates on: the chain cut at the solved joints, the other joints
+    composed into fixed segments, gives Pinocchio's pose, Jacobian columns and task errors."""
+    a = unaligned_arm() if name == "unaligned" else arm(name)
+    n = a.model.nq
+    chain = _chain(a.model, a.frame_id)
+    q = np.vstack(
+        [random_configurations(a, 12, 41), np.random.default_rng(42).normal(0, 4, (3, n))]
+    )
+    goal_q = random_configurations(a, 1, 43)[0]
+    goal_pose = pinocchio_pose(a, goal_q)
+    goal = np.zeros((1, 3, 4))
+    goal[0, :, :3], goal[0, :, 3] = goal_pose.rotation, goal_pose.translation
+    subsets = [choose_solved_joints(a.model, a.frame_id, a.q_ref, 3), (0, 2, n - 1)]
+    if n >= 6:
+        subsets += [choose_solved_joints(a.model, a.frame_id, a.q_ref, 6), tuple(range(n - 6, n))]
+    data = a.model.createData()
+    for solved in subsets:
+        d = 3 if len(solved) == 3 else 6
+        T, J, err = _frames(chain, solved, np.array(q), goal, d)
+        assert J.shape == (len(q), 6, len(solved))
+        for i, qi in enumerate(q):
+            pin.framesForwardKinematics(a.model, data, qi)
+            Jp = pin.computeFrameJacobian(a.model, data, qi, a.frame_id, pin.LOCAL_WORLD_ALIGNED)
+            M = data.oMf[a.frame_id]
+            np.testing.assert_allclose(T[i, :, 3], M.translation, rtol=0, atol=1e-12)
+            np.testing.assert_allclose(T[i, :, :3], M.rotation, rtol=0, atol=1e-12)
+            np.testing.assert_allclose(J[i], Jp[:, list(solved)], rtol=0, atol=1e-12)
+            position_error = np.linalg.norm(goal_pose.translation - M.translation)
+            assert abs(err[i, 0] - position_error) < 1e-12
+            if d == 6:
+                rotation_error = np.linalg.norm(pin.log3(goal_pose.rotation @ M.rotation.T))
+                assert abs(err[i, 1] - rotation_error) < 1e-9
+            else:
+                assert err[i, 1] == 0.0
 
 
 # ---------------------------------------------------------------------------
@@ -393,6 +438,173 @@ def test_a_row_does_not_depend_on_its_batch(name, pose):
     assert again.q.tobytes() == batch.q.tobytes()
 
 
+def test_rows_do_not_depend_on_the_thread_count(monkeypatch):
+    """Rows dealt to 1, 2 or 3 threads, or to any number of parts, give the same bits."""
+    a = arm("ur5")
+    goal = pinocchio_pose(a, random_configurations(a, 1, 51)[0])
+    ik = SpatialGoalIK(a.model, a.frame_id, goal.translation, None, a.lower, a.upper, a.q_ref)
+    genes = np.random.default_rng(52).uniform(a.lower[3:] - 0.2, a.upper[3:] + 0.2, (200, 3))
+    runs = {}
+    for threads in ("1", "2", "3"):
+        monkeypatch.setenv("PLANNER_NUM_THREADS", threads)
+        runs[threads] = ik._run(genes)
+    monkeypatch.delenv("PLANNER_NUM_THREADS")
+    serial = runs["1"]
+    assert 0 < serial.reachable.sum() < 200 and not serial.in_limits.all()
+    for run in runs.values():
+        assert run.q.tobytes() == serial.q.tobytes()
+        assert run.best_position.tobytes() == serial.best_position.tobytes()
+        np.testing.assert_array_equal(run.reachable, serial.reachable)
+    # the kernel itself, its rows dealt to up to 5 parts (each part every 5th row, ...)
+    sol = ik._solver
+    for parts in (1, 2, 5):
+        q, status, best = np.empty((200, 6)), np.empty(200, dtype=np.int64), np.empty((200, 2))
+        args = (
+            np.array(genes), sol.gene_limits, sol.gene_of, sol.solved, ik._chain.place,
+            ik._chain.turn, sol.seeds, sol.limits, sol.goal, 3, sol.settings, q, status, best,
+        )  # fmt: skip
+        run_parts(kernels.ik_rows, args, 200, parts, min_rows=1)
+        assert q.tobytes() == serial.q.tobytes()
+        np.testing.assert_array_equal(status == kernels.REACHED, serial.reachable)
+
+
+def test_one_compiled_variant_of_each_kernel():
+    """Whatever the caller passes (read-only or list genes, one row or many, goals per row),
+    each kernel and inner function is compiled once (a second variant is a second compile)."""
+    a = arm("panda")
+    goal = pinocchio_pose(a, a.q_ref)
+    for rotation in (None, goal.rotation):
+        ik = SpatialGoalIK(
+            a.model, a.frame_id, goal.translation, rotation, a.lower, a.upper, a.q_ref
+        )
+        post = list(ik.posture_joints)
+        genes = np.tile(a.q_ref[post], (3, 1))
+        genes.setflags(write=False)
+        ik.solve(genes)
+        ik.solve(genes.tolist())
+        ik.solve_one(genes[0])
+        ik.reasons(genes[:1])
+        rotations = None if rotation is None else np.array([goal.rotation] * 3)
+        ik._solve_goals(np.array([goal.translation] * 3), rotations, genes)
+        ik.residual(np.array([a.q_ref]))
+    q = random_configurations(a, 2, 3)
+    q.setflags(write=False)
+    frame_kinematics(a.model, a.frame_id, q)
+    frame_kinematics(a.model, a.frame_id, q[0])
+    for name in ("ik_rows", "frame_rows"):
+        assert len(getattr(kernels, name).signatures) == 1, name
+    # inner functions: compiled once, with their first caller (none when loaded from the cache)
+    for name in ("_segments", "_pose_error", "_log3", "_step", "_descend"):
+        assert len(getattr(kernels, name).signatures) <= 1, name
+
+
+def reference_solve(
+    ik: SpatialGoalIK, genes: np.ndarray
+) -> tuple[np.ndarray | None, float, float]:
+    """One row by the algorithm of ``SpatialGoalIK``'s docstring, step by step, on Pinocchio.
+
+    Returns:
+        The configuration (None if unreachable), and the position [m] and
+        rotation [rad] errors of the winning or else the best attempt.
+    """
+    model, data = ik.model, ik.model.createData()
+    s, post = list(ik.solved_joints), list(ik.posture_joints)
+    lo, hi, d = ik.lower[s], ik.upper[s], ik.task_dim
+    if not np.all((genes >= ik.lower[post]) & (genes <= ik.upper[post])):
+        return None, np.inf, np.inf if d == 6 else 0.0
+
+    def error(q: np.ndarray) -> np.ndarray:
+        pin.framesForwardKinematics(model, data, q)
+        M = data.oMf[ik.frame_id]
+        e = ik.position - M.translation
+        return e if d == 3 else np.concatenate([e, pin.log3(ik.rotation @ M.rotation.T)])
+
+    def errors(e: np.ndarray) -> tuple[float, float]:
+        return float(np.linalg.norm(e[:3])), float(np.linalg.norm(e[3:]))
+
+    def done(e: np.ndarray) -> bool:
+        ep, er = errors(e)
+        return ep < ik.position_tolerance and er < ik.rotation_tolerance
+
+    attempts = []
+    for seed in ik.seeds:
+        q = np.zeros(model.nq)
+        q[post], q[s] = genes, seed
+        e, lam = error(q), ik.damping
+        norms = [np.linalg.norm(e)]
+        ok = done(e)
+        for it in range(1, ik.max_iterations + 1):
+            if ok:
+                break
+            J = pin.computeFrameJacobian(model, data, q, ik.frame_id, pin.LOCAL_WORLD_ALIGNED)
+            J = J[:d, s]
+            g = J.T @ e
+            Jb = J * ~(((q[s] <= lo) & (g < 0.0)) | ((q[s] >= hi) & (g > 0.0)))
+            dq = Jb.T @ np.linalg.solve(Jb @ Jb.T + lam**2 * np.eye(d), e)
+            if np.abs(dq).max() > ik.max_step:
+                dq *= ik.max_step / np.abs(dq).max()
+            x = q[s] + dq
+            outside = (x < lo) | (x > hi)
+            x = np.where((hi - lo >= 2 * np.pi) & outside, lo + np.mod(x - lo, 2 * np.pi), x)
+            qt = q.copy()
+            qt[s] = np.clip(x, lo, hi)
+            et = error(qt)
+            ok = done(et)
+            take = ok or np.linalg.norm(et) < np.linalg.norm(e)
+            stuck = not take and lam >= 10.0  # a local minimum
+            if take:
+                q, e = qt, et
+            lam = max(lam / 3.0, 1e-3) if take else min(lam * 4.0, 10.0)
+            stuck |= it >= 10 and np.linalg.norm(e) > 0.5 * norms[it - 10]  # a stall
+            norms.append(np.linalg.norm(e))
+            if stuck:
+                break
+        if ok:
+            return q, *errors(e)
+        attempts.append(errors(e))
+    later = [p + r for p, r in attempts[1:]]
+    pick = int(np.argmin(later)) + 1
+    if later[pick - 1] < sum(attempts[0]):
+        return None, *attempts[pick]
+    return None, *attempts[0]
+
+
+@pytest.mark.parametrize(
+    ("name", "pose", "stretch"), [("ur5", False, 1.0), ("panda", True, 1.0), ("so100", False, 1.8)]
+)
+def test_solver_is_its_documented_algorithm(name, pose, stretch):
+    """The kernel against :func:`reference_solve` (numpy and Pinocchio, one step at a time):
+    the same rows reachable, the same solution (the same seed and steps, up to rounding),
+    the same best residuals of the rows that fail.  (The SO-100's goal is moved away from
+    its base, out of reach for some genes.)"""
+    a = arm(name)
+    truth = random_configurations(a, 1, 61)[0]
+    goal = pinocchio_pose(a, truth)
+    ik = SpatialGoalIK(
+        a.model, a.frame_id, stretch * goal.translation, goal.rotation if pose else None,
+        a.lower, a.upper, a.q_ref,
+    )  # fmt: skip
+    post = list(ik.posture_joints)
+    span = a.upper[post] - a.lower[post]
+    genes = np.random.default_rng(62).uniform(
+        a.lower[post] - 0.05 * span, a.upper[post] + 0.05 * span, (30, len(post))
+    )
+    genes[0] = truth[post]
+    run = ik._run(genes)
+    for i, g in enumerate(genes):
+        q, ep, er = reference_solve(ik, g)
+        assert run.reachable[i] == (q is not None), i
+        if q is not None:
+            np.testing.assert_allclose(run.q[i], q, rtol=0, atol=1e-9)
+            np.testing.assert_array_equal(run.q[i, post], g)
+        else:
+            np.testing.assert_allclose(run.best_position[i], ep, rtol=1e-6, atol=1e-12)
+            np.testing.assert_allclose(run.best_rotation[i], er, rtol=1e-6, atol=1e-12)
+    # the rows cover the cases: solved, unreachable, genes outside the limits
+    assert run.reachable.any() and not run.reachable[run.in_limits].all()
+    assert not run.in_limits.all()
+
+
 # ---------------------------------------------------------------------------
 # Failures
 
@@ -410,6 +622,27 @@ def test_out_of_reach_goal_is_unreachable():
     # the best attempt stretches the arm towards the goal: ~10 m - the reach remain
     best = float(reason.split("best residual ")[1].split(" m")[0])
     assert 8.5 < best < 10.0
+
+
+def test_out_of_reach_pose_goal_reports_both_residuals():
+    a = arm("panda")
+    far = pinocchio_pose(a, a.q_ref)
+    ik = SpatialGoalIK(
+        a.model, a.frame_id, far.translation + [0.0, 0.0, 5.0], far.rotation,
+        a.lower, a.upper, a.q_ref,
+    )  # fmt: skip
+    genes = np.array([[0.0], [0.5]])
+    sol = ik.solve(genes)
+    assert not sol.reachable.any() and np.all(np.isnan(sol.q))
+    run = ik._run(genes)
+    reasons = ik.reasons(genes)
+    for i, reason in enumerate(reasons):
+        assert reason == (
+            "did not converge within 60 iterations from any of 26 seeds "
+            f"(best residual {run.best_position[i]:.3g} m, {run.best_rotation[i]:.3g} rad)"
+        )
+        assert 3.5 < run.best_position[i] < 5.0  # ~5 m less the reach
+        assert 0.0 <= run.best_rotation[i] <= np.pi
 
 
 def test_posture_gene_outside_the_limits_is_unreachable():

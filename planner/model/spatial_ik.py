@@ -20,26 +20,69 @@ rows the angular velocity, both in world coordinates), so the task error is
 ``e = p_goal - p`` for a position goal and
 ``e = [p_goal - p; log3(R_goal R^T)]`` (world frame) for a pose goal.
 
-Forward kinematics and the Jacobian are numpy over the whole batch
-(:func:`frame_kinematics`), cross-checked against
-``pinocchio.framesForwardKinematics`` and ``pinocchio.computeFrameJacobian``
-in tests/test_spatial_ik.py.  Every operation is elementwise over the batch
-rows (no BLAS, no batch-global quantity), and converged rows are frozen, so a
-row's result does not depend on the other rows of the batch, to the bit.
+The solver is compiled (:mod:`planner.model.spatial_ik_kernels`, numba):
+:func:`~planner.model.spatial_ik_kernels.ik_rows` solves one batch row at a
+time, with scalar loops and a few scratch arrays.  Per row it composes the
+chain cut at the solved joints once (the posture joints are fixed within a
+row: the frame's pose is ``S_0 Rz(q_1) S_1 ... Rz(q_k) S_k`` with fixed
+3x4 segments ``S_i``), then runs the seeds in order; each DLS iteration is
+3k 3x4 products for the pose and the Jacobian columns ``[z_i x (p - p_i);
+z_i]``, a 3x3 or 6x6 Gauss-Jordan solve and the projection onto the limits.
+The rows are taken as ``range(first, stop, step)`` and dealt to threads by
+:func:`planner.parallel.run_parts` (the kernel releases the GIL; batches of
+fewer than 64 rows stay on the calling thread).  A row reads and writes only
+its own data, and every product and sum is written out in a fixed order
+(no BLAS, no fast-math), so its result does not depend on the other rows or
+on the thread count, to the bit.  :func:`frame_kinematics` and :meth:`task_errors` use
+the same kinematics (:func:`~planner.model.spatial_ik_kernels.frame_rows`),
+cross-checked against ``pinocchio.framesForwardKinematics`` and
+``pinocchio.computeFrameJacobian`` in tests/test_spatial_ik.py (the whole
+chain and the chain cut at the solved joints), and the solver against a
+step-by-step numpy and Pinocchio reference of its algorithm there.
+
+Why compiled: the earlier numpy form ran the same algorithm over the whole
+batch, elementwise, but the search's batches are small (about 40 rows, and
+nearly all converge from the first seed within about 7 iterations), so each
+iteration's dozens of numpy calls on ~40 columns were all overhead:
+``planner.plan`` on ``builtin:ur5_shelf.toml`` spent 3.2 s of ~15 s in it
+(374 calls, ~14,000 rows, ~230 us per row).  Measured side by side on this
+project's 2-core VM (medians of 5; its speed moves by tens of percent from
+one hour to the next): the 403 calls (14,776 rows) of that plan replayed,
+180 -> 8.8 us per row (20x); batches of 40 random genes, 330 -> 10 us per
+row (30x); one batch of 10,000 random genes (many unreachable rows, which
+try every seed), 35 -> 9.7 us per row on one thread, 7.3 on two; the warm
+``planner.plan`` (seed 0, the same plan), 8.1 -> 5.4 s and, in a slower
+hour, 13.3 -> 9.7 s.  The results are the numpy form's to the bit for
+position goals; for pose goals they differ by rounding only (numba's
+``math.atan2`` and numpy's ``arctan2`` differ in the last bit for some
+arguments), with the same rows reachable.  The price is the first use's
+compile with an empty numba cache, 9-12 s here (as long as the broad phase's
+:func:`planner.model.distance.pair_bounds_into`, measured alongside; most of
+it numba's per-statement typing and lowering, a quarter LLVM), then a load
+from the cache of under a second.  Building a solver compiles nothing
+(:func:`choose_solved_joints` takes Pinocchio's Jacobian);
+:func:`frame_kinematics` compiles its own small entry (about 1.2 s more).
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass, field
 from itertools import combinations
-from typing import NamedTuple
+from typing import TYPE_CHECKING, NamedTuple
 
 import numpy as np
 import pinocchio as pin
 
 from planner.exceptions import ModelError
+from planner.lazy import lazy_import
 from planner.model.kinematics import IKSolution
 from planner.model.robot import joint_axes
+from planner.parallel import default_num_threads, parallel_kernels, run_parts
+
+if TYPE_CHECKING:
+    from planner.model import spatial_ik_kernels as kernels
+else:  # numba loads when a kernel first runs (planner.lazy)
+    kernels = lazy_import("planner.model.spatial_ik_kernels")
 
 __all__ = [
     "IKSolution",
@@ -52,90 +95,8 @@ __all__ = [
 #: Pinocchio joint models accepted as 1-DoF revolute joints.
 _REVOLUTE = ("JointModelRX", "JointModelRY", "JointModelRZ", "JointModelRevoluteUnaligned")
 
-
-# ---------------------------------------------------------------------------
-# Elementwise algebra over a batch.  Internally the batch axis is LAST: a
-# rotation stack is (3, 3, N), a vector stack (3, N), so that every operation
-# runs over contiguous rows of N numbers.  Products are written as explicit
-# multiplications and additions (no BLAS, no reductions), so each batch row's
-# result is bit-reproducible whatever the other rows are.
-
-
-def _mm(A: np.ndarray, B: np.ndarray) -> np.ndarray:
-    """``A @ B`` for ``(3, 3, N)`` stacks (either may be ``(3, 3, 1)``)."""
-    return A[:, 0:1] * B[0:1] + A[:, 1:2] * B[1:2] + A[:, 2:3] * B[2:3]
-
-
-def _mv(A: np.ndarray, v: np.ndarray) -> np.ndarray:
-    """``A @ v`` for a ``(3, 3, N)`` stack and a ``(3, N)`` (or ``(3, 1)``) stack."""
-    return A[:, 0] * v[0] + A[:, 1] * v[1] + A[:, 2] * v[2]
-
-
-def _norm3(v: np.ndarray) -> np.ndarray:
-    """Euclidean norms ``(N,)`` of a ``(3, N)`` stack."""
-    return np.sqrt(v[0] * v[0] + v[1] * v[1] + v[2] * v[2])
-
-
-def _norm(v: np.ndarray) -> np.ndarray:
-    """Euclidean norms ``(N,)`` of a ``(d, N)`` stack (summed in a fixed order)."""
-    total = v[0] * v[0]
-    for i in range(1, v.shape[0]):
-        total += v[i] * v[i]
-    return np.sqrt(total)
-
-
-def _axis_rotations(axis: np.ndarray, angles: np.ndarray) -> np.ndarray:
-    """Rotations ``(3, 3, N)`` about the unit ``axis`` by ``angles`` ``(N,)`` [rad] (Rodrigues)."""
-    k = np.array([[0.0, -axis[2], axis[1]], [axis[2], 0.0, -axis[0]], [-axis[1], axis[0], 0.0]])
-    a = np.ascontiguousarray(angles)
-    s, c = np.sin(a), np.cos(a)
-    return np.eye(3)[:, :, None] + k[:, :, None] * s + (k @ k)[:, :, None] * (1.0 - c)
-
-
-def _log3(R: np.ndarray) -> np.ndarray:
-    """Rotation vectors ``log3(R)`` ``(3, N)`` of ``(3, 3, N)`` rotations.
-
-    ``theta = atan2(|v|, tr R - 1)`` with ``v = vee(R - R^T) = 2 sin(theta) axis``
-    is accurate at every angle; the axis is ``v / |v|`` except near pi (cos
-    theta < -0.95), where ``v`` vanishes and the axis comes from the
-    symmetric part ``(R + R^T) / 2 - cos(theta) I = (1 - cos(theta)) axis axis^T``.
-    """
-    v = np.empty((3, R.shape[2]))
-    np.subtract(R[2, 1], R[1, 2], out=v[0])
-    np.subtract(R[0, 2], R[2, 0], out=v[1])
-    np.subtract(R[1, 0], R[0, 1], out=v[2])
-    c = R[0, 0] + R[1, 1] + R[2, 2] - 1.0  # 2 cos(theta)
-    s = _norm3(v)  # 2 sin(theta)
-    theta = np.arctan2(s, c)
-    with np.errstate(divide="ignore", invalid="ignore"):
-        w = v * np.where(s > 0.0, theta / s, 0.5)
-    far = np.flatnonzero(c < -1.9)
-    if far.size:
-        Rf = R[..., far]
-        S = 0.5 * (Rf + Rf.transpose(1, 0, 2))
-        for i in range(3):
-            S[i, i] -= 0.5 * c[far]
-        best = np.argmax(np.stack([S[0, 0], S[1, 1], S[2, 2]]), axis=0)
-        axis = np.take_along_axis(S, best[None, None, :], axis=1)[:, 0]  # that column
-        n = _norm3(axis)
-        dot = axis[0] * v[0, far] + axis[1] * v[1, far] + axis[2] * v[2, far]
-        w[:, far] = axis * (np.where(dot < 0.0, -theta[far], theta[far]) / n)
-    return w
-
-
-def _spd_solve(A: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """Solve ``A x = b`` for ``(d, d, N)`` symmetric positive definite ``A`` and ``(d, N)`` ``b``.
-
-    Gauss-Jordan elimination without pivoting (``A`` is positive definite),
-    written as elementwise operations over the batch.
-    """
-    d = A.shape[0]
-    M = np.concatenate([A, b[:, None]], axis=1)  # (d, d + 1, N)
-    for j in range(d):
-        r = M[j, j:] / M[j, j]
-        M[:, j:] -= M[:, j : j + 1] * r[None]
-        M[j, j:] = r
-    return M[:, d]
+#: Fewest rows per thread of a solve (:func:`planner.parallel.run_parts`).
+_ROWS_PER_PART = 32
 
 
 # ---------------------------------------------------------------------------
@@ -144,27 +105,22 @@ def _spd_solve(A: np.ndarray, b: np.ndarray) -> np.ndarray:
 
 @dataclass(frozen=True, eq=False)
 class _Chain:
-    """The kinematic data of a serial chain of revolute joints up to a frame.
+    """A serial chain of revolute joints up to a frame, as the kernels take it.
 
     Attributes:
         n: Number of joints of the model.
         m: Number of joints moving the frame (the frame hangs on joint m).
-        rot: ``(m, 3, 3)`` rotation of each joint placement in its parent joint frame.
-        trans: ``(m, 3)`` translation of each joint placement [m].
-        axes: ``(m, 3)`` unit rotation axis of each joint, in its own frame.
-        to_z: ``(m, 3, 3)`` rotations ``Q`` with ``Q e_z = axis`` (``Q = I`` for Z joints).
-        frame_rot: ``(3, 3)`` the frame's rotation in joint m's frame.
-        frame_trans: ``(3,)`` the frame's translation in joint m's frame [m].
+        place: ``(m + 1, 3, 4)`` each joint's placement ``[R | t]`` in its parent
+            joint's frame (t [m]), then the frame's placement in joint m's frame.
+        turn: ``(m, 3, 3, 3)`` for each joint's unit axis ``a`` (in its own frame):
+            a rotation ``Q`` with ``Q e_z = a`` (``Q = I`` for Z joints), ``K``
+            (the cross-product matrix of ``a``) and ``K @ K``.
     """
 
     n: int
     m: int
-    rot: np.ndarray
-    trans: np.ndarray
-    axes: np.ndarray
-    to_z: np.ndarray
-    frame_rot: np.ndarray
-    frame_trans: np.ndarray
+    place: np.ndarray
+    turn: np.ndarray
 
 
 def _z_alignment(axis: np.ndarray) -> np.ndarray:
@@ -226,116 +182,16 @@ def _chain(model: pin.Model, frame_id: int) -> _Chain:
     axes = joint_axes(model)[:m]
     axes = axes / np.linalg.norm(axes, axis=1, keepdims=True)
     axes = np.where(np.abs(axes) < 1e-15, 0.0, axes)  # exact 0 / +-1 for aligned axes
-    rot = np.array([model.jointPlacements[j].rotation for j in range(1, m + 1)]).reshape(m, 3, 3)
-    trans = np.array([model.jointPlacements[j].translation for j in range(1, m + 1)]).reshape(m, 3)
-    to_z = np.array([_z_alignment(a) for a in axes]).reshape(m, 3, 3)
-    return _Chain(
-        n=n,
-        m=m,
-        rot=rot,
-        trans=trans,
-        axes=axes,
-        to_z=to_z,
-        frame_rot=np.array(frame.placement.rotation),
-        frame_trans=np.array(frame.placement.translation),
-    )
-
-
-class _Segments(NamedTuple):
-    """The chain cut at the solved joints, for a batch of fixed posture-joint angles.
-
-    With solved joints s_1 < ... < s_k, the frame's world pose is
-    ``S_0 Rz(q_s1) S_1 Rz(q_s2) ... Rz(q_sk) S_k``: every solved joint turns
-    about the z axis of its (realigned) frame, and the fixed parts between
-    them (joint placements, posture-joint rotations, axis realignments and
-    the frame placement) are composed once per solve.
-
-    Attributes:
-        frames: ``k + 1`` arrays ``(3, 4, N)``, the transforms ``[R | t]`` of
-            S_0 .. S_k (translations [m]).
-        goal_pos: ``(3, N)`` each row's goal position [m] (None: no goal).
-        goal_rot: ``(3, 3, N)`` each row's goal orientation (None: a position goal).
-    """
-
-    frames: list[np.ndarray]
-    goal_pos: np.ndarray | None = None
-    goal_rot: np.ndarray | None = None
-
-    def take(self, rows: np.ndarray) -> _Segments:
-        """The segments of the batch rows ``rows``."""
-        return _Segments(
-            [f[..., rows] for f in self.frames],
-            None if self.goal_pos is None else self.goal_pos[:, rows],
-            None if self.goal_rot is None else self.goal_rot[..., rows],
-        )
-
-
-def _segments(chain: _Chain, solved: tuple[int, ...], q: np.ndarray) -> _Segments:
-    """Cut the chain at ``solved`` (sorted), with the other joints at ``q``'s ``(N, n)`` angles."""
-    b = q.shape[0]
-    R = np.broadcast_to(np.eye(3)[:, :, None], (3, 3, b))
-    p = np.zeros((3, b))
-    frames = []
-
-    def close(R: np.ndarray, p: np.ndarray) -> None:
-        f = np.empty((3, 4, b))
-        f[:, :3], f[:, 3] = R, p
-        frames.append(f)
-
-    for j in range(chain.m):
-        p = p + _mv(R, chain.trans[j][:, None])
-        R = _mm(R, chain.rot[j][:, :, None])
-        if j in solved:
-            close(_mm(R, chain.to_z[j][:, :, None]), p)
-            R = np.broadcast_to(chain.to_z[j].T[:, :, None], (3, 3, b))
-            p = np.zeros((3, b))
-        else:
-            R = _mm(R, _axis_rotations(chain.axes[j], q[:, j]))
-    close(_mm(R, chain.frame_rot[:, :, None]), p + _mv(R, chain.frame_trans[:, None]))
-    return _Segments(frames)
-
-
-def _evaluate(
-    seg: _Segments, qs: np.ndarray, jacobian: bool = True
-) -> tuple[np.ndarray, np.ndarray, np.ndarray | None]:
-    """World pose of the frame and its Jacobian in the solved joints.
-
-    Args:
-        seg: The segments (:func:`_segments`) of N rows.
-        qs: ``(k, N)`` angles of the solved joints [rad].
-        jacobian: Whether to compute the Jacobian.
-
-    Returns:
-        ``(3, 3, N)`` rotation, ``(3, N)`` position [m] and (if asked for) the
-        ``(6, k, N)`` ``LOCAL_WORLD_ALIGNED`` Jacobian: column i is
-        ``[z_i x (p - p_i); z_i]`` with z_i, p_i the world axis and origin of
-        solved joint i.
-    """
-    k, b = qs.shape
-    angles = np.ascontiguousarray(qs)  # one memory layout whatever the batch: same sin / cos
-    cos, sin = np.cos(angles), np.sin(angles)
-    T = seg.frames[0]
-    J = np.empty((6, k, b))
-    origins = np.empty((3, k, b))
-    for i in range(k):
-        x, y, z, p = T[:, 0], T[:, 1], T[:, 2], T[:, 3]
-        J[3:, i] = z
-        origins[:, i] = p
-        c, s = cos[i], sin[i]
-        xq = x * c + y * s  # the columns of R @ Rz(q)
-        yq = y * c - x * s
-        S = seg.frames[i + 1]
-        T = xq[:, None] * S[0][None] + yq[:, None] * S[1][None] + z[:, None] * S[2][None]
-        T[:, 3] += p
-    R, p = T[:, :3], T[:, 3]
-    if not jacobian:
-        return R, p, None
-    z = J[3:]
-    lever = p[:, None] - origins  # (3, k, N)
-    J[0] = z[1] * lever[2] - z[2] * lever[1]
-    J[1] = z[2] * lever[0] - z[0] * lever[2]
-    J[2] = z[0] * lever[1] - z[1] * lever[0]
-    return R, p, J
+    place = np.empty((m + 1, 3, 4))
+    for j in range(m):
+        placement = model.jointPlacements[j + 1]
+        place[j, :, :3], place[j, :, 3] = placement.rotation, placement.translation
+    place[m, :, :3], place[m, :, 3] = frame.placement.rotation, frame.placement.translation
+    turn = np.empty((m, 3, 3, 3))
+    for j, a in enumerate(axes):
+        k = np.array([[0.0, -a[2], a[1]], [a[2], 0.0, -a[0]], [-a[1], a[0], 0.0]])
+        turn[j] = _z_alignment(a), k, k @ k
+    return _Chain(n=n, m=m, place=place, turn=turn)
 
 
 def frame_kinematics(
@@ -343,8 +199,9 @@ def frame_kinematics(
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """World pose and ``LOCAL_WORLD_ALIGNED`` Jacobian of a frame, for a batch of configurations.
 
-    The IK solver's own computation (with every joint solved), numpy over
-    the batch; it agrees with ``pinocchio.framesForwardKinematics`` and
+    The IK solver's own computation (its compiled kernel, with every joint
+    that moves the frame solved); it agrees with
+    ``pinocchio.framesForwardKinematics`` and
     ``pinocchio.computeFrameJacobian(..., pinocchio.LOCAL_WORLD_ALIGNED)``.
 
     Args:
@@ -365,16 +222,42 @@ def frame_kinematics(
     qa = np.asarray(q, dtype=float)
     if qa.ndim not in (1, 2) or qa.shape[-1] != chain.n:
         raise ValueError(f"expected q of shape (B, {chain.n}) or ({chain.n},), got {qa.shape}")
-    qb = qa.reshape(-1, chain.n)
-    moving = tuple(range(chain.m))
-    R, p, Jm = _evaluate(_segments(chain, moving, qb), qb[:, : chain.m].T)
-    assert Jm is not None
+    qb = np.array(qa.reshape(-1, chain.n), order="C")  # a writable copy: one kernel variant
+    T, Jm, _ = _frames(chain, tuple(range(chain.m)), qb, np.zeros((1, 3, 4)), 3)
     J = np.zeros((qb.shape[0], 6, chain.n))
-    J[:, :, : chain.m] = Jm.transpose(2, 0, 1)
-    Rb, pb = R.transpose(2, 0, 1), p.T
+    J[:, :, : chain.m] = Jm
+    Rb, pb = T[:, :, :3], T[:, :, 3]
     if qa.ndim == 1:
         return Rb[0], pb[0], J[0]
     return Rb, pb, J
+
+
+def _frames(
+    chain: _Chain, solved: tuple[int, ...], q: np.ndarray, goal: np.ndarray, task_dim: int
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Pose, Jacobian and task error of the chain's frame at ``(B, n)`` configurations.
+
+    The solver's computation (:func:`planner.model.spatial_ik_kernels.frame_rows`):
+    the chain cut at the ``solved`` joints, the other joints fixed at ``q``.
+
+    Args:
+        chain: The chain.
+        solved: The solved joints, ascending (among the m joints moving the frame).
+        q: ``(B, n)`` joint angles [rad], C-contiguous and writable.
+        goal: ``(1, 3, 4)`` (or ``(B, 3, 4)``) the goal ``[R_goal | p_goal]`` (p [m]).
+        task_dim: 3 (position goal: R_goal unread) or 6 (pose goal).
+
+    Returns:
+        ``(B, 3, 4)`` poses ``[R | p]`` (p [m]), ``(B, 6, k)`` Jacobians in the
+        solved joints and ``(B, 2)`` position [m] and rotation [rad] errors.
+    """
+    b, k = q.shape[0], len(solved)
+    gene_of = np.arange(chain.n, dtype=np.int64)
+    gene_of[list(solved)] = -1
+    T, J, err = np.empty((b, 3, 4)), np.empty((b, 6, k)), np.empty((b, 2))
+    args = (q, gene_of, np.array(solved, dtype=np.int64), chain.place, chain.turn, goal, task_dim)
+    kernels.frame_rows(*args, T, J, err, 0, b, 1)
+    return T, J, err
 
 
 def choose_solved_joints(
@@ -401,8 +284,8 @@ def choose_solved_joints(
         The solved joints' indices, ascending.
 
     Raises:
-        ValueError: ``task_dim`` is not 3 or 6, or fewer than ``task_dim``
-            joints move the frame.
+        ValueError: ``task_dim`` is not 3 or 6, fewer than ``task_dim``
+            joints move the frame, or ``q_ref`` has the wrong shape.
     """
     if task_dim not in (3, 6):
         raise ValueError(f"task_dim must be 3 (position) or 6 (pose), got {task_dim}")
@@ -412,7 +295,12 @@ def choose_solved_joints(
             f"a {'pose' if task_dim == 6 else 'position'} goal needs {task_dim} joints moving "
             f"the frame, but only {chain.m} do"
         )
-    _, _, J = frame_kinematics(model, frame_id, np.asarray(q_ref, dtype=float))
+    # Pinocchio's Jacobian (frame_kinematics' to 1e-12): a solver's construction
+    # then compiles no kernel of its own (frame_kinematics would compile frame_rows)
+    q = np.asarray(q_ref, dtype=float)
+    if q.shape != (chain.n,):
+        raise ValueError(f"expected q_ref of shape ({chain.n},), got {q.shape}")
+    J = pin.computeFrameJacobian(model, model.createData(), q, frame_id, pin.LOCAL_WORLD_ALIGNED)
     rows = J[:3] if task_dim == 3 else J
     best: tuple[int, ...] = tuple(range(task_dim))
     best_sigma = -1.0
@@ -486,13 +374,19 @@ def _halton(i: int, base: int) -> float:
     return r
 
 
-class _Descent(NamedTuple):
-    """What :meth:`SpatialGoalIK._descend` returns for each (row, seed) pair."""
+class _SolverArrays(NamedTuple):
+    """A solver's constant arguments of :func:`planner.model.spatial_ik_kernels.ik_rows`.
 
-    qs: np.ndarray  # (k, N) the solved joints at the end [rad]
-    converged: np.ndarray  # (N,)
-    position_error: np.ndarray  # (N,) at the end [m]
-    rotation_error: np.ndarray  # (N,) at the end [rad]
+    Writable copies (numba types a read-only array apart: a second compile).
+    """
+
+    gene_limits: np.ndarray  # (2, P) the posture joints' lower and upper limits [rad]
+    gene_of: np.ndarray  # (n,) int64: each joint's gene column, -1 for a solved joint
+    solved: np.ndarray  # (k,) int64: the solved joints, ascending
+    seeds: np.ndarray  # (S, k) the seeds [rad], in order
+    limits: np.ndarray  # (2, k) the solved joints' lower and upper limits [rad]
+    goal: np.ndarray  # (1, 3, 4) the goal [R_goal | p_goal] (R_goal zero for a position goal)
+    settings: np.ndarray  # (kernels.SETTINGS,) step, damping, tolerances, damping bounds, caps
 
 
 class _Attempts(NamedTuple):
@@ -539,9 +433,14 @@ class SpatialGoalIK:
     midpoint of the limits, then ``extra_seeds`` points of a Halton sequence
     over the solved joints' limit box.  A row goes on to the later seeds
     only when ``q_ref`` fails, and takes the first of them (in that order)
-    that converges; the later seeds run side by side, which gives the same
-    result as trying them one after the other.  All of this is per row, so a
-    row's result does not depend on the rest of the batch.
+    that converges.  All of this is per row (one compiled loop per row, the
+    rows dealt to threads), so a row's result does not depend on the rest of
+    the batch or on the thread count.
+
+    For an unreachable row, :meth:`reasons` reports the best residual: the
+    position [m] and rotation [rad] errors at the end of the ``q_ref``
+    attempt, or of the later attempt with the least sum of the two if that
+    is less.
 
     A row whose genes are not finite or lie outside their joints' limits is
     unreachable (genes are not clamped); so is a row that converges from no
@@ -591,9 +490,7 @@ class SpatialGoalIK:
     extra_seeds: int | None = None
     _chain: _Chain = field(init=False, repr=False)
     _seeds: np.ndarray = field(init=False, repr=False)
-    _solved_lower: np.ndarray = field(init=False, repr=False)  # (k, 1)
-    _solved_upper: np.ndarray = field(init=False, repr=False)  # (k, 1)
-    _solved_wraps: np.ndarray = field(init=False, repr=False)  # solved joints spanning a turn
+    _solver: _SolverArrays = field(init=False, repr=False)
 
     #: Bounds of the adaptive damping lambda.
     _LAMBDA_MIN = 1e-3
@@ -662,9 +559,6 @@ class SpatialGoalIK:
         setattr_(self, "solved", solved)
         s = np.array(solved)
         lo, hi = self.lower[s], self.upper[s]
-        setattr_(self, "_solved_lower", lo[:, None])
-        setattr_(self, "_solved_upper", hi[:, None])
-        setattr_(self, "_solved_wraps", np.flatnonzero(hi - lo >= 2.0 * np.pi))
         halton = [
             [_halton(i, _HALTON_PRIMES[d]) for d in range(s.size)]
             for i in range(1, (self.extra_seeds or 0) + 1)
@@ -673,6 +567,28 @@ class SpatialGoalIK:
             [np.clip(self.q_ref[s], lo, hi), 0.5 * (lo + hi)]
             + [lo + np.array(u) * (hi - lo) for u in halton]
         )
+        gene_of = np.full(n, -1, dtype=np.int64)
+        posture = [j for j in range(n) if j not in solved]
+        gene_of[posture] = np.arange(len(posture))
+        settings = np.empty(kernels.SETTINGS)
+        settings[kernels.MAX_STEP] = self.max_step
+        settings[kernels.DAMPING] = self.damping
+        settings[kernels.TOL_POSITION] = self.position_tolerance
+        settings[kernels.TOL_ROTATION] = self.rotation_tolerance
+        settings[kernels.LAMBDA_MIN] = self._LAMBDA_MIN
+        settings[kernels.LAMBDA_MAX] = self._LAMBDA_MAX
+        settings[kernels.MAX_ITERATIONS] = self.max_iterations
+        settings[kernels.STALL_WINDOW] = self._STALL_WINDOW
+        solver = _SolverArrays(
+            gene_limits=np.array([self.lower[posture], self.upper[posture]]).reshape(2, -1),
+            gene_of=gene_of,
+            solved=s.astype(np.int64),
+            seeds=seeds.copy(),
+            limits=np.array([lo, hi]),
+            goal=_goal_array(p, self.rotation)[None],
+            settings=settings,
+        )
+        setattr_(self, "_solver", solver)
         seeds.setflags(write=False)
         setattr_(self, "_seeds", seeds)
 
@@ -772,11 +688,14 @@ class SpatialGoalIK:
             ``(B,)`` ``|p_goal - p|`` and ``(B,)`` ``|log3(R_goal R^T)|`` (zeros
             for a position goal).
         """
-        R, p, _ = frame_kinematics(self.model, self.frame_id, np.atleast_2d(q))
-        b = p.shape[0]
-        goal = _Segments([], *self._goal_columns(b))
-        _, ep, er = self._error(R.transpose(1, 2, 0), p.T, goal)
-        return ep, er
+        qa = np.atleast_2d(np.asarray(q, dtype=float))
+        n = self._chain.n
+        if qa.ndim != 2 or qa.shape[1] != n:
+            raise ValueError(f"expected q of shape (B, {n}), got {np.shape(q)}")
+        q_rows = np.array(qa, order="C")  # a writable copy
+        moving = tuple(range(self._chain.m))
+        _, _, err = _frames(self._chain, moving, q_rows, self._solver.goal, self.task_dim)
+        return err[:, 0], err[:, 1]
 
     def residual(self, q: np.ndarray) -> np.ndarray:
         """Norm of the task error ``e`` of configurations ``(B, n)``: ``(B,)``.
@@ -814,151 +733,6 @@ class SpatialGoalIK:
                 )
         return "posture gene outside the joint limits: " + "; ".join(parts)
 
-    def _goal_columns(self, b: int) -> tuple[np.ndarray, np.ndarray | None]:
-        """This goal for ``b`` rows: ``(3, b)`` position, ``(3, 3, b)`` orientation (or None)."""
-        gp = np.repeat(self.position[:, None], b, axis=1)
-        if self.rotation is None:
-            return gp, None
-        return gp, np.repeat(self.rotation[:, :, None], b, axis=2)
-
-    def _error(
-        self, R: np.ndarray, p: np.ndarray, seg: _Segments
-    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """Task error ``(task_dim, N)`` of frame poses, its position [m] and angle [rad] norms.
-
-        The goals are the rows' ``seg.goal_pos`` and ``seg.goal_rot``.
-        """
-        assert seg.goal_pos is not None
-        e = seg.goal_pos - p
-        ep = _norm3(e)
-        if seg.goal_rot is None:
-            return e, ep, np.zeros_like(ep)
-        w = _log3(_mm(seg.goal_rot, R.transpose(1, 0, 2)))
-        return np.concatenate([e, w]), ep, _norm3(w)
-
-    def _step(self, J: np.ndarray, e: np.ndarray, lam: np.ndarray, qs: np.ndarray) -> np.ndarray:
-        """The DLS steps ``(k, N)``, limit-aware and step-limited (see the class docstring).
-
-        Args:
-            J: ``(d, k, N)`` Jacobians (d = task_dim rows).
-            e: ``(d, N)`` task errors.
-            lam: ``(N,)`` damping.
-            qs: ``(k, N)`` solved joints [rad].
-        """
-        lo, hi = self._solved_lower, self._solved_upper
-        d, k = J.shape[:2]
-
-        def dls(J: np.ndarray, e: np.ndarray, lam2: np.ndarray) -> np.ndarray:
-            A = J[:, None, 0] * J[None, :, 0]
-            for c in range(1, k):
-                A += J[:, None, c] * J[None, :, c]
-            A.reshape(d * d, -1)[:: d + 1] += lam2  # the diagonal
-            y = _spd_solve(A, e)
-            dq = J[0] * y[0]
-            for r in range(1, d):
-                dq += J[r] * y[r]
-            return dq
-
-        # joints on a limit that the gradient J^T e pushes outwards sit this step out
-        g = J[0] * e[0]
-        for r in range(1, d):
-            g += J[r] * e[r]
-        blocked = ((qs <= lo) & (g < 0.0)) | ((qs >= hi) & (g > 0.0))
-        dq = dls(J * ~blocked if blocked.any() else J, e, lam * lam)
-        big = np.max(np.abs(dq), axis=0)
-        scale = np.where(big > self.max_step, self.max_step / np.maximum(big, 1e-300), 1.0)
-        return dq * scale
-
-    def _project(self, qs: np.ndarray) -> np.ndarray:
-        """Solved joints ``(k, N)`` brought onto their limits.
-
-        A joint whose range spans a full turn or more is first wrapped by
-        whole turns into it (the same rotation); then every joint is clipped.
-        """
-        lo, hi = self._solved_lower, self._solved_upper
-        wrap = self._solved_wraps
-        if wrap.size:
-            a = qs[wrap]
-            out = (a < lo[wrap]) | (a > hi[wrap])
-            qs[wrap] = np.where(out, lo[wrap] + np.mod(a - lo[wrap], 2.0 * np.pi), a)
-        return np.clip(qs, lo, hi)
-
-    def _descend(self, seg: _Segments, qs: np.ndarray, seeds_per_row: int = 1) -> _Descent:
-        """Run the adaptive DLS from ``(k, N)`` seeds ``qs`` on the chains ``seg`` (N rows).
-
-        With ``seeds_per_row`` m > 1, the N runs are m seeds (in their order)
-        for each of N / m batch rows, row-major; a run stops as soon as an
-        earlier seed of its row has converged, since only the first
-        converged seed of a row counts.  That changes no row's result.
-        """
-        d = self.task_dim
-        tol_p, tol_r = self.position_tolerance, self.rotation_tolerance
-        qs = np.array(qs, dtype=float)
-        R, p, J = _evaluate(seg, qs)
-        assert J is not None
-        e, ep, er = self._error(R, p, seg)
-        out_ep, out_er = ep.copy(), er.copy()
-        converged = (ep < tol_p) & (er < tol_r)
-        m = seeds_per_row
-        winner = np.full(qs.shape[1] // m, m)  # each row's first converged seed so far
-        if m > 1:
-            hit = np.flatnonzero(converged)
-            np.minimum.at(winner, hit // m, hit % m)
-        # the state of the rows still descending
-        act = np.flatnonzero(~converged & (np.arange(qs.shape[1]) % m < winner.repeat(m)))
-        seg = seg.take(act)
-        qa, ea, Ja = qs[:, act], e[:, act], J[:d, :, act]
-        na = _norm(ea)
-        lam = np.full(act.size, self.damping)
-        window = self._STALL_WINDOW
-        past = np.empty((window, act.size))  # |e| of the last `window` iterations, cyclically
-        past[0] = na
-        for it in range(1, self.max_iterations + 1):
-            if act.size == 0:
-                break
-            qt = self._project(qa + self._step(Ja, ea, lam, qa))
-            R, p, Jt = _evaluate(seg, qt)
-            assert Jt is not None
-            et, ept, ert = self._error(R, p, seg)
-            nt = _norm(et)
-            ok = (ept < tol_p) & (ert < tol_r)
-            take = ok | (nt < na)
-            qa = np.where(take, qt, qa)
-            ea = np.where(take, et, ea)
-            Ja = np.where(take, Jt[:d], Ja)
-            na = np.where(take, nt, na)
-            idx = act[take]
-            out_ep[idx], out_er[idx] = ept[take], ert[take]
-            stuck = ~take & (lam >= self._LAMBDA_MAX)
-            lam = np.where(
-                take,
-                np.maximum(lam / 3.0, self._LAMBDA_MIN),
-                np.minimum(lam * 4.0, self._LAMBDA_MAX),
-            )
-            slot = it % window
-            if it >= window:
-                stuck |= na > 0.5 * past[slot]  # |e| did not halve in `window` iterations
-            past[slot] = na
-            end = ok | stuck
-            if m > 1 and ok.any():
-                hit = act[ok]
-                np.minimum.at(winner, hit // m, hit % m)
-                end |= act % m > winner[act // m]
-            if end.any():
-                qs[:, act[end]] = qa[:, end]
-                converged[act[ok]] = True
-                keep = np.flatnonzero(~end)
-                act, seg, lam, past, na = (
-                    act[keep],
-                    seg.take(keep),
-                    lam[keep],
-                    past[:, keep],
-                    na[keep],
-                )
-                qa, ea, Ja = qa[:, keep], ea[:, keep], Ja[..., keep]
-        qs[:, act] = qa
-        return _Descent(qs, converged, out_ep, out_er)
-
     def _solve_goals(
         self, positions: np.ndarray, rotations: np.ndarray | None, posture: np.ndarray
     ) -> IKSolution:
@@ -976,68 +750,51 @@ class SpatialGoalIK:
         """
         g = self._genes(posture)
         b = g.shape[0]
-        gp = np.array(positions, dtype=float).reshape(b, 3).T.copy()
         if (rotations is None) != (self.rotation is None):
             raise ValueError("rotations must be given exactly when this goal is a pose")
-        gR = None
-        if rotations is not None:
-            gR = np.array(rotations, dtype=float).reshape(b, 3, 3).transpose(1, 2, 0).copy()
-        run = self._run(g, (gp, gR))
+        gp = np.array(positions, dtype=float).reshape(b, 3)
+        gR = None if rotations is None else np.array(rotations, dtype=float).reshape(b, 3, 3)
+        goal = np.zeros((b, 3, 4))
+        goal[:, :, 3] = gp
+        if gR is not None:
+            goal[:, :, :3] = gR
+        run = self._run(g, goal)
         return IKSolution(q=run.q, reachable=run.reachable)
 
-    def _run(
-        self, g: np.ndarray, goal: tuple[np.ndarray, np.ndarray | None] | None = None
-    ) -> _Attempts:
+    def _run(self, g: np.ndarray, goal: np.ndarray | None = None) -> _Attempts:
         """Solve a batch of ``(B, P)`` genes, keeping what :meth:`reasons` needs.
 
-        ``goal``: each row's ``(3, B)`` position and ``(3, 3, B)`` orientation
-        (default: this object's goal for every row).
+        Every row runs alone in :func:`planner.model.spatial_ik_kernels.ik_rows`
+        (the rows dealt to threads by :func:`planner.parallel.run_parts`).
+
+        Args:
+            g: ``(B, P)`` posture genes [rad].
+            goal: ``(B, 3, 4)`` each row's goal ``[R_goal | p_goal]`` (p [m];
+                R_goal unread for a position goal); default: this object's
+                goal for every row.
         """
         b, n = g.shape[0], self._chain.n
-        gp, gR = self._goal_columns(b) if goal is None else goal
-        s = np.array(self.solved_joints)
-        post = np.array(self.posture_joints, dtype=int)
-        in_limits = np.all((g >= self.lower[post]) & (g <= self.upper[post]), axis=1)  # NaN: False
-        q = np.full((b, n), np.nan)
-        reachable = np.zeros(b, dtype=bool)
-        best_p = np.full(b, np.inf)
-        best_r = np.full(b, np.inf)
-        rows = np.flatnonzero(in_limits)
-        if rows.size == 0:
-            return _Attempts(q, reachable, in_limits, best_p, best_r)
-        qfix = np.zeros((rows.size, n))
-        qfix[:, post] = g[rows]
-        seg = _segments(self._chain, self.solved_joints, qfix)._replace(
-            goal_pos=gp[:, rows], goal_rot=None if gR is None else gR[..., rows]
+        sol = self._solver
+        q = np.empty((b, n))
+        status = np.empty(b, dtype=np.int64)
+        best = np.empty((b, 2))
+        args = (
+            np.array(g, dtype=float, order="C"), sol.gene_limits, sol.gene_of, sol.solved,
+            self._chain.place, self._chain.turn, sol.seeds, sol.limits,
+            sol.goal if goal is None else goal, self.task_dim, sol.settings, q, status, best,
+        )  # fmt: skip
+        # a thread's hand-off costs more than a part of fewer rows (planner.parallel)
+        threads = parallel_kernels(default_num_threads()) if b >= 2 * _ROWS_PER_PART else 1
+        run_parts(kernels.ik_rows, args, b, threads, min_rows=_ROWS_PER_PART)
+        return _Attempts(
+            q, status == kernels.REACHED, status != kernels.OUTSIDE_LIMITS, best[:, 0], best[:, 1]
         )
-        seeds = self.seeds
-        # stage 1: q_ref for every row
-        d = self._descend(seg, np.repeat(seeds[0][:, None], rows.size, axis=1))
-        best_p[rows], best_r[rows] = d.position_error, d.rotation_error
-        ok = d.converged
-        q[rows[ok][:, None], s] = d.qs[:, ok].T
-        q[rows[ok][:, None], post] = g[rows[ok]]
-        reachable[rows[ok]] = True
-        # stage 2: the other seeds side by side for the rows q_ref did not solve
-        left = np.flatnonzero(~ok)
-        m = seeds.shape[0] - 1
-        if left.size and m:
-            pairs = np.repeat(left, m)  # row-major: (row, seed 1), (row, seed 2), ...
-            d = self._descend(seg.take(pairs), np.tile(seeds[1:].T, (1, left.size)), m)
-            conv = d.converged.reshape(left.size, m)
-            err = (d.position_error + d.rotation_error).reshape(left.size, m)
-            first = np.argmax(conv, axis=1)  # the first converged seed (0 if none)
-            hit = conv.any(axis=1)
-            pick = np.where(hit, first, np.argmin(err, axis=1))
-            flat = np.arange(left.size) * m + pick
-            r = rows[left]
-            better = hit | (err[np.arange(left.size), pick] < best_p[r] + best_r[r])
-            best_p[r] = np.where(better, d.position_error[flat], best_p[r])
-            best_r[r] = np.where(better, d.rotation_error[flat], best_r[r])
-            rh = r[hit]
-            q[rh[:, None], s] = d.qs[:, flat[hit]].T
-            q[rh[:, None], post] = g[rh]
-            reachable[rh] = True
-        if self.rotation is None:
-            best_r = np.zeros(b)
-        return _Attempts(q, reachable, in_limits, best_p, best_r)
+
+
+def _goal_array(position: np.ndarray, rotation: np.ndarray | None) -> np.ndarray:
+    """The goal ``[R_goal | p_goal]`` ``(3, 4)`` (p [m]; R_goal zero for a position goal)."""
+    goal = np.zeros((3, 4))
+    goal[:, 3] = position
+    if rotation is not None:
+        goal[:, :3] = rotation
+    return goal

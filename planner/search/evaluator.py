@@ -46,16 +46,19 @@ Two backends compute all of this (:mod:`planner.search.backend`: the
 ``auto`` takes ``planar`` where it applies):
 
 * **general**, any arm the package accepts: the samples of
-  :meth:`~planner.task.trajectory.Trajectory.sample`; one compiled broad phase
-  (:mod:`planner.model.distance`: forward kinematics, every collision geometry
-  in a sphere-swept segment, a lower bound of every link-obstacle distance);
-  Coal's distance for the pairs whose bound is below delta, so every
-  clearance below delta (each margin term, each penetration depth) is Coal's;
-  contacts from Coal (a distance below ``-coal_band``, Coal's batched
-  collision query ``computeCollisionsInParallel`` within ``coal_band`` of 0);
-  torques and, for the repair, gravity from ``rneaInParallel``; the
-  between-sample check level by level in numpy (:meth:`SearchEvaluator._between_general`),
-  the chain reach of :meth:`~planner.model.collision.CollisionModel.link_reach`.
+  :meth:`~planner.task.trajectory.Trajectory.sample`; one compiled pass
+  (:mod:`planner.model.distance`: forward kinematics, the closed-form
+  distance of every pair of shapes that has one - capsules and spheres
+  against each other, a halfspace or a box - and a lower bound of the
+  others, the least per (link, target) column and per link, and the gravity
+  torques); Coal's distance for the pairs without a closed form whose bound
+  is below delta, so every clearance below delta (each margin term, each
+  penetration depth) is exact; contacts from Coal (a distance below
+  ``-coal_band``, Coal's batched collision query
+  ``computeCollisionsInParallel`` within ``coal_band`` of 0); torques from
+  ``rneaInParallel``; the between-sample check level by level, compiled
+  (:func:`planner.search.between.between_violation`), with the reach of each
+  joint over each column (:meth:`~planner.model.collision.CollisionModel.target_reach`).
   Measured on the paper's scenario (seed 0, the 322,000 samples of its 3,192
   full evaluations): 2.9 % of the samples have a pair within the bound;
   numpy for the bounds was several times slower than the whole planar run,
@@ -118,9 +121,11 @@ from planner.task.trajectory import Trajectory, TrajectorySamples
 if TYPE_CHECKING:
     from planner.model import distance
     from planner.planar import kernels
+    from planner.search import between
 else:
     distance = lazy_import("planner.model.distance")
     kernels = lazy_import("planner.planar.kernels")
+    between = lazy_import("planner.search.between")
 
 __all__ = [
     "Finalized",
@@ -317,9 +322,6 @@ class SearchEvaluator(CachedEvaluator):
         #: the (link, target) columns that have collision pairs (the others are +inf)
         self._pair_columns = np.flatnonzero(groups >= 0)
         self._target_rho = collision.target_reach()[:, self._pair_columns]
-        column_link = self._pair_columns // max(collision.pair_index.shape[1], 1)
-        #: links with columns, and where their columns start (for the least per link)
-        self._column_links, self._column_starts = np.unique(column_link, return_index=True)
         try:
             self._planar: PlanarDynamics | None = PlanarDynamics(robot)
         except ValueError:
@@ -506,27 +508,28 @@ class SearchEvaluator(CachedEvaluator):
         )
 
     def _general_pass(self, genes: np.ndarray, k: int, exact: bool) -> _Pass:
-        """:meth:`_pass` of the general backend: Pinocchio, Coal and numpy.
+        """:meth:`_pass` of the general backend: Pinocchio, Coal and the compiled distances.
 
-        The samples of :meth:`Trajectory.sample`; the end effector and a lower
-        bound of every link-obstacle distance from one compiled broad phase,
-        Coal's distances for the pairs whose bound is below delta
-        (:meth:`planner.model.distance.PairBounds.distances`), so every
-        clearance below delta is Coal's.  Contacts, where ``exact``: a Coal
+        The samples of :meth:`Trajectory.sample`; the end effector and every
+        (link, target) distance from one compiled pass, closed forms where the
+        shapes have one, Coal's distances for the other pairs whose bound is
+        below delta (:meth:`planner.model.distance.PairBounds.columns`), so
+        every clearance below delta is exact.  Contacts, where ``exact``: a Coal
         distance below ``-coal_band``, and Coal's collision query
         (``computeCollisionsInParallel``) at the samples whose distance is
         within ``coal_band`` of 0; else (the screening) a Coal distance below
-        0.  The gravity torques are left to RNEA.
+        0.  The gravity torques come from the same compiled pass (the closed
+        form of :meth:`planner.model.distance.PairBounds.gravity`, Pinocchio's
+        to rounding), the other torques from RNEA.
         """
         problem, robot = self.problem, self.problem.robot
         traj, reachable = genes_trajectory(problem, genes)
         s = traj.sample(k)
         delta = self.settings.clearance_margin
         assert self._bounds is not None
-        ee, d, _ = self._bounds.distances(s.q, delta)
-        link = d.min(axis=-1) if d.shape[-1] else np.full(s.q.shape, np.inf)
         # (B, N, C): the (link, target) columns with pairs, for the between-sample check
-        columns = d.reshape(d.shape[:-2] + (-1,))[..., self._pair_columns]
+        gravity = np.empty(s.q.shape)
+        ee, columns, link, _ = self._bounds.columns(s.q, delta, gravity)
         nearest = link.min(axis=-1)
         if exact:
             band = self.settings.coal_band
@@ -555,7 +558,7 @@ class SearchEvaluator(CachedEvaluator):
             count,
             excess + margin + CONTACT_VIOLATION * count,
             excess + contact,
-            None,
+            gravity,
             link,
             columns,
         )
@@ -789,72 +792,26 @@ class SearchEvaluator(CachedEvaluator):
     def _between_general(self, rows: np.ndarray) -> np.ndarray:
         """:meth:`_between_samples` of the general backend [m].
 
-        The same cuts and sums as :func:`planner.planar.kernels.between_samples`,
-        level by level over all intervals at once (numpy), with the link
-        clearances of :meth:`planner.model.distance.PairBounds.distances` at
-        the samples and at the cuts: Coal's where below delta, elsewhere
-        lower bounds of at least delta (for a capsule against a cylinder
-        across its plane, the distance itself to 1e-7 m; conservative for
-        other shapes).
+        The same cuts and sums (:func:`planner.search.between.between_violation`),
+        per (link, target) column, level by level over all intervals at once,
+        with the column clearances of :meth:`planner.model.distance.PairBounds.columns`
+        at the samples and at the cuts: exact below delta (closed forms, or
+        Coal's), elsewhere the closed form or a lower bound of at least delta.
         """
         assert self._bounds is not None
-        k = self.samples_per_segment
         coefficients, durations, q, cols = self._samples_of(rows)
-        delta = self.settings.clearance_margin
-        rho = self._target_rho
-        n_links = q.shape[-1]
-
-        if cols.shape[-1] == 0:  # nothing to touch
-            return np.zeros(len(rows))
-        links, starts = self._column_links, self._column_starts
-
-        def per_link(values: np.ndarray) -> np.ndarray:  # (..., C) -> (..., n): least per link
-            out = np.full(values.shape[:-1] + (n_links,), np.inf)
-            out[..., links] = np.minimum.reduceat(values, starts, axis=-1)
-            return out
-
-        total = np.zeros(len(rows))
-        low = _interval_low(q[:, :-1], q[:, 1:], cols[:, :-1], cols[:, 1:], rho)
-        row, r = np.nonzero((low < delta).any(axis=-1))
-        seg = r // k
-        lo = (r % k) * (durations[row, seg] / k)
-        hi = lo + durations[row, seg] / k
-        qa, qb, da, db = q[row, r], q[row, r + 1], cols[row, r], cols[row, r + 1]
-        low = low[row, r]
-        for m in self._levels:
-            if not row.size:
-                break
-            tau = lo[:, None] + (hi - lo)[:, None] * (np.arange(1, m) / m)  # (I, m - 1)
-            c = coefficients[row, seg][:, None]  # (I, 1, n, 6)
-            t = tau[..., None]
-            qc = c[..., 0] + t * (
-                c[..., 1] + t * (c[..., 2] + t * (c[..., 3] + t * (c[..., 4] + t * c[..., 5])))
-            )
-            _, dc, _ = self._bounds.distances(qc, delta)
-            lc = dc.reshape(dc.shape[:-2] + (-1,))[..., self._pair_columns]  # (I, m - 1, C)
-            np.add.at(total, row, np.maximum(delta - per_link(lc), 0.0).sum(axis=(1, 2)))
-            ends_q = np.concatenate([qa[:, None], qc, qb[:, None]], axis=1)  # (I, m + 1, n)
-            ends_d = np.concatenate([da[:, None], lc, db[:, None]], axis=1)
-            pieces = _interval_low(
-                ends_q[:, :-1], ends_q[:, 1:], ends_d[:, :-1], ends_d[:, 1:], rho
-            )
-            ends: np.ndarray = np.asarray((ends_d >= delta).all(axis=-1))
-            keep = ends[:, :-1] & ends[:, 1:] & (pieces < delta).any(axis=-1)
-            i, piece = np.nonzero(keep)
-            width = (hi - lo)[i] / m
-            lo = lo[i] + piece * width
-            hi = lo + width
-            row, seg = row[i], seg[i]
-            qa, qb, da, db = (
-                ends_q[i, piece],
-                ends_q[i, piece + 1],
-                ends_d[i, piece],
-                ends_d[i, piece + 1],
-            )
-            low = pieces[i, piece]
-        # the pieces left below delta after the last level
-        np.add.at(total, row, np.maximum(delta - per_link(low), 0.0).sum(axis=-1))
-        return total
+        return between.between_violation(
+            self._bounds,
+            coefficients,
+            durations,
+            self.samples_per_segment,
+            q,
+            cols,
+            self._target_rho,
+            self.settings.clearance_margin,
+            self._levels,
+            self.problem.dynamics.num_threads,
+        )
 
 
 @dataclass(frozen=True, eq=False)
@@ -891,18 +848,6 @@ class _Pass:
     gravity: np.ndarray | None
     link: np.ndarray | None
     columns: np.ndarray | None = None
-
-
-def _interval_low(
-    qa: np.ndarray, qb: np.ndarray, da: np.ndarray, db: np.ndarray, rho: np.ndarray
-) -> np.ndarray:
-    """Lower bounds ``(..., C)`` of each clearance column between two samples [m].
-
-    min(d_a, d_b, (d_a + d_b - B) / 2), B = sum_i |q_b,i - q_a,i| rho[i, column]
-    (:func:`planner.planar.kernels.between_samples`'s bound, for arrays).
-    """
-    travel = np.abs(qb - qa) @ rho
-    return np.minimum(np.minimum(da, db), 0.5 * (da + db - travel))
 
 
 #: The velocity floor of the repair sits this far above the peak speed ratio.
