@@ -38,12 +38,13 @@ us per pair from Python.  So :class:`PairBounds` runs one compiled pass
    the between-sample check asks for the few near delta).
 
 Measured on the UR5 shelf scenario (seed 0, 1.2 million configurations: the
-samples of the search and the cuts of its between-sample check) the pass
-takes about 2 us per configuration, 49 pairs, on one thread of the 2-core
-machine (docs/performance.md), against 4.4 us for the bounds alone before
-the closed forms and shortcuts; 1 % of the configurations need Coal.  The
-first version, numpy for the bounds, cost about 10 ms per elementwise
-operation over the 3.9 million pairs of a paper run.
+samples of the search and the cuts of its between-sample check; 2-core VM):
+2.7 us per configuration (49 pairs) on one thread, 1.4 us on two, against
+5.4 us on two for the bounds alone and the numpy reduction to columns
+before the closed forms, the shortcuts and the fused reduction
+(docs/performance.md); 1 % of the configurations need Coal.  The first
+version, numpy for the bounds, cost about 10 ms per elementwise operation
+over the 3.9 million pairs of a paper run.
 """
 
 from __future__ import annotations

@@ -27,10 +27,17 @@ clearance below delta is exact whatever the geometry; a column at or above
 delta may be a lower bound (a shape pair without a closed form), which only
 makes the check cut more.
 
-Measured on the UR5 shelf scenario (seed 0, the 3,853 individuals the check
-ran for): the numpy version of the same levels took 7.3 s of a 19 s plan,
-most of it in array temporaries of (intervals, columns) and the per-link
-reductions (docs/performance.md has the kernels' times).
+Measured on the UR5 shelf scenario (seed 0, about 3,900 individuals, 394,000
+sample intervals, 17.7 % of them cut, two threads): the numpy version of the
+same levels took 6.0 s of a 15.5 s plan, most of it in array temporaries of
+(intervals, columns) and the per-link reductions; this one 1.8 s, most of
+it the distances at the cuts (docs/performance.md).  The columns computed at
+the cuts are those whose bound is below delta: where a column's bound over
+an interval is at least delta, no cut or piece of it can be below delta
+(each joint's motion over an interval taken as monotone, as the bound
+itself takes it), so it can add no margin and keep no piece; the others are
++inf.  tests/test_between.py checks the result against a direct numpy
+transcription that computes every column.
 """
 
 from __future__ import annotations
