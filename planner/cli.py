@@ -265,6 +265,7 @@ def _cmd_plan(args: argparse.Namespace) -> int:
     from planner.output.report import format_tables
     from planner.planar import kernels
     from planner.planning import plan
+    from planner.search.evaluator import general_kernels_cached
     from planner.task.problem import build_problem
     from planner.task.verification import violations
 
@@ -290,6 +291,13 @@ def _cmd_plan(args: argparse.Namespace) -> int:
         bar.set_postfix_str(f"best F_penalty {pen:.3f}" if pen != float("inf") else "no feasible")
 
     problem = build_problem(scenario)
+    if not args.quiet and not general_kernels_cached(problem):
+        bar.clear()
+        print(
+            "planner: compiling the kernels of this arm's search for this machine "
+            "(once, 10-40 s) ...",
+            file=sys.stderr,
+        )
     try:
         result = plan(problem, seed=args.seed, progress=progress)
     finally:

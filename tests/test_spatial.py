@@ -284,3 +284,24 @@ def test_an_unreachable_posture_says_why(problems):
     assert not v.reachable and not v.passed
     assert "outside the joint limits" in v.unreachable_reason
     assert "outside the joint limits" in violations(v)[0]
+
+
+def test_general_kernels_cached_looks_for_each_kernels_cache(problems, monkeypatch, tmp_path):
+    """The command line announces a first spatial plan's compile from this answer."""
+    from planner.search import evaluator
+
+    paper = planner.build_problem(planner.load_scenario())
+    looked: list[str] = []
+    there = tmp_path / "index.nbi"
+    there.write_text("")
+
+    def index(kernel, path):
+        looked.append(kernel.__name__)
+        return str(path)
+
+    monkeypatch.setattr(evaluator, "_cache_index", lambda k: index(k, tmp_path / "none.nbi"))
+    assert not evaluator.general_kernels_cached(problems["ur5_shelf"])
+    assert evaluator.general_kernels_cached(paper)  # the planar backend: its own check
+    monkeypatch.setattr(evaluator, "_cache_index", lambda k: index(k, there))
+    assert evaluator.general_kernels_cached(problems["ur5_shelf"])
+    assert {"pair_values_into", "ik_rows", "level_into"} <= set(looked)

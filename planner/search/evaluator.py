@@ -91,8 +91,9 @@ general one with Coal's distances and RNEA.
 
 from __future__ import annotations
 
+import os
 from dataclasses import dataclass
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -134,6 +135,7 @@ __all__ = [
     "SearchSettings",
     "budget_plan",
     "finalize",
+    "general_kernels_cached",
     "hall_of_fame",
     "polish",
     "repair_scale",
@@ -905,6 +907,39 @@ def _joint_excess(robot: Robot, q: np.ndarray) -> np.ndarray:
     excess = np.maximum(robot.lower_limits - q, 0.0)
     excess += np.maximum(q - robot.upper_limits, 0.0)
     return excess.sum(axis=(1, 2))
+
+
+def general_kernels_cached(problem: Problem) -> bool:
+    """Whether numba's cache holds the general backend's kernels for ``problem``.
+
+    False: the next plan compiles them (on this machine about 10 s for the
+    distance pass and as long for a spatial arm's goal map), which the
+    command line announces.  The kernels of the planar backend and the
+    search's shared ones are :func:`planner.planar.kernels.cached`'s.  True
+    when that cannot be told, and for a problem the planar backend serves.
+    """
+    if select_backend(problem) == "planar":
+        return True
+    from planner.model import spatial_ik_kernels
+
+    used: list[Any] = [
+        distance.pair_values_into,
+        between.interval_flags_into,
+        between.cuts_into,
+        between.level_into,
+        between.leftover_into,
+    ]
+    if problem.spatial:
+        used.append(spatial_ik_kernels.ik_rows)
+    try:
+        return all(os.path.exists(_cache_index(k)) for k in used)
+    except AttributeError:  # pragma: no cover - another numba's private layout
+        return True
+
+
+def _cache_index(kernel: Any) -> str:
+    """The path of a numba kernel's cache index (numba's private layout)."""
+    return str(kernel._cache._cache_file._index_path)
 
 
 def budget_plan(problem: Problem, spec: GASpec, hall_of_fame: int) -> tuple[int, int]:
