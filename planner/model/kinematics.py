@@ -44,6 +44,7 @@ __all__ = [
     "planar_chain",
     "point_positions_xy",
     "posture_gene_names",
+    "posture_rows",
 ]
 
 
@@ -179,6 +180,24 @@ def end_effector_angle(robot: Robot) -> float:
     return float(np.arctan2(R[2, 0], R[0, 0]))
 
 
+def posture_rows(posture: np.ndarray, n_posture: int, expected: str) -> np.ndarray:
+    """Posture genes as a ``(B, P)`` float array (P = ``n_posture``).
+
+    ``(B,)`` is accepted when P = 1, and an empty ``(0,)`` as one row when P = 0.
+
+    Raises:
+        ValueError: Another shape: "expected ``expected``, got shape ...".
+    """
+    g = np.asarray(posture, dtype=float)
+    if n_posture == 1 and g.ndim == 1:
+        g = g[:, None]
+    if n_posture == 0 and g.ndim == 1 and g.size == 0:
+        g = g.reshape(1, 0)
+    if g.ndim != 2 or g.shape[1] != n_posture:
+        raise ValueError(f"expected {expected}, got shape {np.shape(posture)}")
+    return g
+
+
 @dataclass(frozen=True, eq=False)
 class PlanarGoalIK:
     """The deterministic map from posture genes to a goal configuration of a planar arm.
@@ -249,16 +268,7 @@ class PlanarGoalIK:
             ``(B, n)`` angles (NaN where unreachable) and the reachability mask.
         """
         p = self.n_posture
-        g = np.asarray(posture, dtype=float)
-        if p == 1 and g.ndim == 1:
-            g = g[:, None]
-        if p == 0 and g.ndim == 1 and g.size == 0:
-            g = g.reshape(1, 0)
-        if g.ndim != 2 or g.shape[1] != p:
-            raise ValueError(
-                f"expected {p} posture genes ({' '.join(self.posture_names)}), "
-                f"got shape {np.shape(posture)}"
-            )
+        g = posture_rows(posture, p, f"{p} posture genes ({' '.join(self.posture_names)})")
         g = np.ascontiguousarray(g)
         b = g.shape[0]
         e = np.asarray(position, dtype=float)

@@ -75,7 +75,7 @@ import pinocchio as pin
 
 from planner.exceptions import ModelError
 from planner.lazy import lazy_import
-from planner.model.kinematics import IKSolution
+from planner.model.kinematics import IKSolution, posture_rows
 from planner.model.robot import joint_axes
 from planner.parallel import default_num_threads, parallel_kernels, run_parts
 
@@ -710,17 +710,8 @@ class SpatialGoalIK:
     def _genes(self, posture: np.ndarray) -> np.ndarray:
         """``posture`` as a ``(B, P)`` float array."""
         p = self.n_posture
-        g = np.asarray(posture, dtype=float)
-        if p == 1 and g.ndim == 1:
-            g = g[:, None]
-        if p == 0 and g.ndim == 1 and g.size == 0:
-            g = g.reshape(1, 0)
-        if g.ndim != 2 or g.shape[1] != p:
-            names = " ".join(self.posture_names) or "none"
-            raise ValueError(
-                f"expected (B, {p}) posture genes (joints: {names}), got shape {np.shape(posture)}"
-            )
-        return g
+        names = " ".join(self.posture_names) or "none"
+        return posture_rows(posture, p, f"(B, {p}) posture genes (joints: {names})")
 
     def _limits_reason(self, genes: np.ndarray) -> str:
         """The message for a row whose genes are not all within their joints' limits."""

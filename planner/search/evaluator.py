@@ -319,11 +319,13 @@ class SearchEvaluator(CachedEvaluator):
         # how far link points reach from each joint axis (the capsule chain for planar)
         collision = problem.search_collision
         self._rho = collision.link_reach()
-        #: the same per (link, target) column (self-collision has its own reach)
-        groups = collision.pair_index.reshape(-1)
-        #: the (link, target) columns that have collision pairs (the others are +inf)
-        self._pair_columns = np.flatnonzero(groups >= 0)
-        self._target_rho = collision.target_reach()[:, self._pair_columns]
+        #: the same per (link, target) column with pairs (self-collision has its own
+        #: reach), for the general backend's between-sample check
+        self._target_rho = (
+            None
+            if self._bounds is None
+            else collision.target_reach()[:, self._bounds.column_groups]
+        )
         try:
             self._planar: PlanarDynamics | None = PlanarDynamics(robot)
         except ValueError:
@@ -800,7 +802,7 @@ class SearchEvaluator(CachedEvaluator):
         at the samples and at the cuts: exact below delta (closed forms, or
         Coal's), elsewhere the closed form or a lower bound of at least delta.
         """
-        assert self._bounds is not None
+        assert self._bounds is not None and self._target_rho is not None
         coefficients, durations, q, cols = self._samples_of(rows)
         return between.between_violation(
             self._bounds,

@@ -291,6 +291,20 @@ class ConstraintsSpec:
 
 #: Obstacle shapes: the paper's circle (planar tasks), then the solids of space.
 OBSTACLE_SHAPES = ("circle", "sphere", "box", "cylinder", "capsule", "halfspace")
+
+
+def _one_of(key: str, value: object, choices: tuple[str, ...]) -> None:
+    """Raise a :class:`ScenarioError` for ``key`` unless ``value`` is one of ``choices``.
+
+    The message lists the choices and names the closest one.
+    """
+    if value in choices:
+        return
+    close = get_close_matches(str(value), choices, n=1)
+    hint = f" (did you mean '{close[0]}'?)" if close else ""
+    raise ScenarioError(key, f"must be one of {', '.join(repr(n) for n in choices)}{hint}", value)
+
+
 #: The dimensions [m] each shape needs (besides its placement).
 _DIMENSIONS = {
     "circle": ("center", "radius"),
@@ -341,14 +355,7 @@ class Obstacle:
     quaternion: tuple[float, ...] | None = None
 
     def __post_init__(self) -> None:
-        if self.shape not in OBSTACLE_SHAPES:
-            close = get_close_matches(str(self.shape), OBSTACLE_SHAPES, n=1)
-            hint = f" (did you mean '{close[0]}'?)" if close else ""
-            raise ScenarioError(
-                "obstacles.shape",
-                f"must be one of {', '.join(repr(n) for n in OBSTACLE_SHAPES)}{hint}",
-                self.shape,
-            )
+        _one_of("obstacles.shape", self.shape, OBSTACLE_SHAPES)
         needs = _DIMENSIONS[self.shape]
         allowed = set(needs) if self.planar else {*needs, "position", "rpy", "quaternion"}
         for name in _OPTIONAL:
@@ -511,14 +518,7 @@ class GASpec:
     optimizer: str = "default"
 
     def __post_init__(self) -> None:
-        if self.optimizer not in OPTIMIZER_NAMES:
-            close = get_close_matches(str(self.optimizer), OPTIMIZER_NAMES, n=1)
-            hint = f" (did you mean '{close[0]}'?)" if close else ""
-            raise ScenarioError(
-                "ga.optimizer",
-                f"must be one of {', '.join(repr(n) for n in OPTIMIZER_NAMES)}{hint}",
-                self.optimizer,
-            )
+        _one_of("ga.optimizer", self.optimizer, OPTIMIZER_NAMES)
         if not 2 <= self.population <= MAX_POPULATION:
             raise ScenarioError(
                 "ga.population", f"must lie in [2, {MAX_POPULATION}]", self.population
