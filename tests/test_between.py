@@ -87,16 +87,21 @@ def batch(ur5):
     return bounds, traj, k, s.q[keep], cols[keep], rho, delta, np.flatnonzero(keep)
 
 
-def test_between_violation_is_its_definition(batch):
+@pytest.mark.parametrize("fused", [True, False])
+@pytest.mark.parametrize("levels", [(8, 4), (2, 2, 2, 2, 2), (3, 4)])
+def test_between_violation_is_its_definition(batch, levels, fused):
+    """Both paths (one compiled pass per row, and level by level) equal the
+    definition; the compiled pass leaves no row of this batch to the other."""
     bounds, traj, k, q, cols, rho, delta, rows = batch
-    levels = np.array([8, 4], dtype=np.int64)
+    levels = np.array(levels, dtype=np.int64)
     args = (traj.coefficients[rows], traj.durations[rows], k, q, cols, rho, delta, levels)
-    got = between_violation(bounds, *args, num_threads=2)
+    got = between_violation(bounds, *args, num_threads=2, fused=fused)
     want = _reference(bounds, *args)
     assert len(rows) > 20 and (want > 0).sum() > 5 and (want == 0).sum() >= 3
     np.testing.assert_allclose(got, want, rtol=1e-12, atol=1e-15)
     assert np.array_equal(got == 0, want == 0)
-    one = between_violation(bounds, *args, num_threads=1)
+    assert (~_unresolved(bounds, *args)).sum() > 20  # the one-pass kernel did the rows
+    one = between_violation(bounds, *args, num_threads=1, fused=fused)
     np.testing.assert_array_equal(one, got)  # threads change nothing
 
 
@@ -117,3 +122,49 @@ def test_no_violation_means_clear_between_the_samples(batch):
         dense = traj.at(t).q[rows[i]]
         d = search.distances(dense)
         assert np.nanmin(d) >= delta - 1e-7
+
+
+def _unresolved(bounds, coefficients, durations, k, q, cols, rho, delta, levels):
+    """Rows the one-pass kernel leaves to the level-by-level check (a cut needs Coal)."""
+    from planner.model.distance import CULL, SLACK
+    from planner.search.between import between_rows_into
+
+    rho_t = np.ascontiguousarray(rho.T)
+    out, unresolved = np.empty(len(q)), np.empty(len(q), dtype=bool)
+    between_rows_into(
+        np.ascontiguousarray(coefficients), np.ascontiguousarray(durations), k,
+        np.ascontiguousarray(q), np.ascontiguousarray(cols), rho_t, rho_t.max(axis=0), delta,
+        levels, bounds.collision.pair_index.shape[0], *bounds.kernel_geometry, delta + CULL,
+        SLACK, out, unresolved, 0, len(q), 1,
+    )  # fmt: skip
+    return unresolved
+
+
+def test_rows_whose_cuts_need_coal_are_checked_level_by_level():
+    """The Panda's cylinder has no closed form, and a capsule whose core meets a
+    box gets Coal's depth: where a cut needs Coal, the one-pass kernel hands
+    its row to the level-by-level check; the result is the definition either
+    way (random plans: most of them touch something)."""
+    panda = planner.build_problem(planner.load_scenario("builtin:panda_table.toml"))
+    rng = np.random.default_rng(5)
+    ch = panda.chromosome
+    genes = ch.random(rng, 160)
+    traj, reachable = genes_trajectory(panda, genes)
+    k = panda.scenario.trajectory.samples_per_segment
+    s = traj.sample(k)
+    bounds = distance.pair_bounds(panda.search_collision)
+    assert not bounds.exact.all()  # the cylinder's pairs are bounds
+    delta = 0.05  # wide: many cuts near the cylinder
+    _, cols, _, _ = bounds.columns(s.q, delta)
+    keep = np.flatnonzero(reachable)
+    rho = panda.search_collision.target_reach()[:, bounds.column_groups]
+    levels = np.array([8, 4], dtype=np.int64)
+    args = (traj.coefficients[keep], traj.durations[keep], k, s.q[keep], cols[keep], rho, delta)
+    unresolved = _unresolved(bounds, *args, levels)
+    assert unresolved.sum() >= 3 and (~unresolved).sum() >= 3
+    got = between_violation(bounds, *args, levels, num_threads=2)
+    want = _reference(bounds, *args, levels)
+    np.testing.assert_allclose(got, want, rtol=1e-12, atol=1e-15)
+    level = between_violation(bounds, *args, levels, num_threads=2, fused=False)
+    np.testing.assert_array_equal(got[unresolved], level[unresolved])  # the same code
+    np.testing.assert_allclose(got, level, rtol=1e-12, atol=1e-15)  # sums in another order

@@ -304,4 +304,4 @@ def test_general_kernels_cached_looks_for_each_kernels_cache(problems, monkeypat
     assert evaluator.general_kernels_cached(paper)  # the planar backend: its own check
     monkeypatch.setattr(evaluator, "_cache_index", lambda k: index(k, there))
     assert evaluator.general_kernels_cached(problems["ur5_shelf"])
-    assert {"pair_values_into", "ik_rows", "level_into"} <= set(looked)
+    assert {"pair_values_into", "between_rows_into", "ik_rows", "level_into"} <= set(looked)

@@ -59,7 +59,15 @@ from numba import njit
 from planner.model.collision import CollisionModel
 from planner.parallel import parallel_kernels, run_parts
 
-__all__ = ["SLACK", "PairBounds", "pair_bounds", "pair_values_into"]
+__all__ = [
+    "SLACK",
+    "PairBounds",
+    "columns_at",
+    "kernel_workspace",
+    "pair_bounds",
+    "pair_values_into",
+    "place_geometry",
+]
 
 #: Subtracted from every bound [m]: rounding in the bound and Coal's own
 #: tolerance (GJK 1e-9) can never make a pair the bound clears closer than delta.
@@ -124,29 +132,28 @@ def _segment_distance(p: np.ndarray, d: np.ndarray, dd: np.ndarray, g1: int, g2:
 @_inner
 def _place(
     q: np.ndarray,
-    b: int,
     joint_turn: np.ndarray,
     joint_translation: np.ndarray,
     rot: np.ndarray,
     pos: np.ndarray,
     local: np.ndarray,
 ) -> None:
-    """Joint frames of configuration ``q[b]``: ``rot[j], pos[j]`` of joint j (0: the world).
+    """Joint frames of configuration ``q`` ``(n,)``: ``rot[j], pos[j]`` of joint j (0: the world).
 
     p_j = p_{j-1} + R_{j-1} t_j;  R_j = R_{j-1} M_j Rot(a_j, q_j), with
     M_j Rot(a_j, q) = M_j + sin(q) M_j K_j + (1 - cos(q)) M_j K_j^2 (Rodrigues,
     K_j the cross-product matrix of the unit axis a_j): ``joint_turn[j]``
     holds the three matrices.
     """
-    n = q.shape[1]
+    n = q.shape[0]
     for j in range(n):
         for i in range(3):
             acc = pos[j, i]
             for c in range(3):
                 acc += rot[j, i, c] * joint_translation[j, c]
             pos[j + 1, i] = acc
-        sn = math.sin(q[b, j])
-        v = 1.0 - math.cos(q[b, j])
+        sn = math.sin(q[j])
+        v = 1.0 - math.cos(q[j])
         for i in range(3):
             for c in range(3):
                 local[i, c] = (
@@ -345,38 +352,18 @@ def pair_values_into(
             (:func:`planner.parallel.run_parts` deals them to threads).
     """
     n = q.shape[1]
-    g_count = geometry_joint.shape[0]
-    n_columns = column_link.shape[0]
     keep_pairs = pair_out.shape[0] > 0
     want_gravity = gravity_out.shape[0] > 0
     masked = column_mask.shape[0] > 0
-    rot = np.empty((n + 1, 3, 3))
-    pos = np.zeros((n + 1, 3))
-    local = np.empty((3, 3))
-    start = np.empty((g_count, 3))
-    full = np.empty((g_count, 3))
-    center = np.empty((g_count, 3))
-    length2 = np.empty(g_count)
-    reach = np.empty(g_count)
-    for i in range(3):
-        for j in range(3):
-            rot[0, i, j] = 1.0 if i == j else 0.0
-    for g in range(g_count):  # lengths are frame-free; world geometry is placed once
-        length2[g] = 0.0
-        extent = 0.0
-        for i in range(3):
-            length2[g] += 4.0 * geometry_half[g, i] * geometry_half[g, i]
-            extent += box_half[g, i] * box_half[g, i]
-            if geometry_joint[g] == 0:
-                start[g, i] = geometry_center[g, i] - geometry_half[g, i]
-                full[g, i] = 2.0 * geometry_half[g, i]
-                center[g, i] = geometry_center[g, i]
-        # a sphere about the segment's midpoint holding the shape (a box: its half diagonal)
-        reach[g] = 0.5 * math.sqrt(length2[g]) + geometry_radius[g]
-        if geometry_kind[g] == _BOX:
-            reach[g] = math.sqrt(extent)
+    rot, pos, local, start, full, center, length2, reach = kernel_workspace(
+        n, geometry_joint, geometry_center, geometry_half, geometry_radius, geometry_kind,
+        box_half,
+    )  # fmt: skip
     for b in range(first, stop, step):
-        _place(q, b, joint_turn, joint_translation, rot, pos, local)
+        place_geometry(
+            q[b], joint_turn, joint_translation, geometry_joint, geometry_center,
+            geometry_half, rot, pos, local, start, full, center,
+        )  # fmt: skip
         for i in range(3):
             acc = pos[n, i]
             for c in range(3):
@@ -406,111 +393,209 @@ def pair_values_into(
                 w1 = r2 * gravity[0] - r0 * gravity[2]
                 w2 = r0 * gravity[1] - r1 * gravity[0]
                 gravity_out[b, j - 1] = -(z0 * w0 + z1 * w1 + z2 * w2)
-        for g in range(g_count):
-            jt = geometry_joint[g]
-            if jt == 0:
+        coal_out[b] = columns_at(
+            b, b if masked else -1, column_mask, geometry_radius, geometry_kind, box_axes,
+            box_half, pairs, pair_mode, column_start, column_link, delta, cull, slack, start,
+            full, center, length2, reach, column_out, link_out, b if keep_pairs else -1,
+            pair_out, need_out,
+        )  # fmt: skip
+
+
+@_inner
+def kernel_workspace(
+    n: int,
+    geometry_joint: np.ndarray,
+    geometry_center: np.ndarray,
+    geometry_half: np.ndarray,
+    geometry_radius: np.ndarray,
+    geometry_kind: np.ndarray,
+    box_half: np.ndarray,
+) -> tuple[np.ndarray, ...]:
+    """Work arrays of :func:`place_geometry` and :func:`columns_at`, world geometry placed.
+
+    Returns ``rot (n + 1, 3, 3)`` (the world's identity first), ``pos (n + 1, 3)``,
+    ``local (3, 3)``, each geometry's segment ``start``, ``full`` (start to end)
+    and ``center`` ``(G, 3)`` (filled for the world's, which never move), its
+    squared length ``length2 (G,)`` and ``reach (G,)``: the radius of a sphere
+    about the segment's midpoint holding the shape (a box: its half diagonal).
+    """
+    g_count = geometry_joint.shape[0]
+    rot = np.empty((n + 1, 3, 3))
+    pos = np.zeros((n + 1, 3))
+    local = np.empty((3, 3))
+    start = np.empty((g_count, 3))
+    full = np.empty((g_count, 3))
+    center = np.empty((g_count, 3))
+    length2 = np.empty(g_count)
+    reach = np.empty(g_count)
+    for i in range(3):
+        for j in range(3):
+            rot[0, i, j] = 1.0 if i == j else 0.0
+    for g in range(g_count):  # lengths are frame-free; world geometry is placed once
+        length2[g] = 0.0
+        extent = 0.0
+        for i in range(3):
+            length2[g] += 4.0 * geometry_half[g, i] * geometry_half[g, i]
+            extent += box_half[g, i] * box_half[g, i]
+            if geometry_joint[g] == 0:
+                start[g, i] = geometry_center[g, i] - geometry_half[g, i]
+                full[g, i] = 2.0 * geometry_half[g, i]
+                center[g, i] = geometry_center[g, i]
+        reach[g] = 0.5 * math.sqrt(length2[g]) + geometry_radius[g]
+        if geometry_kind[g] == _BOX:
+            reach[g] = math.sqrt(extent)
+    return rot, pos, local, start, full, center, length2, reach
+
+
+@_inner
+def place_geometry(
+    q: np.ndarray,
+    joint_turn: np.ndarray,
+    joint_translation: np.ndarray,
+    geometry_joint: np.ndarray,
+    geometry_center: np.ndarray,
+    geometry_half: np.ndarray,
+    rot: np.ndarray,
+    pos: np.ndarray,
+    local: np.ndarray,
+    start: np.ndarray,
+    full: np.ndarray,
+    center: np.ndarray,
+) -> None:
+    """Joint frames (:func:`_place`) and the moving geometries' segments at ``q`` ``(n,)``."""
+    _place(q, joint_turn, joint_translation, rot, pos, local)
+    for g in range(geometry_joint.shape[0]):
+        jt = geometry_joint[g]
+        if jt == 0:
+            continue
+        for i in range(3):
+            acc_c = pos[jt, i]
+            acc_h = 0.0
+            for c in range(3):
+                acc_c += rot[jt, i, c] * geometry_center[g, c]
+                acc_h += rot[jt, i, c] * geometry_half[g, c]
+            start[g, i] = acc_c - acc_h
+            full[g, i] = 2.0 * acc_h
+            center[g, i] = acc_c
+
+
+@_inner
+def columns_at(
+    b: int,
+    bm: int,
+    column_mask: np.ndarray,
+    geometry_radius: np.ndarray,
+    geometry_kind: np.ndarray,
+    box_axes: np.ndarray,
+    box_half: np.ndarray,
+    pairs: np.ndarray,
+    pair_mode: np.ndarray,
+    column_start: np.ndarray,
+    column_link: np.ndarray,
+    delta: float,
+    cull: float,
+    slack: float,
+    start: np.ndarray,
+    full: np.ndarray,
+    center: np.ndarray,
+    length2: np.ndarray,
+    reach: np.ndarray,
+    column_out: np.ndarray,
+    link_out: np.ndarray,
+    bp: int,
+    pair_out: np.ndarray,
+    need_out: np.ndarray,
+) -> int:
+    """Row ``b`` of ``column_out`` and ``link_out``, geometry placed (:func:`pair_values_into`).
+
+    ``bm``: the row of ``column_mask`` (-1: every column); ``bp``: the row of
+    ``pair_out`` and ``need_out`` to write (-1: none).  Returns the number
+    of pairs that need Coal.
+    """
+    coal = 0
+    for j in range(link_out.shape[1]):
+        link_out[b, j] = math.inf
+    for c in range(column_link.shape[0]):
+        least = math.inf
+        wanted = bm < 0 or column_mask[bm, c]
+        for p in range(column_start[c], column_start[c + 1]):
+            if not wanted:
+                if bp >= 0:
+                    pair_out[bp, p] = math.inf
+                    need_out[bp, p] = False
                 continue
-            for i in range(3):
-                acc_c = pos[jt, i]
-                acc_h = 0.0
-                for c in range(3):
-                    acc_c += rot[jt, i, c] * geometry_center[g, c]
-                    acc_h += rot[jt, i, c] * geometry_half[g, c]
-                start[g, i] = acc_c - acc_h
-                full[g, i] = 2.0 * acc_h
-                center[g, i] = acc_c
-        coal = 0
-        for j in range(n):
-            link_out[b, j] = math.inf
-        for c in range(n_columns):
-            least = math.inf
-            wanted = not masked or column_mask[b, c]
-            for p in range(column_start[c], column_start[c + 1]):
-                if not wanted:
-                    if keep_pairs:
-                        pair_out[b, p] = math.inf
-                        need_out[b, p] = False
-                    continue
-                g1, g2, mode = pairs[p, 0], pairs[p, 1], pair_mode[p]
-                kind = geometry_kind[g2]
-                exact = mode != _BOUND
-                far = False
-                if kind != _HALFSPACE:  # bounding spheres at least cull apart: the bound is cull
-                    x = center[g1, 0] - center[g2, 0]
-                    y = center[g1, 1] - center[g2, 1]
-                    z = center[g1, 2] - center[g2, 2]
-                    gap = cull + reach[g1] + reach[g2]
-                    far = x * x + y * y + z * z >= gap * gap
-                if far:
-                    d = cull
-                    exact = False
-                elif kind == _HALFSPACE:  # {x: n.(x - c) <= 0}: c = the centre, n = full / 2
-                    lo = math.inf
-                    for e in range(2):
-                        acc = 0.0
-                        for i in range(3):
-                            acc += (
-                                0.5
-                                * full[g2, i]
-                                * (start[g1, i] + e * full[g1, i] - center[g2, i])
-                            )
-                        lo = min(lo, acc)
-                    d = lo - geometry_radius[g1]
-                elif mode == _EXACT_BOX:  # the core segment in the box frame
-                    a0 = a1 = a2 = u0 = u1 = u2 = 0.0
+            g1, g2, mode = pairs[p, 0], pairs[p, 1], pair_mode[p]
+            kind = geometry_kind[g2]
+            exact = mode != _BOUND
+            far = False
+            if kind != _HALFSPACE:  # bounding spheres at least cull apart: the bound is cull
+                x = center[g1, 0] - center[g2, 0]
+                y = center[g1, 1] - center[g2, 1]
+                z = center[g1, 2] - center[g2, 2]
+                gap = cull + reach[g1] + reach[g2]
+                far = x * x + y * y + z * z >= gap * gap
+            if far:
+                d = cull
+                exact = False
+            elif kind == _HALFSPACE:  # {x: n.(x - c) <= 0}: c = the centre, n = full / 2
+                lo = math.inf
+                for e in range(2):
+                    acc = 0.0
                     for i in range(3):
-                        r = start[g1, i] - center[g2, i]
-                        a0 += box_axes[g2, 0, i] * r
-                        a1 += box_axes[g2, 1, i] * r
-                        a2 += box_axes[g2, 2, i] * r
-                        u0 += box_axes[g2, 0, i] * full[g1, i]
-                        u1 += box_axes[g2, 1, i] * full[g1, i]
-                        u2 += box_axes[g2, 2, i] * full[g1, i]
-                    h0, h1, h2 = box_half[g2, 0], box_half[g2, 1], box_half[g2, 2]
-                    # the farthest slab gap: a lower bound, exact where a face is nearest
-                    slab = max(
-                        max(min(a0, a0 + u0) - h0, -h0 - max(a0, a0 + u0)),
-                        max(min(a1, a1 + u1) - h1, -h1 - max(a1, a1 + u1)),
-                        max(min(a2, a2 + u2) - h2, -h2 - max(a2, a2 + u2)),
-                    )
-                    core = slab
-                    exact = False
-                    if slab - geometry_radius[g1] < cull:
-                        core = _segment_box(a0, a1, a2, u0, u1, u2, h0, h1, h2)
-                        exact = core > CORE_CONTACT
-                        if not exact:  # the core meets the box: the slab gap bounds the depth
-                            core = slab
-                    d = core - geometry_radius[g1]
-                else:
-                    d = _segment_distance(start, full, length2, g1, g2) - geometry_radius[g2]
-                    if kind == _BOX:  # the box lies in each of its three slabs: the farthest slab
-                        for k in range(3):
-                            pa = 0.0
-                            pb = 0.0
-                            for i in range(3):
-                                pa += box_axes[g2, k, i] * (start[g1, i] - center[g2, i])
-                                pb += box_axes[g2, k, i] * (
-                                    start[g1, i] + full[g1, i] - center[g2, i]
-                                )
-                            gap = max(
-                                min(pa, pb) - box_half[g2, k], -box_half[g2, k] - max(pa, pb)
-                            )
-                            d = max(d, gap)
-                    d -= geometry_radius[g1]
-                need = False
-                if not exact:
-                    d -= slack
-                    need = d < delta
-                least = min(least, d)
-                if need:
-                    coal += 1
-                if keep_pairs:
-                    pair_out[b, p] = d
-                    need_out[b, p] = need
-            column_out[b, c] = least
-            j = column_link[c]
-            link_out[b, j] = min(link_out[b, j], least)
-        coal_out[b] = coal
+                        acc += 0.5 * full[g2, i] * (start[g1, i] + e * full[g1, i] - center[g2, i])
+                    lo = min(lo, acc)
+                d = lo - geometry_radius[g1]
+            elif mode == _EXACT_BOX:  # the core segment in the box frame
+                a0 = a1 = a2 = u0 = u1 = u2 = 0.0
+                for i in range(3):
+                    r = start[g1, i] - center[g2, i]
+                    a0 += box_axes[g2, 0, i] * r
+                    a1 += box_axes[g2, 1, i] * r
+                    a2 += box_axes[g2, 2, i] * r
+                    u0 += box_axes[g2, 0, i] * full[g1, i]
+                    u1 += box_axes[g2, 1, i] * full[g1, i]
+                    u2 += box_axes[g2, 2, i] * full[g1, i]
+                h0, h1, h2 = box_half[g2, 0], box_half[g2, 1], box_half[g2, 2]
+                # the farthest slab gap: a lower bound, exact where a face is nearest
+                slab = max(
+                    max(min(a0, a0 + u0) - h0, -h0 - max(a0, a0 + u0)),
+                    max(min(a1, a1 + u1) - h1, -h1 - max(a1, a1 + u1)),
+                    max(min(a2, a2 + u2) - h2, -h2 - max(a2, a2 + u2)),
+                )
+                core = slab
+                exact = False
+                if slab - geometry_radius[g1] < cull:
+                    core = _segment_box(a0, a1, a2, u0, u1, u2, h0, h1, h2)
+                    exact = core > CORE_CONTACT
+                    if not exact:  # the core meets the box: the slab gap bounds the depth
+                        core = slab
+                d = core - geometry_radius[g1]
+            else:
+                d = _segment_distance(start, full, length2, g1, g2) - geometry_radius[g2]
+                if kind == _BOX:  # the box lies in each of its three slabs: the farthest slab
+                    for k in range(3):
+                        pa = 0.0
+                        pb = 0.0
+                        for i in range(3):
+                            pa += box_axes[g2, k, i] * (start[g1, i] - center[g2, i])
+                            pb += box_axes[g2, k, i] * (start[g1, i] + full[g1, i] - center[g2, i])
+                        gap = max(min(pa, pb) - box_half[g2, k], -box_half[g2, k] - max(pa, pb))
+                        d = max(d, gap)
+                d -= geometry_radius[g1]
+            need = False
+            if not exact:
+                d -= slack
+                need = d < delta
+            least = min(least, d)
+            if need:
+                coal += 1
+            if bp >= 0:
+                pair_out[bp, p] = d
+                need_out[bp, p] = need
+        column_out[b, c] = least
+        j = column_link[c]
+        link_out[b, j] = min(link_out[b, j], least)
+    return coal
 
 
 def _swept_segment(geometry: coal.CollisionGeometry) -> tuple[np.ndarray, np.ndarray, float]:
@@ -632,6 +717,25 @@ class PairBounds:
             raise AssertionError("collision pairs are not grouped by (link, target)")
         self.column_link = (self.column_groups // max(self._shape[1], 1)).astype(np.int64)
         self._links, self._link_starts = np.unique(self.column_link, return_index=True)
+
+    @property
+    def kernel_geometry(self) -> tuple[np.ndarray, ...]:
+        """The geometry arrays of :func:`pair_values_into`, ``joint_turn`` .. ``column_link``.
+
+        Without the axes and end effector: what a kernel that places the
+        geometry (:func:`place_geometry`) and computes columns
+        (:func:`columns_at`) takes, in :func:`pair_values_into`'s order.
+        """
+        joint_turn, joint_translation, _, _ = self._chain
+        return (
+            joint_turn,
+            joint_translation,
+            *self._geometry,
+            self._pairs,
+            self._mode,
+            self._column_start,
+            self.column_link,
+        )
 
     @property
     def n_columns(self) -> int:

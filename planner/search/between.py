@@ -15,28 +15,38 @@ last level: the same cuts and sums as the planar backend's compiled check
 (:func:`planner.planar.kernels.between_samples`), per column instead of per
 link because a column's distances may be lower bounds (see below).
 
-:func:`between_violation` runs it level by level over every interval of a
-batch at once: a compiled kernel finds the intervals to cut
-(:func:`interval_flags_into`), another places the cuts
-(:func:`cuts_into`), the clearances at the cuts come from the compiled
-distances of :meth:`planner.model.distance.PairBounds.columns` (closed forms,
-Coal where a pair without one comes within delta), and a third kernel sums
-the margins and picks the pieces of the next level (:func:`level_into`).
-Coal is called between the kernels, for the few pairs that need it, so every
+:func:`between_violation` runs it in one compiled pass per row
+(:func:`between_rows_into`): each interval whose bound is below delta is
+refined depth first, the clearances at its cuts from the closed forms of
+:mod:`planner.model.distance` (the same inlined code as
+:func:`planner.model.distance.pair_values_into`), only for the columns whose
+bound over the piece is below delta.  Where no closed form decides a cut (a
+pair without one within delta, or a capsule's core meeting a box: Coal's to
+answer), the row goes to :func:`between_levels`, the general path: level by
+level over every interval of those rows at once, a kernel to find the
+intervals to cut (:func:`interval_flags_into`), another to place the cuts
+(:func:`cuts_into`), :meth:`planner.model.distance.PairBounds.columns` for
+the clearances at the cuts (Coal for the few pairs that need it, called
+between the kernels) and a third kernel to sum the margins and pick the
+pieces of the next level (:func:`level_into`).  The two give the same cuts,
+values and sums (summed in another order: equal to rounding), so every
 clearance below delta is exact whatever the geometry; a column at or above
 delta may be a lower bound (a shape pair without a closed form), which only
 makes the check cut more.
 
-Measured on the UR5 shelf scenario (seed 0, about 3,900 individuals, 394,000
-sample intervals, 17.7 % of them cut, two threads): the numpy version of the
-same levels took 6.0 s of a 15.5 s plan, most of it in array temporaries of
-(intervals, columns) and the per-link reductions; this one 1.8 s, most of
-it the distances at the cuts (docs/performance.md).  The columns computed at
-the cuts are those whose bound is below delta: where a column's bound over
-an interval is at least delta, no cut or piece of it can be below delta
+Measured on the UR5 shelf scenario (seed 0, 3,939 individuals, 394,000
+sample intervals, 18 % of them cut, 630,000 cuts): the level-by-level path
+alone took about 1.7 s on one thread and 1.4-2.0 s on two, its numpy glue
+(the (intervals, columns) temporaries, the gathers and the per-level
+dispatch) about a third of it; the one-pass kernel 1.1-1.2 s on two threads,
+its time that of the distances at the cuts (about 2.5 us each on one thread
+on this 2-core VM; docs/performance.md).  The first numpy version took 6.0 s.
+
+The columns computed at the cuts are those whose bound is below delta:
+where a column's bound over an interval is at least delta, no cut or piece of it can be below delta
 (each joint's motion over an interval taken as monotone, as the bound
 itself takes it), so it can add no margin and keep no piece; the others are
-+inf.  tests/test_between.py checks the result against a direct numpy
++inf.  tests/test_between.py checks both paths against a direct numpy
 transcription that computes every column.
 """
 
@@ -47,10 +57,23 @@ import math
 import numpy as np
 from numba import njit
 
-from planner.model.distance import PairBounds
+from planner.model.distance import (
+    CULL,
+    SLACK,
+    PairBounds,
+    columns_at,
+    kernel_workspace,
+    place_geometry,
+)
 from planner.parallel import parallel_kernels, run_parts
 
-__all__ = ["between_violation", "cuts_into", "interval_flags_into", "level_into"]
+__all__ = [
+    "between_rows_into",
+    "between_violation",
+    "cuts_into",
+    "interval_flags_into",
+    "level_into",
+]
 
 _jit = njit(cache=True, nogil=True, error_model="numpy")
 _inner = njit(  # type: ignore[call-overload]  # options the stubs omit
@@ -260,6 +283,206 @@ def leftover_into(
         out[i] = _link_margin(low, column_link, n_links, delta)
 
 
+@_inner
+def _copy(src: np.ndarray, dst: np.ndarray) -> None:
+    """``dst[:] = src`` for 1-D arrays, without numba's overlap check and temporary."""
+    for i in range(src.shape[0]):
+        dst[i] = src[i]
+
+
+@_inner
+def _leftover(
+    qa: np.ndarray,
+    qb: np.ndarray,
+    da: np.ndarray,
+    db: np.ndarray,
+    rho: np.ndarray,
+    column_link: np.ndarray,
+    n_links: int,
+    delta: float,
+    low: np.ndarray,
+) -> float:
+    """The margin violation of one piece left below delta after the last level [m]."""
+    c_count, n = rho.shape
+    for c in range(c_count):
+        travel = 0.0
+        for j in range(n):
+            travel += abs(qb[j] - qa[j]) * rho[c, j]
+        low[c] = min(min(da[c], db[c]), 0.5 * (da[c] + db[c] - travel))
+    return _link_margin(low, column_link, n_links, delta)
+
+
+@_jit
+def between_rows_into(
+    coefficients: np.ndarray,
+    durations: np.ndarray,
+    k: int,
+    q: np.ndarray,
+    columns: np.ndarray,
+    rho: np.ndarray,
+    rho_max: np.ndarray,
+    delta: float,
+    levels: np.ndarray,
+    n_links: int,
+    joint_turn: np.ndarray,
+    joint_translation: np.ndarray,
+    geometry_joint: np.ndarray,
+    geometry_center: np.ndarray,
+    geometry_half: np.ndarray,
+    geometry_radius: np.ndarray,
+    geometry_kind: np.ndarray,
+    box_axes: np.ndarray,
+    box_half: np.ndarray,
+    pairs: np.ndarray,
+    pair_mode: np.ndarray,
+    column_start: np.ndarray,
+    column_link: np.ndarray,
+    cull: float,
+    slack: float,
+    out: np.ndarray,
+    unresolved: np.ndarray,
+    first: int,
+    stop: int,
+    step: int,
+) -> None:
+    """The whole check of each row in one pass, where no cut needs Coal.
+
+    Each interval whose bound is below delta is refined depth first: a
+    piece of level L gets ``levels[L] - 1`` cuts, their column clearances
+    from the closed forms of :func:`planner.model.distance.pair_values_into`
+    (only the columns whose bound over the piece is below delta), their
+    margins, and its sub-pieces that go on; a piece past the last level adds
+    its leftover margin.  The same cuts, values and sums as the level-wise
+    :func:`between_levels` (summed in another order).  A row where some cut
+    has a pair without a closed form below delta (Coal's to decide) is left
+    to :func:`between_levels`: ``unresolved``.
+
+    Args:
+        coefficients, durations, k, q, columns: As for :func:`between_violation`.
+        rho, rho_max: ``(C, n)`` and ``(n,)`` as for :func:`interval_flags_into`.
+        delta: Clearance margin [m].
+        levels: Pieces per cut at each level (each >= 2).
+        n_links: Number of links.
+        joint_turn .. column_link: The compiled geometry of the collision
+            model (:attr:`planner.model.distance.PairBounds.kernel_geometry`).
+        cull, slack: As for :func:`planner.model.distance.pair_values_into`.
+        out: Output ``(R,)``: the violation [m] (0 where unresolved).
+        unresolved: Output ``(R,)``: a cut needed Coal.
+        first, stop, step: The rows computed, ``range(first, stop, step)``.
+    """
+    n_samples, n = q.shape[1], q.shape[2]
+    c_count = columns.shape[2]
+    depth = levels.shape[0]
+    m_max = 2
+    size = 2
+    for level in range(depth):
+        m_max = max(m_max, levels[level])
+        size += levels[level]
+    rot, pos, local, start, full, center, length2, reach = kernel_workspace(
+        n, geometry_joint, geometry_center, geometry_half, geometry_radius, geometry_kind,
+        box_half,
+    )  # fmt: skip
+    s_lo, s_hi = np.empty(size), np.empty(size)
+    s_level = np.empty(size, dtype=np.int64)
+    s_qa, s_qb = np.empty((size, n)), np.empty((size, n))
+    s_da, s_db = np.empty((size, c_count)), np.empty((size, c_count))
+    ends_q, ends_d = np.empty((m_max + 1, n)), np.empty((m_max + 1, c_count))
+    cut_d, cut_link = np.empty((1, c_count)), np.empty((1, n_links))
+    mask = np.empty((1, c_count), dtype=np.bool_)
+    low = np.empty(c_count)
+    no_pairs = np.empty((0, pairs.shape[0]))
+    no_need = np.empty((0, pairs.shape[0]), dtype=np.bool_)
+    for b in range(first, stop, step):
+        total = 0.0
+        bad = False
+        for r in range(n_samples - 1):
+            if not _below(q[b, r], q[b, r + 1], columns[b, r], columns[b, r + 1], rho, rho_max,
+                          delta):  # fmt: skip
+                continue
+            seg = r // k
+            h = durations[b, seg] / k
+            s_lo[0] = (r % k) * h
+            s_hi[0] = s_lo[0] + h
+            s_level[0] = 0
+            _copy(q[b, r], s_qa[0])
+            _copy(q[b, r + 1], s_qb[0])
+            _copy(columns[b, r], s_da[0])
+            _copy(columns[b, r + 1], s_db[0])
+            top = 1
+            while top > 0 and not bad:
+                top -= 1
+                lo, hi, level = s_lo[top], s_hi[top], s_level[top]
+                if level == depth:
+                    total += _leftover(
+                        s_qa[top], s_qb[top], s_da[top], s_db[top], rho, column_link, n_links,
+                        delta, low,
+                    )  # fmt: skip
+                    continue
+                m = levels[level]
+                _copy(s_qa[top], ends_q[0])
+                _copy(s_qb[top], ends_q[m])
+                _copy(s_da[top], ends_d[0])
+                _copy(s_db[top], ends_d[m])
+                for c in range(c_count):  # only the columns whose bound is below delta
+                    travel = 0.0
+                    for j in range(n):
+                        travel += abs(ends_q[m, j] - ends_q[0, j]) * rho[c, j]
+                    a, z = ends_d[0, c], ends_d[m, c]
+                    mask[0, c] = min(min(a, z), 0.5 * (a + z - travel)) < delta
+                poly = coefficients[b, seg]
+                for p in range(1, m):
+                    t = lo + (hi - lo) * (p / m)
+                    for j in range(n):
+                        ends_q[p, j] = poly[j, 0] + t * (
+                            poly[j, 1] + t * (poly[j, 2] + t * (poly[j, 3] + t * (
+                                poly[j, 4] + t * poly[j, 5])))
+                        )  # fmt: skip
+                    place_geometry(
+                        ends_q[p], joint_turn, joint_translation, geometry_joint,
+                        geometry_center, geometry_half, rot, pos, local, start, full, center,
+                    )  # fmt: skip
+                    coal = columns_at(
+                        0, 0, mask, geometry_radius, geometry_kind, box_axes, box_half, pairs,
+                        pair_mode, column_start, column_link, delta, cull, slack, start, full,
+                        center, length2, reach, cut_d, cut_link, -1, no_pairs, no_need,
+                    )  # fmt: skip
+                    if coal > 0:
+                        bad = True
+                        break
+                    _copy(cut_d[0], ends_d[p])
+                    total += _link_margin(ends_d[p], column_link, n_links, delta)
+                if bad:
+                    break
+                width = (hi - lo) / m
+                clear_prev = True
+                for c in range(c_count):
+                    clear_prev = clear_prev and ends_d[0, c] >= delta
+                for p in range(m):
+                    clear = True
+                    for c in range(c_count):
+                        clear = clear and ends_d[p + 1, c] >= delta
+                    if (
+                        clear_prev
+                        and clear
+                        and _below(
+                            ends_q[p], ends_q[p + 1], ends_d[p], ends_d[p + 1], rho, rho_max, delta
+                        )
+                    ):
+                        s_lo[top] = lo + p * width
+                        s_hi[top] = s_lo[top] + width
+                        s_level[top] = level + 1
+                        _copy(ends_q[p], s_qa[top])
+                        _copy(ends_q[p + 1], s_qb[top])
+                        _copy(ends_d[p], s_da[top])
+                        _copy(ends_d[p + 1], s_db[top])
+                        top += 1
+                    clear_prev = clear
+            if bad:
+                break
+        out[b] = 0.0 if bad else total
+        unresolved[b] = bad
+
+
 def between_violation(
     bounds: PairBounds,
     coefficients: np.ndarray,
@@ -271,8 +494,13 @@ def between_violation(
     delta: float,
     levels: np.ndarray,
     num_threads: int,
+    fused: bool = True,
 ) -> np.ndarray:
     """Violation of the clearance margin between the samples of R trajectories [m].
+
+    Each row in one compiled pass (:func:`between_rows_into`) where its cuts
+    need no Coal, the others level by level (:func:`between_levels`): the
+    same result to rounding (tests/test_between.py).
 
     Args:
         bounds: The compiled distances of the search's collision model.
@@ -285,9 +513,67 @@ def between_violation(
         delta: Clearance margin [m].
         levels: Pieces per cut at each level (each >= 2).
         num_threads: Threads for the kernels.
+        fused: False: every row level by level.
 
     Returns:
         ``(R,)`` the violation (module docstring).
+    """
+    if not fused or columns.shape[-1] == 0 or len(q) == 0:
+        return between_levels(
+            bounds, coefficients, durations, k, q, columns, rho, delta, levels, num_threads
+        )
+    q = np.ascontiguousarray(q, dtype=float)
+    columns = np.ascontiguousarray(columns, dtype=float)
+    rho_t = np.ascontiguousarray(np.transpose(rho), dtype=float)  # (C, n): per column
+    coefficients = np.ascontiguousarray(coefficients, dtype=float)
+    total = np.empty(len(q))
+    unresolved = np.empty(len(q), dtype=np.bool_)
+    args = (
+        coefficients,
+        np.ascontiguousarray(durations, dtype=float),
+        int(k),
+        q,
+        columns,
+        rho_t,
+        np.ascontiguousarray(rho_t.max(axis=0)),
+        float(delta),
+        np.ascontiguousarray(levels, dtype=np.int64),
+        bounds.collision.pair_index.shape[0],
+        *bounds.kernel_geometry,
+        float(delta) + CULL,
+        SLACK,
+        total,
+        unresolved,
+    )
+    run_parts(between_rows_into, args, len(q), parallel_kernels(num_threads), min_rows=4)
+    rows = np.flatnonzero(unresolved)
+    if rows.size:
+        total[rows] = between_levels(
+            bounds, coefficients[rows], durations[rows], k, q[rows], columns[rows], rho, delta,
+            levels, num_threads,
+        )  # fmt: skip
+    return total
+
+
+def between_levels(
+    bounds: PairBounds,
+    coefficients: np.ndarray,
+    durations: np.ndarray,
+    k: int,
+    q: np.ndarray,
+    columns: np.ndarray,
+    rho: np.ndarray,
+    delta: float,
+    levels: np.ndarray,
+    num_threads: int,
+) -> np.ndarray:
+    """:func:`between_violation` level by level over every interval at once, Coal between.
+
+    Kernels find the intervals to cut (:func:`interval_flags_into`), place
+    the cuts (:func:`cuts_into`) and sum the margins and pick the pieces of
+    the next level (:func:`level_into`); the clearances at the cuts come from
+    :meth:`PairBounds.columns` (Coal where a pair without a closed form comes
+    within delta).  Arguments and result as for :func:`between_violation`.
     """
     total = np.zeros(len(q))
     c_count = columns.shape[-1]

@@ -926,6 +926,7 @@ def general_kernels_cached(problem: Problem) -> bool:
 
     used: list[Any] = [
         distance.pair_values_into,
+        between.between_rows_into,
         between.interval_flags_into,
         between.cuts_into,
         between.level_into,
