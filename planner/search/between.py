@@ -82,6 +82,26 @@ _inner = njit(  # type: ignore[call-overload]  # options the stubs omit
 
 
 @_inner
+def _column_bound(
+    qa: np.ndarray, qb: np.ndarray, da: np.ndarray, db: np.ndarray, rho: np.ndarray, c: int
+) -> float:
+    """Column c's clearance bound over an interval: min(d_a, d_b, (d_a + d_b - B) / 2) [m]."""
+    travel = 0.0
+    for j in range(qa.shape[0]):
+        travel += abs(qb[j] - qa[j]) * rho[c, j]
+    return min(min(da[c], db[c]), 0.5 * (da[c] + db[c] - travel))
+
+
+@_inner
+def _clear(d: np.ndarray, delta: float) -> bool:
+    """Whether every column of ``d`` keeps delta (a NaN does not)."""
+    for c in range(d.shape[0]):  # noqa: SIM110 - a loop numba compiles without a generator
+        if not d[c] >= delta:
+            return False
+    return True
+
+
+@_inner
 def _below(
     qa: np.ndarray,
     qb: np.ndarray,
@@ -110,10 +130,7 @@ def _below(
             return True
         if a + b - most >= 2.0 * delta:  # clear whatever this column's reach
             continue
-        travel = 0.0
-        for i in range(n):
-            travel += abs(qb[i] - qa[i]) * rho[c, i]
-        if 0.5 * (a + b - travel) < delta:
+        if _column_bound(qa, qb, da, db, rho, c) < delta:
             return True
     return False
 
@@ -228,19 +245,14 @@ def level_into(
         first, stop, step: The intervals computed, ``range(first, stop, step)``.
     """
     m = keep.shape[1]
-    c_count = ends_d.shape[2]
     for i in range(first, stop, step):
         total = 0.0
         for p in range(1, m):
             total += _link_margin(ends_d[i, p], column_link, n_links, delta)
         margin[i] = total
-        clear_prev = True
-        for c in range(c_count):
-            clear_prev = clear_prev and ends_d[i, 0, c] >= delta
+        clear_prev = _clear(ends_d[i, 0], delta)
         for p in range(m):
-            clear = True
-            for c in range(c_count):
-                clear = clear and ends_d[i, p + 1, c] >= delta
+            clear = _clear(ends_d[i, p + 1], delta)
             keep[i, p] = (
                 clear_prev
                 and clear
@@ -273,14 +285,8 @@ def leftover_into(
         low: Work ``(C,)``.
         out: Output ``(K,)``: sum over links of max(0, delta - least column bound).
     """
-    c_count, n = rho.shape
     for i in range(qa.shape[0]):
-        for c in range(c_count):
-            travel = 0.0
-            for j in range(n):
-                travel += abs(qb[i, j] - qa[i, j]) * rho[c, j]
-            low[c] = min(min(da[i, c], db[i, c]), 0.5 * (da[i, c] + db[i, c] - travel))
-        out[i] = _link_margin(low, column_link, n_links, delta)
+        out[i] = _leftover(qa[i], qb[i], da[i], db[i], rho, column_link, n_links, delta, low)
 
 
 @_inner
@@ -303,12 +309,8 @@ def _leftover(
     low: np.ndarray,
 ) -> float:
     """The margin violation of one piece left below delta after the last level [m]."""
-    c_count, n = rho.shape
-    for c in range(c_count):
-        travel = 0.0
-        for j in range(n):
-            travel += abs(qb[j] - qa[j]) * rho[c, j]
-        low[c] = min(min(da[c], db[c]), 0.5 * (da[c] + db[c] - travel))
+    for c in range(rho.shape[0]):
+        low[c] = _column_bound(qa, qb, da, db, rho, c)
     return _link_margin(low, column_link, n_links, delta)
 
 
@@ -424,11 +426,8 @@ def between_rows_into(
                 _copy(s_da[top], ends_d[0])
                 _copy(s_db[top], ends_d[m])
                 for c in range(c_count):  # only the columns whose bound is below delta
-                    travel = 0.0
-                    for j in range(n):
-                        travel += abs(ends_q[m, j] - ends_q[0, j]) * rho[c, j]
-                    a, z = ends_d[0, c], ends_d[m, c]
-                    mask[0, c] = min(min(a, z), 0.5 * (a + z - travel)) < delta
+                    bound = _column_bound(ends_q[0], ends_q[m], ends_d[0], ends_d[m], rho, c)
+                    mask[0, c] = bound < delta
                 poly = coefficients[b, seg]
                 for p in range(1, m):
                     t = lo + (hi - lo) * (p / m)
@@ -454,13 +453,9 @@ def between_rows_into(
                 if bad:
                     break
                 width = (hi - lo) / m
-                clear_prev = True
-                for c in range(c_count):
-                    clear_prev = clear_prev and ends_d[0, c] >= delta
+                clear_prev = _clear(ends_d[0], delta)
                 for p in range(m):
-                    clear = True
-                    for c in range(c_count):
-                        clear = clear and ends_d[p + 1, c] >= delta
+                    clear = _clear(ends_d[p + 1], delta)
                     if (
                         clear_prev
                         and clear
