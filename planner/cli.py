@@ -295,7 +295,7 @@ def _cmd_plan(args: argparse.Namespace) -> int:
         bar.clear()
         print(
             "planner: compiling the kernels of this arm's search for this machine "
-            "(once, 10-40 s) ...",
+            "(once, 20-60 s) ...",
             file=sys.stderr,
         )
     try:

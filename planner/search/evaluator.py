@@ -56,7 +56,7 @@ Two backends compute all of this (:mod:`planner.search.backend`: the
   penetration depth) is exact; contacts from Coal (a distance below
   ``-coal_band``, Coal's batched collision query
   ``computeCollisionsInParallel`` within ``coal_band`` of 0); torques from
-  ``rneaInParallel``; the between-sample check level by level, compiled
+  ``rneaInParallel``; the between-sample check compiled, one pass per row
   (:func:`planner.search.between.between_violation`), with the reach of each
   joint over each column (:meth:`~planner.model.collision.CollisionModel.target_reach`).
   Measured on the paper's scenario (seed 0, the 322,000 samples of its 3,192
@@ -797,10 +797,11 @@ class SearchEvaluator(CachedEvaluator):
         """:meth:`_between_samples` of the general backend [m].
 
         The same cuts and sums (:func:`planner.search.between.between_violation`),
-        per (link, target) column, level by level over all intervals at once,
-        with the column clearances of :meth:`planner.model.distance.PairBounds.columns`
-        at the samples and at the cuts: exact below delta (closed forms, or
-        Coal's), elsewhere the closed form or a lower bound of at least delta.
+        per (link, target) column, one compiled pass per row (level by level
+        for the rows whose cuts need Coal), with the column clearances of
+        :meth:`planner.model.distance.PairBounds.columns` at the samples and at
+        the cuts: exact below delta (closed forms, or Coal's), elsewhere the
+        closed form or a lower bound of at least delta.
         """
         assert self._bounds is not None and self._target_rho is not None
         coefficients, durations, q, cols = self._samples_of(rows)
@@ -914,9 +915,10 @@ def _joint_excess(robot: Robot, q: np.ndarray) -> np.ndarray:
 def general_kernels_cached(problem: Problem) -> bool:
     """Whether numba's cache holds the general backend's kernels for ``problem``.
 
-    False: the next plan compiles them (on this machine about 10 s for the
-    distance pass and as long for a spatial arm's goal map), which the
-    command line announces.  The kernels of the planar backend and the
+    False: the next plan compiles them (on this 2-core VM about 15 s for the
+    distance pass, 25 s for the between-sample check's one-pass kernel, which
+    inlines the distance code again, and 10 s for a spatial arm's goal map),
+    which the command line announces.  The kernels of the planar backend and the
     search's shared ones are :func:`planner.planar.kernels.cached`'s.  True
     when that cannot be told, and for a problem the planar backend serves.
     """
