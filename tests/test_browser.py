@@ -4,6 +4,11 @@ Needs Debian's ``chromium`` package (``apt-get install -y chromium``; .ci/run
 installs it).  The tests fail, they do not skip, when it is missing.  Set
 ``PLANNER_CHROMIUM`` to use another Chromium binary.
 
+Every wait is for a condition (tests/waiting.py: one generous cap), and the
+playback is driven by the test: :meth:`Browser.fixed_clock` gives meshcat's
+animation clock a fixed step per rendered frame, so the replay advances by
+frames, not by wall-clock time, however busy the machine is.
+
 WebGL runs on SwiftShader (software): ``--use-angle=swiftshader
 --enable-unsafe-swiftshader``.  DNS is disabled
 (``--host-resolver-rules``), so a page that needs the network would fail.
@@ -22,7 +27,6 @@ import shutil
 import signal
 import subprocess
 import sys
-import time
 import urllib.error
 import urllib.request
 from pathlib import Path
@@ -32,6 +36,7 @@ import pytest
 import umsgpack
 from PIL import Image
 from plans import COLLIDING_GENES, FREE_GENES
+from waiting import CAP, line_of, until
 
 import planner
 from planner.cli import main
@@ -79,7 +84,7 @@ def chromium() -> str:
     )
 
 
-def _run(chromium: str, args: list[str], profile: Path, timeout: float = 60) -> str:
+def _run(chromium: str, args: list[str], profile: Path, timeout: float = CAP) -> str:
     cmd = [chromium, *CHROMIUM_FLAGS, f"--user-data-dir={profile}", *args]
     try:
         proc = subprocess.run(
@@ -143,13 +148,15 @@ class Browser:
 
     def _connect(self, profile: Path) -> None:
         port_file = profile / "DevToolsActivePort"
-        deadline = time.monotonic() + 30
-        while not (port_file.is_file() and port_file.read_text().strip()):
-            if self.proc.poll() is not None or time.monotonic() > deadline:
-                pytest.fail("chromium did not start its DevTools endpoint", pytrace=False)
-            time.sleep(0.05)
+
+        def started() -> bool:
+            if self.proc.poll() is not None:
+                pytest.fail(f"chromium exited ({self.proc.returncode}) at start", pytrace=False)
+            return port_file.is_file() and bool(port_file.read_text().strip())
+
+        until(started, "chromium's DevTools endpoint")
         port = int(port_file.read_text().split()[0])
-        with urllib.request.urlopen(f"http://127.0.0.1:{port}/json/list", timeout=10) as r:
+        with urllib.request.urlopen(f"http://127.0.0.1:{port}/json/list", timeout=CAP) as r:
             targets = json.load(r)
         ws_url = next(t["webSocketDebuggerUrl"] for t in targets if t["type"] == "page")
         from tornado.websocket import websocket_connect
@@ -169,7 +176,7 @@ class Browser:
             mobile=False,
         )
 
-    def call(self, method: str, timeout: float = 30, **params) -> dict:
+    def call(self, method: str, timeout: float = CAP, **params) -> dict:
         """Send one DevTools command and return its result."""
         self._id += 1
         msg_id = self._id
@@ -198,12 +205,29 @@ class Browser:
             raise AssertionError(f"{expression}: {res['exceptionDetails']}")
         return res["result"].get("value")
 
-    def wait_for(self, expression: str, timeout: float = 20, what: str = "") -> None:
-        deadline = time.monotonic() + timeout
-        while not self.js(expression):
-            if time.monotonic() > deadline:
-                pytest.fail(f"timed out waiting for {what or expression}", pytrace=False)
-            time.sleep(0.05)
+    def wait_for(self, expression: str, what: str = "") -> None:
+        """Poll a JavaScript condition until it holds (tests/waiting.py's cap)."""
+        until(lambda: self.js(expression), what or expression)
+
+    def frames(self, n: int) -> None:
+        """Return once the page has rendered ``n`` more animation frames."""
+        self.call(
+            "Runtime.evaluate",
+            expression=(
+                f"new Promise(r => {{ let k = 0; const f = () => ++k >= {n} ? r(k) :"
+                " requestAnimationFrame(f); requestAnimationFrame(f); })"
+            ),
+            awaitPromise=True,
+        )
+
+    def fixed_clock(self, step: float) -> None:
+        """Make meshcat's animation advance ``step`` seconds per rendered frame.
+
+        The animator advances its mixer by ``clock.getDelta()`` at every
+        frame; a fixed delta makes the playback a function of the frames
+        drawn, not of the wall-clock time between them.
+        """
+        self.js(f"viewer.animator.clock.getDelta = () => {step}")
 
     def open(self, url: str) -> None:
         self.call("Page.navigate", url=url)
@@ -372,8 +396,9 @@ def test_html_play_pause_and_time_slider(browser, pages):
     browser.js("document.getElementById('replay-play').click()")
     assert browser.js(state) == "paused"
     assert browser.js("document.getElementById('replay-play').textContent") == "Play"
+    browser.fixed_clock(0.05)  # from here the test drives the playback: 0.05 s a frame
     t0 = browser.js(now)
-    time.sleep(0.3)
+    browser.frames(10)  # a playing replay would have moved 0.5 s (x its speed)
     assert browser.js(now) == t0
     # Drag the slider to 2.5 s (a keyframe): the arm is exactly where the plan has it.
     browser.js(
@@ -394,7 +419,7 @@ def test_html_play_pause_and_time_slider(browser, pages):
     assert browser.js("viewer.animator.mixer.timeScale") == 4
     browser.js("document.getElementById('replay-play').click()")
     assert browser.js(state) == "playing"
-    browser.wait_for(f"{state} === 'paused'", timeout=10, what="the end of the motion")
+    browser.wait_for(f"{state} === 'paused'", what="the end of the motion")
     assert browser.js(now) == pytest.approx(T)
     tool = scene.camera.project(scene.frames.ee[-1], WIDTH, HEIGHT)
     assert near(mass_orange(browser.screenshot()), tool, 8) > 10  # the arm is at the goal
@@ -410,7 +435,7 @@ def test_live_viewer_serves_the_arm_and_stops_on_ctrl_c(browser, pages):
         encoding="utf-8",
     )
     try:
-        line = proc.stdout.readline()  # printed once the scene is on the server
+        line = line_of(proc.stdout, "the viewer's URL")  # printed once the scene is served
         m = re.search(r"meshcat viewer: (http://127\.0\.0\.1:\d+/static/)", line)
         assert m, f"no viewer URL printed: {line!r}"
         url = m.group(1)
@@ -422,8 +447,7 @@ def test_live_viewer_serves_the_arm_and_stops_on_ctrl_c(browser, pages):
         )
         tool = node_position(["meshcat", "replay", "robot", "visuals", "link3_2"])
         p0 = browser.js(tool)
-        time.sleep(0.4)
-        assert browser.js(tool) != p0, "the arm does not move in the live viewer"
+        until(lambda: browser.js(tool) != p0, "the arm to move in the live viewer")
         shot = browser.screenshot()
         blue = in_view(link_blue(shot))
         assert blue.sum() > 1500, f"the live viewer shows no arm ({blue.sum()} px)"
@@ -431,7 +455,7 @@ def test_live_viewer_serves_the_arm_and_stops_on_ctrl_c(browser, pages):
     finally:
         proc.send_signal(signal.SIGINT)  # what Ctrl-C sends
         try:
-            _, err = proc.communicate(timeout=20)
+            _, err = proc.communicate(timeout=CAP)
         except subprocess.TimeoutExpired:
             proc.kill()
             proc.communicate()
@@ -475,10 +499,10 @@ def _arm_at(browser: Browser, t: float) -> tuple[np.ndarray, np.ndarray]:
     shot = browser.screenshot()
     hide = f"viewer.scene_tree.find({json.dumps(VISUALS)}).object.visible"
     browser.js(f"(() => {{ {hide} = false; viewer.set_dirty(); }})()")
-    time.sleep(0.2)
+    browser.frames(2)
     bare = browser.screenshot()
     browser.js(f"(() => {{ {hide} = true; viewer.set_dirty(); }})()")
-    time.sleep(0.2)
+    browser.frames(2)
     return shot, in_view(np.abs(shot - bare).sum(axis=2) > 60)
 
 
@@ -555,26 +579,24 @@ def test_live_viewer_serves_the_spatial_arm(browser, ur5_page):
         encoding="utf-8",
     )
     try:
-        line = proc.stdout.readline()
+        line = line_of(proc.stdout, "the viewer's URL")
         m = re.search(r"meshcat viewer: (http://127\.0\.0\.1:\d+/static/)", line)
         assert m, f"no viewer URL printed: {line!r}"
         browser.open(m.group(1))
         goal = json.dumps(["meshcat", "replay", "markers", "goal", "<object>"])
         browser.wait_for(
             f"viewer.scene_tree.find({goal}).object.type === 'Mesh'",
-            timeout=60,
             what="the scene to arrive over the websocket",
         )
         counts = _mesh_vertices(browser)  # sent before the markers
         assert len(counts) == 7 and sum(v[0] > 1000 for v in counts.values()) >= 6, counts
         tool = node_position([*VISUALS, "wrist_3_link_0"])
         p0 = browser.js(tool)
-        time.sleep(0.5)
-        assert browser.js(tool) != p0, "the arm does not move in the live viewer"
+        until(lambda: browser.js(tool) != p0, "the UR5 to move in the live viewer")
     finally:
         proc.send_signal(signal.SIGINT)
         try:
-            _, err = proc.communicate(timeout=20)
+            _, err = proc.communicate(timeout=CAP)
         except subprocess.TimeoutExpired:
             proc.kill()
             proc.communicate()

@@ -2,15 +2,21 @@
 
 from __future__ import annotations
 
+import fcntl
 import json
 import os
+import pty
+import re
+import select
 import signal
+import struct
 import subprocess
 import sys
-import time
+import termios
 from pathlib import Path
 
 import pytest
+from waiting import CAP, until
 
 import planner
 from planner.cli import main
@@ -144,27 +150,47 @@ def test_sigterm_leaves_previous_files_whole(tmp_path):
     # the kernels compiled and cached first (a whole default run, every code path): the
     # signal should land in the search, not in numba's compiler
     planner.plan(planner.load_scenario(), seed=0)
+    # stderr on a terminal (120 columns), so that the progress bar shows the search
+    master, slave = pty.openpty()
+    fcntl.ioctl(slave, termios.TIOCSWINSZ, struct.pack("HHHH", 24, 120, 0, 0))
     proc = subprocess.Popen(
-        [
-            sys.executable,
-            "-m",
-            "planner",
-            "plan",
-            "--generations",
-            "1000000",
-            "--out",
-            str(out),
-            "-q",
-        ],
-        stderr=subprocess.PIPE,
+        [sys.executable, "-m", "planner", "plan", "--generations", "1000000", "--out", str(out)],
+        stderr=slave,
         stdout=subprocess.PIPE,
         text=True,
     )
-    time.sleep(3.0)
-    proc.send_signal(signal.SIGTERM)
-    _, err = proc.communicate(timeout=60)
-    assert proc.returncode == 130, err
-    assert "interrupted" in err and "Traceback" not in err
+    os.close(slave)
+    err = b""
+
+    def read() -> bytes:
+        if select.select([master], [], [], 0.5)[0]:
+            try:
+                return os.read(master, 4096)
+            except OSError:  # the process closed the terminal
+                return b""
+        return b""
+
+    def searching() -> bool:
+        nonlocal err
+        err += read()
+        if proc.poll() is not None:
+            pytest.fail(f"planner plan ended before its search: {err!r}", pytrace=False)
+        return re.search(rb"\| [1-9]\d*/1000000", err) is not None
+
+    try:
+        until(searching, "the first generation on the progress bar")
+        proc.send_signal(signal.SIGTERM)
+        proc.communicate(timeout=CAP)
+        while chunk := read():
+            err += chunk
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.communicate()
+        os.close(master)
+    text = err.decode("utf-8", "replace")
+    assert proc.returncode == 130, text
+    assert "interrupted" in text and "Traceback" not in text
     assert (out / "result.json").read_bytes() == previous
     assert sorted(p.name for p in out.iterdir()) == ["result.json"]  # no temporary left
 

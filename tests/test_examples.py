@@ -13,6 +13,7 @@ import sys
 from pathlib import Path
 
 import pytest
+from waiting import CAP
 
 EXAMPLES = Path(__file__).resolve().parents[1] / "examples"
 SCRIPTS = sorted(p.name for p in EXAMPLES.glob("*.py"))
@@ -39,7 +40,7 @@ def test_example_runs_and_verifies(name, tmp_path):
         text=True,
         env={**os.environ, "PLANNER_NUM_THREADS": "1"},
         cwd=tmp_path,
-        timeout=300,
+        timeout=CAP,
     )
     assert r.returncode == 0, r.stdout + r.stderr
     if name != "tip_mass_sweep.py":  # the sweep prints a table, checked below

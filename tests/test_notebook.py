@@ -23,6 +23,7 @@ import pytest
 import umsgpack
 from nbclient import NotebookClient
 from plans import COLLIDING_GENES, FREE_GENES
+from waiting import CAP
 
 import planner
 from planner.cli import main
@@ -364,8 +365,8 @@ def executed(tmp_path_factory) -> tuple[list, dict]:
         client = NotebookClient(
             nb,
             kernel_name=KERNEL,
-            timeout=600,
-            startup_timeout=120,
+            timeout=CAP,
+            startup_timeout=CAP,
             resources={"metadata": {"path": str(work)}},
         )
         client.execute()

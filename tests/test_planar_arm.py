@@ -19,6 +19,7 @@ import pinocchio as pin
 import pytest
 import yourdfpy
 from conftest import load_script
+from waiting import CAP
 
 from planner.model.planar_arm import PlanarArm, paper_arm, planar_arm_urdf, write_planar_arm
 from planner.model.robot import Robot
@@ -332,7 +333,7 @@ def test_write_is_atomic(tmp_path, monkeypatch):
 
 def _run(*args: str) -> subprocess.CompletedProcess[str]:
     return subprocess.run(
-        [sys.executable, str(SCRIPT), *args], capture_output=True, text=True, timeout=120
+        [sys.executable, str(SCRIPT), *args], capture_output=True, text=True, timeout=CAP
     )
 
 

@@ -14,6 +14,7 @@ import tomllib
 import numpy as np
 import pytest
 from conftest import PAPER_TORQUE_LIMITS, reduced, ref_clearances, ref_points, ref_torque
+from waiting import CAP
 
 import planner
 from planner.cli import main
@@ -103,7 +104,7 @@ def test_thread_count_env_in_subprocesses(tmp_path, easy_scenario):
             env=env,
             capture_output=True,
             text=True,
-            timeout=120,
+            timeout=CAP,
             check=True,
         )
         out[n] = json.loads(res.stdout)
@@ -433,7 +434,7 @@ def test_python_m_planner_scenario_prints_the_scenario(paper_scenario):
         [sys.executable, "-m", "planner", "scenario"],
         capture_output=True,
         text=True,
-        timeout=120,
+        timeout=CAP,
         check=True,
     )
     assert scenario_from_dict(tomllib.loads(res.stdout)) == paper_scenario

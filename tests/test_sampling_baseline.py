@@ -14,6 +14,7 @@ import itertools
 
 import numpy as np
 import pytest
+from waiting import CAP
 
 pytest.importorskip("ompl")
 pytest.importorskip("toppra")
@@ -112,7 +113,7 @@ def plan(ur5) -> sb.BaselinePlan:
         upper=UPPER,
         samples=SAMPLES,
         resolution=RESOLUTION,
-        timeout=10.0,
+        timeout=CAP,  # a cap only: the seeded search finds its path long before
     )
 
 
