@@ -1,4 +1,4 @@
-"""Command line: ``planner plan``, ``planner replay``, ``planner scenario``.
+"""Command line: ``planner plan``, ``replay``, ``scenario``, ``sweep``, ``sweep-report``.
 
 Exit status: 0 a plan was found and passed the dense verification; 1 the run
 finished but its plan failed verification (no feasible plan found); 2 bad
@@ -42,6 +42,17 @@ def _seed(text: str) -> int:
         raise argparse.ArgumentTypeError(f"not an integer: {text!r}") from None
     if value < 0:
         raise argparse.ArgumentTypeError(f"must be >= 0, got {value}")
+    return value
+
+
+def _count(text: str) -> int:
+    """argparse type: a count, an integer >= 1."""
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"not an integer: {text!r}") from None
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"must be >= 1, got {value}")
     return value
 
 
@@ -93,6 +104,25 @@ Replay a plan: a live meshcat viewer on localhost (Ctrl-C quits), or with
 _REPLAY_EXIT_STATUS = """\
 exit status: 0 the file is written, or the viewer stopped with Ctrl-C; 2 bad
 input (an unreadable or invalid result file, an unwritable --html)."""
+
+_SWEEP_DESCRIPTION = """\
+Run a sweep: every scenario variant of SPEC.toml (its scenarios x [grid]
+values x [[variants]]) with every optimizer and seed, one plan per task, on a
+Dask cluster (a local one of --workers processes by default, or --scheduler's).
+Each result is a row of the SQLite file --db, written as it arrives; a rerun
+of the same spec skips the rows already done. Spec format: docs/sweeps.md."""
+
+_SWEEP_EXIT_STATUS = """\
+exit status: 0 every task ran (its plan feasible or not); 1 some tasks failed
+(their rows hold the error); 2 a bad spec or option (one line naming the key);
+130 interrupted (Ctrl-C or SIGTERM: the rows received are kept; rerun to resume)."""
+
+_SWEEP_REPORT_DESCRIPTION = """\
+Summarize a sweep database: per scenario variant and optimizer, the share of
+verified plans, the median and IQR of F_penalty (a run without a verified plan
+counts as +inf), the best, and the time per run; with --out also report.md,
+report.json and plots (box plots per cell, F_penalty against each grid key,
+the median convergence curve)."""
 
 _SCENARIO_DESCRIPTION = """\
 Print a packaged scenario as TOML, with its comments: copy it, edit it, plan
@@ -209,6 +239,46 @@ def build_parser() -> argparse.ArgumentParser:
         "--no-wait",
         action="store_true",
         help="start playing at once, without waiting for a browser to connect",
+    )
+
+    w = sub.add_parser(
+        "sweep",
+        help="run a sweep of plans on Dask into an SQLite database",
+        description=_SWEEP_DESCRIPTION,
+        epilog=_SWEEP_EXIT_STATUS + "\n\n" + _ENVIRONMENT,
+        formatter_class=_HelpFormatter,
+    )
+    w.add_argument("spec", type=Path, help="the sweep spec (TOML)")
+    w.add_argument("--db", type=Path, required=True, help="the results database (SQLite)")
+    where = w.add_mutually_exclusive_group()
+    where.add_argument(
+        "--workers",
+        type=_count,
+        default=None,
+        metavar="N",
+        help="worker processes of the local cluster (default: one per core)",
+    )
+    where.add_argument(
+        "--scheduler",
+        default=None,
+        metavar="ADDRESS",
+        help="an existing Dask scheduler, e.g. tcp://host:8786 (default: a local cluster)",
+    )
+    w.add_argument("-q", "--quiet", action="store_true", help="no progress bar")
+
+    wr = sub.add_parser(
+        "sweep-report",
+        help="summarize a sweep database: a table, and with --out plots",
+        description=_SWEEP_REPORT_DESCRIPTION,
+        formatter_class=_HelpFormatter,
+    )
+    wr.add_argument("db", type=Path, help="the results database of 'planner sweep'")
+    wr.add_argument(
+        "--out",
+        type=Path,
+        default=None,
+        metavar="DIR",
+        help="write report.md, report.json and the plots here (default: print only)",
     )
 
     names = [n.removesuffix(".toml") for n in builtin_scenario_names()]
@@ -422,6 +492,94 @@ def _cmd_scenario(args: argparse.Namespace) -> int:
 
 
 #: Set once Ctrl-C or SIGTERM arrived: an error raised while unwinding is still an interrupt.
+def _cmd_sweep(args: argparse.Namespace) -> int:
+    from planner.files import check_output_file
+    from planner.sweep.spec import load_spec
+
+    check_output_file(args.db)
+    spec = load_spec(args.spec)  # every variant validated before a cluster starts
+
+    import sqlite3
+
+    from tqdm import tqdm
+
+    from planner.planar import kernels
+    from planner.sweep.database import ResultsDB
+    from planner.sweep.engine import run_sweep
+
+    try:
+        db = ResultsDB(args.db)
+    except sqlite3.DatabaseError as exc:
+        raise ResultError(str(args.db), str(exc)) from exc
+    with db:
+        todo = len({t.key for t in spec.tasks} - db.done())
+        if not args.quiet:
+            print(
+                f"planner: {len(spec.tasks)} tasks, {len(spec.tasks) - todo} already in {args.db}",
+                file=sys.stderr,
+            )
+        if todo and args.scheduler is None and not kernels.cached():
+            if not args.quiet:  # once here, not in every worker at once
+                print("planner: compiling the kernels (once, 10-40 s) ...", file=sys.stderr)
+            kernels.compile_kernels(processes=_processes())
+        quiet = args.quiet or None
+        bar = tqdm(total=todo, desc="sweep", unit="plan", file=sys.stderr, disable=quiet)
+
+        def progress(ran: int, failed: int, total: int) -> None:
+            bar.update(1)
+            bar.set_postfix_str(f"failed {failed}")
+
+        try:
+            outcome = run_sweep(spec, db, args.workers, args.scheduler, progress)
+        finally:
+            bar.close()
+    print(
+        f"sweep: {outcome.ran} ran ({outcome.failed} failed), {outcome.skipped} already done, "
+        f"{outcome.total} tasks; {args.db} holds every finished row"
+    )
+    if outcome.interrupted or _INTERRUPTED:
+        left = outcome.total - outcome.skipped - outcome.ran
+        print(
+            f"\nplanner: interrupted; {outcome.ran} rows written, {left} tasks left: "
+            "run the same command again to resume",
+            file=sys.stderr,
+        )
+        return EXIT_INTERRUPTED
+    if outcome.failed:
+        print(
+            f"planner: {outcome.failed} of {outcome.ran} tasks failed: "
+            f"'planner sweep-report {args.db}' lists them",
+            file=sys.stderr,
+        )
+        return EXIT_INFEASIBLE
+    return EXIT_OK
+
+
+def _cmd_sweep_report(args: argparse.Namespace) -> int:
+    import sqlite3
+
+    from planner.files import check_output_folder
+
+    if args.out is not None:
+        check_output_folder(args.out)
+    if not args.db.is_file():
+        raise ResultError(str(args.db), "no such sweep database")
+    from planner.output.sweep_report import sweep_report
+    from planner.sweep.database import ResultsDB
+
+    try:
+        db = ResultsDB(args.db)
+    except sqlite3.DatabaseError as exc:
+        raise ResultError(str(args.db), str(exc)) from exc
+    with db:
+        report = sweep_report(db.rows())
+    print(report.text())
+    if args.out is not None:
+        written = report.write(args.out)
+        print("wrote " + ", ".join(str(p) for p in written))
+    return EXIT_OK
+
+
 _INTERRUPTED: list[int] = []
 
 
@@ -436,7 +594,13 @@ def main(argv: Sequence[str] | None = None) -> int:
 
     parser = build_parser()
     args = parser.parse_args(argv)
-    commands = {"plan": _cmd_plan, "replay": _cmd_replay, "scenario": _cmd_scenario}
+    commands = {
+        "plan": _cmd_plan,
+        "replay": _cmd_replay,
+        "scenario": _cmd_scenario,
+        "sweep": _cmd_sweep,
+        "sweep-report": _cmd_sweep_report,
+    }
     _INTERRUPTED.clear()
     # SIGTERM ends a run like Ctrl-C; both are noted, so that an error raised while
     # unwinding an interrupt (numba cut off while compiling, say) still counts as one

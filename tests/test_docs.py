@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import math
 import re
+import tomllib
 from pathlib import Path
 
 import pytest
@@ -247,7 +248,10 @@ def test_defaults_in_the_doc_are_the_dataclasses():
 _LINK = re.compile(r"\]\(([^)#\s]+)(?:#[^)]*)?\)")
 
 
-@pytest.mark.parametrize("doc", ["README.md", "docs/performance.md", "docs/scenario.md"])
+@pytest.mark.parametrize(
+    "doc",
+    ["README.md", "docs/performance.md", "docs/scenario.md", "docs/sweeps.md", "docs/testing.md"],
+)
 def test_relative_links_resolve(doc):
     path = ROOT / doc
     for target in _LINK.findall(path.read_text("utf-8")):
@@ -264,8 +268,21 @@ def test_readme_links_the_docs():
         "docs/compare.md",
         "docs/performance.md",
         "docs/scenario.md",
+        "docs/sweeps.md",
+        "docs/testing.md",
     ):
         assert f"]({doc})" in readme, doc
+
+
+def test_readme_sweep_spec_is_a_valid_spec():
+    """The README's example spec loads: 20 seeds x 2 optimizers x 2 radii."""
+    from planner.sweep import spec_from_dict
+
+    readme = (ROOT / "README.md").read_text("utf-8")
+    (text,) = [b for b in re.findall(r"```toml\n(.*?)```", readme, re.S) if "# spec.toml" in b]
+    spec = spec_from_dict(tomllib.loads(text))
+    assert len(spec.tasks) == 80
+    assert {t.scenario.robot.link_radius for t in spec.tasks} == {0.03, 0.05}
 
 
 def test_readme_commands_are_the_contract():

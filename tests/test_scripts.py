@@ -61,3 +61,18 @@ def test_bench_spatial_quick(tmp_path):
         assert data["ratio_to_paper"][name] == pytest.approx(ratio)
     target = bench.SPATIAL_RATIO_TARGET
     assert data["target_met"] == (data["ratio_to_paper"]["ur5_shelf"] <= target)
+
+
+def test_bench_sweep_quick(tmp_path):
+    """The sweep bench on 6 small tasks: the kill-and-resume ends with every row, the same."""
+    out = tmp_path / "bench_sweep.json"
+    assert load_script("bench_sweep").main(["--quick", "--json", str(out)]) == 0
+    data = json.loads(out.read_text())
+    assert data["tasks"] == 6 and data["quick"] is True
+    for run in ("one_worker", "two_workers"):
+        r = data[run]
+        assert r["seconds"] > 0 and r["task_seconds"] > 0 and r["startup_seconds"] > 0
+    kill = data["kill_and_resume"]
+    assert kill["final_rows"] == 6 and kill["rerun_exit_code"] == 0
+    assert kill["interrupt_exit_code"] in (0, 130)  # 0: it had finished before the Ctrl-C
+    assert data["resumed_equals_uninterrupted"] is True

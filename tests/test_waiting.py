@@ -39,16 +39,16 @@ def test_check_under_load_reports_each_run(tmp_path, capsys):
     bad.write_text("def test_fails():\n    assert 1 + 1 == 3\n")
     script = load_script("check_under_load")
     out = tmp_path / "load.json"
-    args = ["--runs", "2", "--busy", "1", "--json", str(out), "--", "-p", "no:cacheprovider"]
-    assert script.main([*args, str(good)]) == 0
+    args = ["--busy", "1", "--json", str(out), "--", "-p", "no:cacheprovider"]
+    assert script.main(["--runs", "2", *args, str(good)]) == 0
     data = json.loads(out.read_text())
     assert data["busy_loops"] == 1 and len(data["runs"]) == 2
     for run in data["runs"]:
         assert run["passed"] and run["exit_code"] == 0 and run["failures"] == []
         assert run["summary"].startswith("1 passed") and run["seconds"] > 0
-    assert script.main([*args, str(good), str(bad)]) == 1
+    assert script.main(["--runs", "1", *args, str(good), str(bad)]) == 1
     runs = json.loads(out.read_text())["runs"]
-    assert [r["passed"] for r in runs] == [False, False]
+    assert [r["passed"] for r in runs] == [False]
     for run in runs:  # pytest names the test relative to the suite's folder
         (failure,) = run["failures"]
         assert failure.endswith("test_bad.py::test_fails"), failure

@@ -32,6 +32,7 @@ __all__ = [
     "indices_dict",
     "key_states",
     "result_dict",
+    "result_text",
     "timing_dict",
     "write_json",
 ]
@@ -241,11 +242,15 @@ def timing_dict(plan: Plan) -> dict[str, Any]:
     return _jsonable({"format": FORMAT + ".timing", "search_seconds": plan.search_seconds})
 
 
+def result_text(data: dict[str, Any]) -> str:
+    """JSON text as result.json holds it (what :func:`write_json` writes, byte for byte)."""
+    return json.dumps(data, indent=2, allow_nan=False) + "\n"
+
+
 def write_json(data: dict[str, Any], path: str | Path) -> Path:
     """Write JSON atomically (temporary file in the same folder, then rename)."""
 
     def dump(f: IO[Any]) -> None:
-        json.dump(data, f, indent=2, allow_nan=False)
-        f.write("\n")
+        f.write(result_text(data))
 
     return write_atomic(path, dump)

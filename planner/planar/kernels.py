@@ -1398,6 +1398,7 @@ def cached() -> bool:
     Looks for the cache index of each of :data:`PLAN_KERNELS`; True when that
     cannot be told.
     """
+
     def there(name: str) -> bool:
         return os.path.exists(globals()[name]._cache._cache_file._index_path)
 
