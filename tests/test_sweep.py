@@ -13,6 +13,7 @@ import math
 import os
 import signal
 import sqlite3
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -92,7 +93,7 @@ def test_spec_variant_hash_follows_the_urdf_bytes(tmp_path):
     first = spec_from_dict(data, tmp_path)
     assert first.tasks[0].values["variant"] == "arm"
     assert first.tasks[0].urdf_hash is not None
-    assert list(first.urdf_files().values()) == [(tmp_path / "arm.urdf").resolve()]
+    assert list(first.urdfs.values()) == [urdf.encode()]
     (tmp_path / "arm.urdf").write_text(urdf.replace("<robot", "<!-- edited -->\n<robot", 1))
     second = spec_from_dict(data, tmp_path)
     assert first.tasks[0].variant_hash != second.tasks[0].variant_hash
@@ -363,3 +364,27 @@ def test_interrupt_keeps_the_rows_received(cluster, tmp_path):
         assert (rest.ran, rest.skipped) == (len(spec.tasks) - 3, 3) and not rest.interrupted
         assert db.count() == len(spec.tasks)
     assert np.isfinite([r["t_total"] for r in ResultsDB(path).rows()]).all()
+
+
+def test_a_worker_without_the_urdf_file_plans_from_the_shipped_copy(cluster, tmp_path):
+    """A URDF variant travels to the workers: here the client's file is gone once the
+    spec is read, as on a worker of another machine, and the plan is the same."""
+    c, _ = cluster
+    source = planner.load_scenario().urdf_path().read_bytes()
+    (tmp_path / "arm.urdf").write_bytes(source)
+    data = small_spec(optimizers=["default"], seeds=[3], variants=[{"urdf": "arm.urdf"}])
+    spec = spec_from_dict(data, tmp_path)
+    (tmp_path / "arm.urdf").unlink()
+    with ResultsDB(tmp_path / "runs.db") as db:
+        out = run_sweep(spec, db, scheduler=c.scheduler_address)
+        (row,) = db.rows()
+    assert out.failed == 0, row["error"]
+    result = json.loads(row["result_json"])
+    copy = result["urdf_path"]
+    assert copy.endswith(f"{spec.tasks[0].urdf_hash}.urdf")
+    assert Path(copy).read_bytes() == source
+    # the same plan as the packaged URDF's (the same bytes), seed 3
+    packaged = spec.tasks[0].scenario.replace(robot=planner.load_scenario().robot)
+    reference = planner.plan(packaged, seed=3)
+    np.testing.assert_array_equal(list(result["genes"].values()), reference.genes)
+    assert result["indices"]["t_total"] == reference.evaluation.t_total

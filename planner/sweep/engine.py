@@ -256,8 +256,7 @@ def run_sweep(
         try:
             client, cluster = _client(workers, scheduler)
             client.register_plugin(_worker_plugin())
-            files = spec.urdf_files()
-            blobs = {h: files[h].read_bytes() for h in {t.urdf_hash for t in todo} if h}
+            blobs = {h: spec.urdfs[h] for h in {t.urdf_hash for t in todo} if h}
             shipped = client.scatter(blobs, broadcast=True) if blobs else {}
             startup = time.perf_counter() - t_start
             t0 = time.perf_counter()

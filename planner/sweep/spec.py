@@ -139,6 +139,8 @@ class SweepSpec:
         variants: The URDF variants (empty: each scenario's own robot).
         spec_hash: SHA-256 of the spec's content (hex): its scenarios'
             data, seeds, optimizers, grid and variants' URDF bytes.
+        urdfs: The bytes of every URDF file the tasks read, by their hash,
+            as they were when the spec was read (they travel to the workers).
     """
 
     scenarios: tuple[tuple[str, Scenario], ...]
@@ -147,6 +149,7 @@ class SweepSpec:
     grid: tuple[tuple[str, tuple[Any, ...]], ...] = ()
     variants: tuple[Variant, ...] = ()
     spec_hash: str = ""
+    urdfs: Mapping[str, bytes] = field(default_factory=dict, repr=False, compare=False)
     _tasks: tuple[SweepTask, ...] = field(default=(), repr=False, compare=False)
 
     @property
@@ -154,27 +157,19 @@ class SweepSpec:
         """Every task: scenario x grid values x variant x optimizer x seed, in that order."""
         return self._tasks
 
-    def urdf_files(self) -> dict[str, Path]:
-        """The URDF files the tasks read, by the hash of their bytes."""
-        out: dict[str, Path] = {}
-        for t in self.tasks:
-            if t.urdf_hash is not None and t.urdf_hash not in out:
-                out[t.urdf_hash] = t.scenario.urdf_path()
-        return out
-
 
 def _sha(data: bytes) -> str:
     return hashlib.sha256(data).hexdigest()
 
 
-def _urdf_hash(scenario: Scenario) -> str | None:
-    """SHA-256 of the URDF file the scenario reads, None for a packaged or library model."""
+def _urdf_file(scenario: Scenario) -> bytes | None:
+    """The bytes of the URDF file the scenario reads, None for a packaged or library model."""
     ref = scenario.robot.urdf
     if ref.startswith((BUILTIN_PREFIX, ROBOT_LIBRARY_PREFIX)):
         return None
     path = scenario.urdf_path()
     try:
-        return _sha(path.read_bytes())
+        return path.read_bytes()
     except OSError as exc:
         raise ScenarioError("robot.urdf", f"cannot read {path}: {exc.strerror}", ref) from exc
 
@@ -336,15 +331,19 @@ def spec_from_dict(data: Mapping[str, Any], base_dir: str | Path = ".") -> Sweep
     tasks: list[SweepTask] = []
     keys = [k for k, _ in grid]
     varied = {k for k, values in grid if len(values) > 1}
+    urdfs: dict[str, bytes] = {}
     for ref, base_scenario in scenarios:
         for combo in itertools.product(*(values for _, values in grid)):
             setting = list(zip(keys, combo, strict=True))
             for variant in variants or (None,):
                 sc = _apply(base_scenario, setting, variant.urdf if variant else None)
                 try:
-                    urdf_hash = _urdf_hash(sc)
+                    urdf = _urdf_file(sc)
                 except ScenarioError as exc:
                     raise SweepSpecError(exc.key, exc.reason) from exc
+                urdf_hash = None if urdf is None else _sha(urdf)
+                if urdf is not None and urdf_hash is not None:
+                    urdfs[urdf_hash] = urdf
                 v_hash = _variant_hash(sc, urdf_hash)
                 key_values: dict[str, Any] = {
                     "scenario": ref,
@@ -370,6 +369,7 @@ def spec_from_dict(data: Mapping[str, Any], base_dir: str | Path = ".") -> Sweep
         grid=grid,
         variants=variants,
         spec_hash=spec_hash,
+        urdfs=urdfs,
         _tasks=tuple(tasks),
     )
 
