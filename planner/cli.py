@@ -249,7 +249,14 @@ def build_parser() -> argparse.ArgumentParser:
         formatter_class=_HelpFormatter,
     )
     w.add_argument("spec", type=Path, help="the sweep spec (TOML)")
-    w.add_argument("--db", type=Path, required=True, help="the results database (SQLite)")
+    w.add_argument(
+        "--db",
+        type=Path,
+        required=True,
+        metavar="FILE",
+        help="the results database, an SQLite file: created if new, resumed if not "
+        "(default: none, required)",
+    )
     where = w.add_mutually_exclusive_group()
     where.add_argument(
         "--workers",

@@ -5,9 +5,10 @@ installs it).  The tests fail, they do not skip, when it is missing.  Set
 ``PLANNER_CHROMIUM`` to use another Chromium binary.
 
 Every wait is for a condition (tests/waiting.py: one generous cap), and the
-playback is driven by the test: :meth:`Browser.fixed_clock` gives meshcat's
-animation clock a fixed step per rendered frame, so the replay advances by
-frames, not by wall-clock time, however busy the machine is.
+playback is driven by the test: :func:`with_virtual_clock` gives the page a
+clock (``performance.now``, which meshcat's animation reads) that moves only
+when the test advances it (:meth:`Browser.advance`), so the replay is where
+the test put it, however busy the machine is.
 
 WebGL runs on SwiftShader (software): ``--use-angle=swiftshader
 --enable-unsafe-swiftshader``.  DNS is disabled
@@ -220,14 +221,13 @@ class Browser:
             awaitPromise=True,
         )
 
-    def fixed_clock(self, step: float) -> None:
-        """Make meshcat's animation advance ``step`` seconds per rendered frame.
+    def advance(self, seconds: float) -> None:
+        """Move the virtual clock of a :func:`with_virtual_clock` page on by ``seconds``.
 
-        The animator advances its mixer by ``clock.getDelta()`` at every
-        frame; a fixed delta makes the playback a function of the frames
-        drawn, not of the wall-clock time between them.
+        Returns once the page has drawn two more frames (it has seen the new time).
         """
-        self.js(f"viewer.animator.clock.getDelta = () => {step}")
+        self.js(f"plannerTestClock.advance({1000.0 * seconds!r})")
+        self.frames(2)
 
     def open(self, url: str) -> None:
         self.call("Page.navigate", url=url)
@@ -261,6 +261,28 @@ def browser(chromium, tmp_path):
     b = Browser(chromium, tmp_path / "cdp-profile")
     yield b
     b.close()
+
+
+#: Put first in a page's <head>: ``performance.now`` (three.js's clock, which
+#: meshcat's animator reads at every frame) returns a time that only
+#: :meth:`Browser.advance` moves.
+_VIRTUAL_CLOCK = (
+    "<script>(() => { let ms = 0; performance.now = () => ms;"
+    " window.plannerTestClock = { advance: (dt) => { ms += dt; } }; })();</script>"
+)
+
+
+def with_virtual_clock(page: Path) -> Path:
+    """A copy of an HTML replay whose clock moves only when the test advances it.
+
+    The replay does not play on by itself between two steps of a test,
+    however long the machine takes to draw a frame.
+    """
+    html = page.read_text("utf-8")
+    assert html.count("<head>") == 1
+    out = page.with_name(page.stem + "-virtual-clock.html")
+    out.write_text(html.replace("<head>", "<head>" + _VIRTUAL_CLOCK, 1), "utf-8")
+    return out
 
 
 def node_position(path: list[str]) -> str:
@@ -383,22 +405,23 @@ def test_html_time_parameter_pauses_there(chromium, pages, tmp_path):
 def test_html_play_pause_and_time_slider(browser, pages):
     page, scene, _ = pages["free"]
     T = scene.result.duration
-    browser.open(page.as_uri())
+    browser.open(with_virtual_clock(page).as_uri())  # its time moves when the test says
     browser.wait_for("window.plannerReplay !== undefined", what="the replay script")
     assert browser.js("viewer.animator.time_scrubber !== null")  # meshcat's own controls too
     assert browser.js("viewer.animator.duration") == pytest.approx(T, abs=1e-6)
     state = "document.body.dataset.replayState"
     now = "plannerReplay.time()"
-    # It autoplays.
-    browser.wait_for(f"{now} > 0.2", what="autoplay")
+    # It autoplays, in real time.
+    assert browser.js(state) == "playing"
+    browser.advance(0.3)
+    assert browser.js(now) == pytest.approx(0.3, abs=1e-6)
     assert browser.js(state) == "playing"
     # Pause: the time stops.
     browser.js("document.getElementById('replay-play').click()")
     assert browser.js(state) == "paused"
     assert browser.js("document.getElementById('replay-play').textContent") == "Play"
-    browser.fixed_clock(0.05)  # from here the test drives the playback: 0.05 s a frame
     t0 = browser.js(now)
-    browser.frames(10)  # a playing replay would have moved 0.5 s (x its speed)
+    browser.advance(0.5)
     assert browser.js(now) == t0
     # Drag the slider to 2.5 s (a keyframe): the arm is exactly where the plan has it.
     browser.js(
@@ -419,7 +442,11 @@ def test_html_play_pause_and_time_slider(browser, pages):
     assert browser.js("viewer.animator.mixer.timeScale") == 4
     browser.js("document.getElementById('replay-play').click()")
     assert browser.js(state) == "playing"
-    browser.wait_for(f"{state} === 'paused'", what="the end of the motion")
+    browser.advance(0.8 * (T - 2.5) / 4)  # four times as fast: 80 % of the way to the end
+    assert browser.js(now) == pytest.approx(2.5 + 0.8 * (T - 2.5), abs=1e-6)
+    assert browser.js(state) == "playing"
+    browser.advance(0.4 * (T - 2.5) / 4)  # past the end: it stops there
+    assert browser.js(state) == "paused"
     assert browser.js(now) == pytest.approx(T)
     tool = scene.camera.project(scene.frames.ee[-1], WIDTH, HEIGHT)
     assert near(mass_orange(browser.screenshot()), tool, 8) > 10  # the arm is at the goal
