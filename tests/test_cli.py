@@ -202,7 +202,7 @@ def test_interrupted_write_keeps_the_old_file(tmp_path, monkeypatch):
     def explode(*args, **kwargs):
         raise KeyboardInterrupt
 
-    monkeypatch.setattr(report.json, "dump", explode)
+    monkeypatch.setattr(report.json, "dumps", explode)  # while the temporary file is open
     with pytest.raises(KeyboardInterrupt):
         report.write_json({"new": 2}, path)
     assert path.read_text() == '{"old": 1}\n'
