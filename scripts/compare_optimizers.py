@@ -16,7 +16,12 @@ range of F_penalty (a run without a verified plan counts as +inf), the median
 ratio to the best known, and the time per run; as a Markdown table
 (``compare.md``), a box plot (``compare.png``) and JSON (``compare.json``).
 
-Runs go to ``--processes`` worker processes with ``PLANNER_NUM_THREADS=1``.
+The GA runs are one sweep (:mod:`planner.sweep`): every scenario written as
+a TOML file, one sweep spec per scenario and budget, run on a local Dask
+cluster of ``--processes`` workers (``PLANNER_NUM_THREADS=1``) into the SQLite
+database ``--db`` (a rerun of the same command resumes it); each run is the
+plan ``planner plan --scenario FILE --seed N --optimizer NAME`` makes.  The
+sampling pipeline's runs (OMPL RRT-Connect + TOPP-RA) run in this process.
 ``--merge OLD.json`` keeps the runs of an earlier compare.json for every
 (scenario, optimizer) pair this run does not redo, so a run restricted with
 ``--scenarios`` and ``--optimizers`` still reports every row (best known is
@@ -39,6 +44,7 @@ import os
 import platform
 import statistics
 import sys
+import tempfile
 import time
 from collections.abc import Sequence
 from concurrent.futures import ProcessPoolExecutor
@@ -155,33 +161,6 @@ def make_layouts(count: int, seed: int, base: Any, quick: bool) -> list[tuple[st
 # -- runs ----------------------------------------------------------------------------------
 
 
-def _run(job: tuple[str, dict, str, int, int]) -> dict:
-    """One planning run in a worker: (scenario name, scenario dict, optimizer, seed, factor)."""
-    import planner
-    from planner.task.scenario import scenario_from_dict
-
-    name, data, optimizer, seed, factor = job
-    if optimizer == PIPELINE:
-        return _run_pipeline(job)
-    sc = with_optimizer(scenario_from_dict(data), optimizer, factor)
-    problem = planner.build_problem(sc)
-    t0 = time.perf_counter()
-    p = planner.plan(problem, seed=seed)
-    seconds = time.perf_counter() - t0
-    return {
-        "scenario": name,
-        "optimizer": optimizer,
-        "seed": seed,
-        "budget_factor": factor,
-        "feasible": bool(p.feasible),
-        "penalty": float(p.evaluation.penalty) if p.feasible else math.inf,
-        "search_penalty": float(p.evaluation.penalty),
-        "evaluations": int(p.evaluations),
-        "seconds": seconds,
-        "genes": [float(v) for v in p.genes],
-    }
-
-
 def _run_pipeline(job: tuple[str, dict, str, int, int]) -> dict:
     """One run of RRT-Connect + TOPP-RA, scored with F_penalty and the dense check."""
     import planner
@@ -296,36 +275,105 @@ def _init_worker() -> None:
     os.environ["PLANNER_NUM_THREADS"] = "1"
 
 
-def run_all(jobs: list[tuple], processes: int) -> list[dict]:
-    """Run jobs, longest first, in ``processes`` workers (in-process if 1)."""
-    order = sorted(range(len(jobs)), key=lambda i: -jobs[i][4])
-    if processes <= 1:
-        _init_worker()
-        results = [_run(jobs[i]) for i in order]
-    else:
-        with ProcessPoolExecutor(processes, initializer=_init_worker) as pool:
-            results = list(pool.map(_run, [jobs[i] for i in order]))
-    back = [None] * len(jobs)
-    for i, r in zip(order, results, strict=True):
-        back[i] = r
-    return back  # type: ignore[return-value]
+def _sweep_spec(folder: Path, name: str, optimizers: list[str], seeds: list[int], factor: int):
+    """The sweep spec of one scenario's GA runs at ``factor`` x its budget."""
+    from planner.sweep import spec_from_dict
+
+    data: dict[str, Any] = {
+        "scenarios": [f"{name}.toml"],
+        "seeds": seeds,
+        "optimizers": optimizers,
+    }
+    if factor > 1:
+        import planner
+
+        generations = planner.load_scenario(folder / f"{name}.toml").ga.generations
+        data["grid"] = {"ga.generations": [generations * factor]}
+    return spec_from_dict(data, folder)
+
+
+def _run_of(row: dict, name: str, factor: int) -> dict:
+    """A sweep row as a run of this comparison (a plan not verified scores +inf)."""
+    result = json.loads(row["result_json"]) if row["result_json"] else None
+    if row["status"] != "ok" or result is None:
+        raise RuntimeError(f"{name}/{row['optimizer']} seed {row['seed']}: {row['error']}")
+    penalty = math.inf if row["penalty"] is None else float(row["penalty"])
+    return {
+        "scenario": name,
+        "optimizer": row["optimizer"],
+        "seed": row["seed"],
+        "budget_factor": factor,
+        "feasible": bool(row["feasible"]),
+        "penalty": penalty if row["feasible"] else math.inf,
+        "search_penalty": penalty,
+        "evaluations": int(row["evaluations"]),
+        "seconds": float(row["search_seconds"]),
+        "genes": [float(v) for v in result["genes"].values()],
+    }
+
+
+def run_all(jobs: list[tuple], processes: int, folder: Path, db: Path) -> list[dict]:
+    """Run jobs: the GA optimizers' as one sweep, the sampling pipeline's in this process.
+
+    Every scenario is written to ``folder`` as NAME.toml; the GA runs of each
+    (scenario, budget factor) are a sweep spec (:mod:`planner.sweep`) over
+    its optimizers and seeds, all run on one local Dask cluster of
+    ``processes`` workers into the SQLite file ``db``, which a rerun of the
+    same command resumes.  Returns the runs in the order of ``jobs``.
+    """
+    from planner.sweep import ResultsDB, combine, run_sweep
+    from planner.task.scenario import scenario_from_dict, scenario_toml
+
+    folder.mkdir(parents=True, exist_ok=True)
+    for name, data, *_ in jobs:
+        path = folder / f"{name}.toml"
+        text = scenario_toml(scenario_from_dict(data))
+        if not path.is_file() or path.read_text() != text:
+            path.write_text(text)
+    groups: dict[tuple[str, int], tuple[list[str], list[int]]] = {}
+    for name, _, optimizer, seed, factor in jobs:
+        if optimizer != PIPELINE:
+            opts, seeds = groups.setdefault((name, factor), ([], []))
+            opts.extend([optimizer] if optimizer not in opts else [])
+            seeds.extend([seed] if seed not in seeds else [])
+    specs, where = [], {}
+    for (name, factor), (opts, seeds) in groups.items():
+        spec = _sweep_spec(folder, name, opts, seeds, factor)
+        specs.append(spec)
+        where.update({t.key: (name, factor) for t in spec.tasks})
+    rows: dict[tuple[str, str, int, int], dict] = {}
+    if specs:
+        spec = combine(specs)
+        with ResultsDB(db) as results:
+            outcome = run_sweep(spec, results, workers=processes)
+            if outcome.interrupted:
+                raise KeyboardInterrupt
+            for row in results.rows():
+                if row["task"] in where:
+                    name, factor = where[row["task"]]
+                    rows[(name, row["optimizer"], row["seed"], factor)] = _run_of(
+                        row, name, factor
+                    )
+    out = []
+    for job in jobs:
+        name, _, optimizer, seed, factor = job
+        out.append(rows[(name, optimizer, seed, factor)] if optimizer != PIPELINE else None)
+    for k, job in enumerate(jobs):
+        if job[2] == PIPELINE:
+            os.environ["PLANNER_NUM_THREADS"] = "1"
+            out[k] = _run_pipeline(job)
+    return out
 
 
 # -- statistics ----------------------------------------------------------------------------
 
 
 def quantile(values: Sequence[float], q: float) -> float:
-    """Linear-interpolated quantile that keeps +inf (infeasible runs) in order."""
-    v = sorted(values)
-    if not v:
-        return math.nan
-    pos = q * (len(v) - 1)
-    lo, hi = math.floor(pos), math.ceil(pos)
-    if lo == hi or v[lo] == v[hi]:
-        return v[lo]
-    if math.isinf(v[hi]):
-        return math.inf
-    return v[lo] + (v[hi] - v[lo]) * (pos - lo)
+    """Linear-interpolated quantile that keeps +inf (infeasible runs) in order
+    (:func:`planner.output.sweep_report.quantile`)."""
+    from planner.output.sweep_report import quantile as sweep_quantile
+
+    return sweep_quantile(values, q)
 
 
 def _optimizer_order(runs: list[dict]) -> list[str]:
@@ -530,6 +578,14 @@ def main(argv: list[str] | None = None) -> int:
         "scenarios (paper, layout1, ...), writing ablation.md and ablation.json",
     )
     parser.add_argument(
+        "--db",
+        type=Path,
+        default=None,
+        metavar="FILE",
+        help="the sweep database of the GA runs (SQLite; a rerun resumes it; the scenario "
+        "files go to FILE's folder, compare-scenarios/) (default: a temporary one)",
+    )
+    parser.add_argument(
         "--quick",
         action="store_true",
         help="tiny budgets (population 10, 6 generations, 2 seeds, 1 layout), for tests",
@@ -596,7 +652,9 @@ def main(argv: list[str] | None = None) -> int:
         for o in optimizers
         if _applies(n, o) and o != PIPELINE
     ]
-    results = run_all(jobs, args.processes)
+    with tempfile.TemporaryDirectory(prefix="compare-") as tmp:
+        db = args.db if args.db is not None else Path(tmp) / "compare.db"
+        results = run_all(jobs, args.processes, db.parent / "compare-scenarios", db)
     rerun = [f"{n}/{o}" for n, _ in scenarios for o in optimizers if _applies(n, o)]
     kept: list[str] = []
     if args.merge is not None:

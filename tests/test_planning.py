@@ -22,7 +22,12 @@ from planner.model.kinematics import inverse_kinematics
 from planner.parallel import default_num_threads
 from planner.search import PaperGA
 from planner.task.problem import build_problem
-from planner.task.scenario import Obstacle, scenario_from_dict
+from planner.task.scenario import (
+    Obstacle,
+    builtin_scenario_names,
+    scenario_from_dict,
+    scenario_toml,
+)
 
 REACHABLE_GENES = np.array([0.5, 1.0, 0.5, 0.2, -0.2, 0.1, 1.5, 1.5, 2.5])
 
@@ -95,7 +100,7 @@ print(json.dumps({"genes": p.genes.tolist(), "history": history, "threads": thre
 def test_thread_count_env_in_subprocesses(tmp_path, easy_scenario):
     """PLANNER_NUM_THREADS=1 and =2 in fresh processes give the same plan, bit for bit."""
     path = tmp_path / "easy.toml"
-    path.write_text(toml_text(easy_scenario.to_dict()))
+    path.write_text(scenario_toml(easy_scenario))
     out = {}
     for n in ("1", "2"):
         env = {**os.environ, "PLANNER_NUM_THREADS": n}
@@ -113,33 +118,24 @@ def test_thread_count_env_in_subprocesses(tmp_path, easy_scenario):
     assert out["1"]["history"] == out["2"]["history"]
 
 
-def toml_text(data: dict) -> str:
-    """Minimal TOML writer for a scenario dict (tables, arrays of numbers, scalars)."""
-
-    def value(v):
-        if isinstance(v, bool):
-            return "true" if v else "false"
-        if isinstance(v, str):
-            return json.dumps(v)
-        if isinstance(v, list):
-            return "[" + ", ".join(value(x) for x in v) + "]"
-        return repr(float(v)) if isinstance(v, float) else str(v)
-
-    lines = []
-    for name, table in data.items():
-        if name == "obstacles":
-            continue
-        lines.append(f"[{name}]")
-        lines += [f"{k} = {value(v)}" for k, v in table.items()]
-    for ob in data["obstacles"]:
-        lines.append("[[obstacles]]")
-        lines += [f"{k} = {value(v)}" for k, v in ob.items()]
-    return "\n".join(lines) + "\n"
+@pytest.mark.parametrize("name", builtin_scenario_names())
+def test_scenario_toml_round_trip(name):
+    """scenario_toml writes what load_scenario reads back, for every packaged scenario."""
+    sc = planner.load_scenario(f"builtin:{name}")
+    assert scenario_from_dict(tomllib.loads(scenario_toml(sc))) == sc
 
 
-def test_toml_writer_round_trip(easy_scenario):
-    """Self-check of the helper used above."""
-    assert scenario_from_dict(tomllib.loads(toml_text(easy_scenario.to_dict()))) == easy_scenario
+def test_scenario_toml_round_trip_with_paths_and_locked_joints(tmp_path, easy_scenario):
+    robot = dataclasses.replace(
+        easy_scenario.robot, package_dirs=("meshes",), locked_joints=(("j", 0.25),)
+    )
+    sc = easy_scenario.replace(robot=robot)
+    path = tmp_path / "s.toml"
+    path.write_text(scenario_toml(sc))
+    back = planner.load_scenario(path)  # the relative folder now relative to the file's
+    assert dataclasses.replace(back, base_dir=None) == dataclasses.replace(sc, base_dir=None)
+    assert back.package_dirs() == (tmp_path / "meshes",)
+    assert back.locked_joints() == {"j": 0.25}
 
 
 # --- the GA's bookkeeping ---------------------------------------------------------------
@@ -396,7 +392,7 @@ def test_cli_plan_on_reduced_budget(tmp_path, paper_scenario):
 
 def test_cli_plan_with_scenario_file(tmp_path, easy_scenario, capsys):
     path = tmp_path / "easy.toml"
-    path.write_text(toml_text(easy_scenario.to_dict()))
+    path.write_text(scenario_toml(easy_scenario))
     out = tmp_path / "out"
     code = main(
         [

@@ -11,7 +11,14 @@ line: ``planner sweep SPEC --db FILE`` and ``planner sweep-report FILE``.
 
 from planner.sweep.database import ResultsDB
 from planner.sweep.engine import SweepOutcome, run_sweep
-from planner.sweep.spec import SweepSpec, SweepSpecError, SweepTask, load_spec, spec_from_dict
+from planner.sweep.spec import (
+    SweepSpec,
+    SweepSpecError,
+    SweepTask,
+    combine,
+    load_spec,
+    spec_from_dict,
+)
 
 __all__ = [
     "ResultsDB",
@@ -19,6 +26,7 @@ __all__ = [
     "SweepSpec",
     "SweepSpecError",
     "SweepTask",
+    "combine",
     "load_spec",
     "run_sweep",
     "spec_from_dict",

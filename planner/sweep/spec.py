@@ -51,7 +51,15 @@ from planner.task.scenario import (
     scenario_from_dict,
 )
 
-__all__ = ["SweepSpec", "SweepSpecError", "SweepTask", "Variant", "load_spec", "spec_from_dict"]
+__all__ = [
+    "SweepSpec",
+    "SweepSpecError",
+    "SweepTask",
+    "Variant",
+    "combine",
+    "load_spec",
+    "spec_from_dict",
+]
 
 #: The keys of a spec.
 SPEC_KEYS = ("scenarios", "seeds", "optimizers", "grid", "variants")
@@ -156,6 +164,34 @@ class SweepSpec:
     def tasks(self) -> tuple[SweepTask, ...]:
         """Every task: scenario x grid values x variant x optimizer x seed, in that order."""
         return self._tasks
+
+
+def combine(specs: Sequence[SweepSpec]) -> SweepSpec:
+    """One spec whose tasks are those of ``specs``, in order (a task named twice runs once).
+
+    For sweeps whose parts are not one cross product (an optimizer that
+    applies to some scenarios only, a second budget for a few runs): one
+    cluster and one database serve them all.
+
+    Raises:
+        ValueError: ``specs`` is empty.
+    """
+    if not specs:
+        raise ValueError("combine needs at least one spec")
+    parts = "".join(s.spec_hash for s in specs).encode()
+    urdfs: dict[str, bytes] = {}
+    for s in specs:
+        urdfs.update(s.urdfs)
+    return SweepSpec(
+        scenarios=tuple(x for s in specs for x in s.scenarios),
+        seeds=tuple(dict.fromkeys(x for s in specs for x in s.seeds)),
+        optimizers=tuple(dict.fromkeys(x for s in specs for x in s.optimizers)),
+        grid=tuple(x for s in specs for x in s.grid),
+        variants=tuple(x for s in specs for x in s.variants),
+        spec_hash=_sha(parts),
+        urdfs=urdfs,
+        _tasks=tuple(t for s in specs for t in s.tasks),
+    )
 
 
 def _sha(data: bytes) -> str:

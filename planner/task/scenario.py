@@ -14,6 +14,7 @@ Example:
 from __future__ import annotations
 
 import dataclasses
+import json
 import math
 import tomllib
 from collections.abc import Mapping
@@ -40,6 +41,7 @@ __all__ = [
     "default_scenario_text",
     "load_scenario",
     "scenario_from_dict",
+    "scenario_toml",
 ]
 
 BUILTIN_PREFIX = "builtin:"
@@ -794,6 +796,48 @@ def scenario_from_dict(data: Mapping[str, Any], base_dir: str | None = None) -> 
         else:
             raise ScenarioError(name, "unknown key", value, valid=_TOP_KEYS)
     return Scenario(**kwargs, base_dir=base_dir)
+
+
+def _toml_value(key: str, v: Any) -> str:
+    if isinstance(v, bool):
+        return "true" if v else "false"
+    if isinstance(v, str):
+        return json.dumps(v)  # a JSON string is a TOML basic string
+    if isinstance(v, (int, float)):
+        if not math.isfinite(v):
+            raise ScenarioError(key, "is not finite: TOML has no such number", v)
+        return repr(v)
+    if isinstance(v, (list, tuple)):
+        return "[" + ", ".join(_toml_value(key, x) for x in v) + "]"
+    if isinstance(v, Mapping):
+        items = ", ".join(f"{json.dumps(str(k))} = {_toml_value(key, x)}" for k, x in v.items())
+        return "{" + items + "}"
+    raise ScenarioError(key, f"cannot be written as TOML ({type(v).__name__})", v)
+
+
+def scenario_toml(scenario: Scenario) -> str:
+    """The scenario as TOML text that :func:`load_scenario` reads back to the same scenario.
+
+    Every key is written (defaults included), except those whose value is
+    None (unset); relative paths stay relative to :attr:`Scenario.base_dir`.
+    """
+    data = scenario.to_dict()
+    lines: list[str] = []
+    for name, table in data.items():
+        if name == "obstacles":
+            continue
+        lines.append(f"[{name}]")
+        for k, v in table.items():
+            if v is not None:
+                lines.append(f"{k} = {_toml_value(f'{name}.{k}', v)}")
+        lines.append("")
+    for i, ob in enumerate(data["obstacles"]):
+        lines.append("[[obstacles]]")
+        for k, v in ob.items():
+            if v is not None:
+                lines.append(f"{k} = {_toml_value(f'obstacles[{i}].{k}', v)}")
+        lines.append("")
+    return "\n".join(lines)
 
 
 def builtin_scenario_names() -> tuple[str, ...]:
