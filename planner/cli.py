@@ -25,6 +25,8 @@ if TYPE_CHECKING:
     from planner.output.replay import LoadedResult
     from planner.planning import Plan
     from planner.search import GenerationStats
+    from planner.sweep.database import ResultsDB
+    from planner.sweep.spec import SweepSpec
 
 __all__ = ["build_parser", "main"]
 
@@ -505,38 +507,53 @@ def _cmd_sweep(args: argparse.Namespace) -> int:
 
     import sqlite3
 
-    from tqdm import tqdm
-
-    from planner.planar import kernels
     from planner.sweep.database import ResultsDB
-    from planner.sweep.engine import run_sweep
 
+    new = not args.db.exists()
     try:
         db = ResultsDB(args.db)
     except sqlite3.DatabaseError as exc:
         raise ResultError(str(args.db), str(exc)) from exc
-    with db:
-        todo = len({t.key for t in spec.tasks} - db.done())
-        if not args.quiet:
-            print(
-                f"planner: {len(spec.tasks)} tasks, {len(spec.tasks) - todo} already in {args.db}",
-                file=sys.stderr,
-            )
-        if todo and args.scheduler is None and not kernels.cached():
-            if not args.quiet:  # once here, not in every worker at once
-                print("planner: compiling the kernels (once, 10-40 s) ...", file=sys.stderr)
-            kernels.compile_kernels(processes=_processes())
-        quiet = args.quiet or None
-        bar = tqdm(total=todo, desc="sweep", unit="plan", file=sys.stderr, disable=quiet)
+    try:
+        return _sweep_into(args, spec, db)
+    except PlannerError:  # a cluster that cannot be reached, say
+        if new and db.count() == 0:  # leave no empty database behind
+            db.close()
+            for suffix in ("", "-wal", "-shm"):
+                Path(f"{args.db}{suffix}").unlink(missing_ok=True)
+        raise
+    finally:
+        db.close()
 
-        def progress(ran: int, failed: int, total: int) -> None:
-            bar.update(1)
-            bar.set_postfix_str(f"failed {failed}")
 
-        try:
-            outcome = run_sweep(spec, db, args.workers, args.scheduler, progress)
-        finally:
-            bar.close()
+def _sweep_into(args: argparse.Namespace, spec: SweepSpec, db: ResultsDB) -> int:
+    """:func:`_cmd_sweep` once the spec is read and the database open."""
+    from tqdm import tqdm
+
+    from planner.planar import kernels
+    from planner.sweep.engine import run_sweep
+
+    todo = len({t.key for t in spec.tasks} - db.done())
+    if not args.quiet:
+        print(
+            f"planner: {len(spec.tasks)} tasks, {len(spec.tasks) - todo} already in {args.db}",
+            file=sys.stderr,
+        )
+    if todo and args.scheduler is None and not kernels.cached():
+        if not args.quiet:  # once here, not in every worker at once
+            print("planner: compiling the kernels (once, 10-40 s) ...", file=sys.stderr)
+        kernels.compile_kernels(processes=_processes())
+    quiet = args.quiet or None
+    bar = tqdm(total=todo, desc="sweep", unit="plan", file=sys.stderr, disable=quiet)
+
+    def progress(ran: int, failed: int, total: int) -> None:
+        bar.update(1)
+        bar.set_postfix_str(f"failed {failed}")
+
+    try:
+        outcome = run_sweep(spec, db, args.workers, args.scheduler, progress)
+    finally:
+        bar.close()
     print(
         f"sweep: {outcome.ran} ran ({outcome.failed} failed), {outcome.skipped} already done, "
         f"{outcome.total} tasks; {args.db} holds every finished row"

@@ -388,3 +388,19 @@ def test_a_worker_without_the_urdf_file_plans_from_the_shipped_copy(cluster, tmp
     reference = planner.plan(packaged, seed=3)
     np.testing.assert_array_equal(list(result["genes"].values()), reference.genes)
     assert result["indices"]["t_total"] == reference.evaluation.t_total
+
+
+def test_an_unreachable_scheduler_exits_2_naming_it(tmp_path, capsys):
+    import dask
+
+    path = tmp_path / "spec.toml"
+    write_spec(path, small_spec())
+    address = "tcp://127.0.0.1:9"  # the discard port: nothing listens there
+    with dask.config.set({"distributed.comm.timeouts.connect": "2s"}):
+        db = tmp_path / "r.db"
+        code = main(["sweep", str(path), "--db", str(db), "--scheduler", address, "-q"])
+    assert code == 2
+    assert list(tmp_path.iterdir()) == [path]  # no empty database left behind
+    err = capsys.readouterr().err.strip()
+    assert err.startswith(f"planner: error: cannot reach the Dask scheduler at {address}"), err
+    assert len(err.splitlines()) == 1

@@ -40,13 +40,28 @@ from datetime import UTC, datetime
 from pathlib import Path
 from typing import Any
 
+from planner.exceptions import PlannerError
 from planner.sweep.database import INDEX_COLUMNS, ResultsDB
 from planner.sweep.spec import SweepSpec, SweepTask
 
-__all__ = ["SweepOutcome", "WarmPlanner", "run_sweep", "run_task"]
+__all__ = ["SchedulerError", "SweepOutcome", "WarmPlanner", "run_sweep", "run_task"]
 
 #: The environment every local worker plans in: one thread per plan.
 WORKER_ENV = {"PLANNER_NUM_THREADS": "1"}
+
+
+class SchedulerError(PlannerError, OSError):
+    """The Dask scheduler given to a sweep cannot be reached.
+
+    Attributes:
+        address: The scheduler's address.
+        reason: What the connection attempt said.
+    """
+
+    def __init__(self, address: str, reason: str) -> None:
+        self.address = address
+        self.reason = reason
+        super().__init__(f"cannot reach the Dask scheduler at {address}: {reason}")
 
 
 @dataclass(frozen=True)
@@ -207,7 +222,10 @@ def _client(workers: int | None, scheduler: str | None) -> tuple[Any, Any]:
     from distributed import Client, LocalCluster
 
     if scheduler is not None:
-        return Client(scheduler), None
+        try:
+            return Client(scheduler), None
+        except (OSError, TimeoutError) as exc:  # refused, unknown host, no answer
+            raise SchedulerError(scheduler, str(exc) or type(exc).__name__) from exc
     cluster = LocalCluster(
         n_workers=workers or os.cpu_count() or 1,
         threads_per_worker=1,
