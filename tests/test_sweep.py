@@ -210,19 +210,21 @@ def test_report_cells_by_hand(tmp_path):
 
 @pytest.fixture(scope="module")
 def cluster():
-    from distributed import Client, LocalCluster
+    """Two worker processes; each test's sweep is this process's only client of it."""
+    from distributed import LocalCluster
 
-    with (
-        LocalCluster(
-            n_workers=2,
-            threads_per_worker=1,
-            processes=True,
-            dashboard_address=":0",  # a free port: no clash with another cluster
-            env={"PLANNER_NUM_THREADS": "1"},
-        ) as c,
-        Client(c) as client,
-    ):
-        yield c, client
+    with LocalCluster(
+        n_workers=2,
+        threads_per_worker=1,
+        processes=True,
+        dashboard_address=":0",  # a free port: no clash with another cluster
+        env={"PLANNER_NUM_THREADS": "1"},
+    ) as c:
+        yield c, None
+
+
+def _worker_pids(c) -> list[int]:
+    return [nanny.process.pid for nanny in c.workers.values() if nanny.process is not None]
 
 
 def test_sweep_plans_as_planner_plan_does_and_resumes(cluster, tmp_path):
@@ -268,29 +270,29 @@ def test_sweep_plans_as_planner_plan_does_and_resumes(cluster, tmp_path):
 
 
 def test_a_killed_worker_loses_no_task_and_writes_each_once(cluster, tmp_path):
-    c, client = cluster
+    c, _ = cluster
     spec = spec_from_dict(small_spec(seeds={"start": 10, "count": 4}))
     writes: list[int] = []
     killed: list[int] = []
-    own = os.getpid()
+    pids = _worker_pids(c)  # the worker processes (not this one)
+    assert len(pids) == 2 and os.getpid() not in pids
 
     def progress(ran: int, failed: int, total: int) -> None:
         writes.append(ran)
         if not killed:  # the other tasks are on the workers now: kill one of them
-            pids = list(client.run(os.getpid).values())
-            assert own not in pids
             killed.append(pids[0])
             os.kill(pids[0], signal.SIGKILL)
 
     with ResultsDB(tmp_path / "runs.db") as db:
         out = run_sweep(spec, db, scheduler=c.scheduler_address, progress=progress)
         rows = db.rows()
-    assert killed and out.ran == len(spec.tasks) == 8 and out.failed == 0
+    errors = [r["error"] for r in rows if r["status"] != "ok"]
+    assert killed and out.ran == len(spec.tasks) == 8 and out.failed == 0, errors
     assert writes == list(range(1, 9))  # one write per task, none twice
     assert sorted(r["task"] for r in rows) == sorted(t.key for t in spec.tasks)
     assert all(r["status"] == "ok" for r in rows)
-    # the nanny brings the worker back; the cluster has two again
-    until(lambda: len(client.scheduler_info()["workers"]) == 2, "the killed worker's restart")
+    # the nanny brings the worker back: two worker processes again, a new one among them
+    until(lambda: len(set(_worker_pids(c)) - {killed[0]}) == 2, "the killed worker's restart")
 
 
 def test_a_failing_task_is_recorded_and_the_sweep_goes_on(cluster, tmp_path):
