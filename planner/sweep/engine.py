@@ -42,7 +42,7 @@ from typing import Any
 
 from planner.exceptions import PlannerError
 from planner.sweep.database import INDEX_COLUMNS, ResultsDB
-from planner.sweep.spec import SweepSpec, SweepTask
+from planner.sweep.spec import SweepSpec, SweepTask, _sha
 
 __all__ = ["SchedulerError", "SweepOutcome", "WarmPlanner", "run_sweep", "run_task"]
 
@@ -110,11 +110,9 @@ def _worker_scenario(task: SweepTask, urdf: bytes | None) -> Any:
     sc = task.planned_scenario()
     if task.urdf_hash is None or urdf is None:
         return sc
-    import hashlib
-
     path = sc.urdf_path()
     try:
-        same = hashlib.sha256(path.read_bytes()).hexdigest() == task.urdf_hash
+        same = _sha(path.read_bytes()) == task.urdf_hash
     except OSError:
         same = False
     if same:  # the client's own file (a shared filesystem, a LocalCluster)
