@@ -25,6 +25,7 @@ from planner.model.robot import Robot
 from planner.planning import Plan, plan
 from planner.search import GenerationStats, PaperGA
 from planner.task.chromosome import Chromosome
+from planner.task.feasibility import Feasibility, check
 from planner.task.objective import BatchEvaluation, Evaluation, evaluate, evaluate_batch
 from planner.task.problem import Problem, build_problem
 from planner.task.scenario import Obstacle, Scenario, load_scenario
@@ -37,6 +38,7 @@ __all__ = [
     "BatchEvaluation",
     "Chromosome",
     "Evaluation",
+    "Feasibility",
     "FrameNotFound",
     "GeneError",
     "GenerationStats",
@@ -55,6 +57,7 @@ __all__ = [
     "Verification",
     "ViewerError",
     "build_problem",
+    "check",
     "evaluate",
     "evaluate_batch",
     "load_scenario",

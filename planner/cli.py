@@ -1,12 +1,14 @@
-"""Command line: ``planner plan``, ``replay``, ``scenario``, ``sweep``, ``sweep-report``.
+"""The ``planner`` command: plan, check, replay, scenario, sweep, sweep-report.
 
 Exit status: 0 a plan was found and passed the dense verification; 1 the run
-finished but its plan failed verification (no feasible plan found); 2 bad
+finished but its plan failed verification (no feasible plan found), or the
+feasibility check proved before the search that no plan exists; 2 bad
 input (the message names the problem; ``--debug`` shows the traceback); 130
 interrupted (Ctrl-C or SIGTERM; every file is written atomically, and the
 message lists the ones this run completed).
 ``planner replay`` exits 0 when its file is written or its viewer is stopped
-with Ctrl-C, 2 on a bad result file.
+with Ctrl-C, 2 on a bad result file.  ``planner check`` exits 0 feasible, 1
+infeasible, 3 unknown.
 """
 
 from __future__ import annotations
@@ -27,12 +29,15 @@ if TYPE_CHECKING:
     from planner.search import GenerationStats
     from planner.sweep.database import ResultsDB
     from planner.sweep.spec import SweepSpec
+    from planner.task.feasibility import Feasibility
+    from planner.task.problem import Problem
 
 __all__ = ["build_parser", "main"]
 
 EXIT_OK = 0
 EXIT_INFEASIBLE = 1
 EXIT_BAD_INPUT = 2
+EXIT_UNKNOWN = 3
 EXIT_INTERRUPTED = 130
 
 
@@ -81,8 +86,10 @@ class _HelpFormatter(argparse.ArgumentDefaultsHelpFormatter, argparse.RawDescrip
 
 _EXIT_STATUS = """\
 exit status: 0 a plan passed the dense verification; 1 the run finished but no
-plan passed (result.json says which constraint breaks); 2 bad input (one line
-on stderr; --debug shows the traceback); 130 interrupted (Ctrl-C or SIGTERM)."""
+plan passed (result.json says which constraint breaks), or the check before
+the search proved that none exists (result.json holds the proof); 2 bad input
+(one line on stderr; --debug shows the traceback); 130 interrupted (Ctrl-C or
+SIGTERM)."""
 
 _ENVIRONMENT = """\
 environment: PLANNER_NUM_THREADS threads (default: the CPUs this process may
@@ -91,9 +98,23 @@ use; results do not depend on it); PLANNER_BACKEND auto, general or planar
 
 
 _PLAN_DESCRIPTION = """\
-Plan a motion: build the problem, run the search (with a progress bar),
-re-check the best plans densely (certified between samples), print Tables 1
-and 2, and write result.json, timing.json and Figures 6-13 to --out."""
+Plan a motion: build the problem, check that a plan can exist ('planner check'
+without its search: when a proof shows none does, say why, write result.json
+and check.png, and stop), run the search (with a progress bar), re-check the
+best plans densely (certified between samples), print Tables 1 and 2, and
+write result.json, timing.json and Figures 6-13 to --out."""
+
+_CHECK_DESCRIPTION = """\
+Check whether a plan can exist, before searching: look for a proof that none
+does (statics at the start and the goal, the first joint's blocked arcs, the
+blocked cells of the first joints' angles), and when there is none, run the
+search (unless --no-search). The answer is "infeasible" (with the proof in
+words, in check.json and in check.png), "feasible" (the search found a plan
+that passed the dense verification) or "unknown"."""
+
+_CHECK_EXIT_STATUS = """\
+exit status: 0 feasible; 1 infeasible (proven); 3 unknown; 2 bad input (one
+line on stderr); 130 interrupted (Ctrl-C or SIGTERM)."""
 
 _REPLAY_DESCRIPTION = """\
 Replay a plan: a live meshcat viewer on localhost (Ctrl-C quits), or with
@@ -129,13 +150,33 @@ it with 'planner plan --scenario FILE' (a packaged one as it is: --scenario
 builtin:NAME.toml). Every key, its unit, default and bounds: docs/scenario.md."""
 
 
+def _scenario_and_seed(parser: argparse.ArgumentParser) -> None:
+    """The ``--scenario FILE`` and ``--seed N`` options of ``plan`` and ``check``."""
+    from planner.task.scenario import BUILTIN_PREFIX
+
+    parser.add_argument(
+        "--scenario",
+        type=Path,
+        default=Path(BUILTIN_PREFIX + "paper.toml"),
+        metavar="FILE",
+        help="scenario TOML file, or builtin:NAME.toml for a packaged one",
+    )
+    parser.add_argument(
+        "--seed",
+        type=_seed,
+        default=None,
+        metavar="N",
+        help="search seed, an integer >= 0 (default: the scenario's ga.seed)",
+    )
+
+
 def build_parser() -> argparse.ArgumentParser:
     """The argument parser of the ``planner`` command.
 
     Every option has a help string, and the help shows its default
     (:class:`argparse.ArgumentDefaultsHelpFormatter`); tests/test_cli.py holds it so.
     """
-    from planner.task.scenario import BUILTIN_PREFIX, builtin_scenario_names
+    from planner.task.scenario import builtin_scenario_names
 
     parser = argparse.ArgumentParser(
         prog="planner",
@@ -154,20 +195,7 @@ def build_parser() -> argparse.ArgumentParser:
         epilog=_EXIT_STATUS + "\n\n" + _ENVIRONMENT,
         formatter_class=_HelpFormatter,
     )
-    p.add_argument(
-        "--scenario",
-        type=Path,
-        default=Path(BUILTIN_PREFIX + "paper.toml"),
-        metavar="FILE",
-        help="scenario TOML file, or builtin:NAME.toml for a packaged one",
-    )
-    p.add_argument(
-        "--seed",
-        type=_seed,
-        default=None,
-        metavar="N",
-        help="search seed, an integer >= 0 (default: the scenario's ga.seed)",
-    )
+    _scenario_and_seed(p)
     p.add_argument(
         "--out",
         type=Path,
@@ -197,6 +225,11 @@ def build_parser() -> argparse.ArgumentParser:
         "(default: the scenario's ga.optimizer)",
     )
     p.add_argument("--no-figures", action="store_true", help="skip the PNG figures")
+    p.add_argument(
+        "--no-check",
+        action="store_true",
+        help="skip the feasibility check before the search ('planner check')",
+    )
     p.add_argument("-q", "--quiet", action="store_true", help="no progress bar and no tables")
     p.add_argument(
         "--view",
@@ -209,6 +242,35 @@ def build_parser() -> argparse.ArgumentParser:
         default=None,
         metavar="FILE",
         help="also write the replay as one self-contained HTML file (default: none)",
+    )
+
+    c = sub.add_parser(
+        "check",
+        help="prove that no plan exists, or find one: infeasible, feasible or unknown",
+        description=_CHECK_DESCRIPTION,
+        epilog=_CHECK_EXIT_STATUS + "\n\n" + _ENVIRONMENT,
+        formatter_class=_HelpFormatter,
+    )
+    _scenario_and_seed(c)
+    c.add_argument(
+        "--no-search",
+        action="store_true",
+        help="only the proofs: without one the answer is 'unknown'",
+    )
+    c.add_argument(
+        "--budget",
+        type=_count,
+        default=None,
+        metavar="N",
+        help="most configurations the proofs may query distances at (default: "
+        "planner.task.feasibility.DEFAULT_BUDGET)",
+    )
+    c.add_argument(
+        "--out",
+        type=Path,
+        default=None,
+        metavar="DIR",
+        help="write check.json and check.png here (default: print only)",
     )
 
     r = sub.add_parser(
@@ -374,6 +436,13 @@ def _cmd_plan(args: argparse.Namespace) -> int:
             "(once, 20-60 s) ...",
             file=sys.stderr,
         )
+    if not args.no_check:
+        from planner.task.feasibility import check
+
+        answer = check(problem)
+        if answer.infeasible:
+            bar.close()
+            return _report_infeasible(args, problem, answer)
     try:
         result = plan(problem, seed=args.seed, progress=progress)
     finally:
@@ -406,6 +475,34 @@ def _cmd_plan(args: argparse.Namespace) -> int:
     if args.view and replay is not None:
         _view(replay, speed=1.0, loop=False, wait=True)
     return status
+
+
+def _report_infeasible(args: argparse.Namespace, problem: Problem, answer: Feasibility) -> int:
+    """``planner plan`` when the check proved that no plan exists: say why, write, exit 1."""
+    from planner.output.report import infeasible_dict, write_json
+
+    out: Path = args.out
+    written: list[Path] = []
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+        seed = problem.scenario.ga.seed if args.seed is None else args.seed
+        written.append(write_json(infeasible_dict(problem, answer, seed), out / "result.json"))
+        if not args.no_figures:
+            from planner.output.check_figure import write_check_figure
+
+            written.append(write_check_figure(problem, answer, out / "check.png"))
+    except KeyboardInterrupt:
+        saved = ", ".join(str(p) for p in written) if written else "nothing"
+        print(f"\nplanner: interrupted; saved: {saved}", file=sys.stderr)
+        return EXIT_INTERRUPTED
+    print("wrote " + ", ".join(str(p) for p in written))
+    print(
+        f"planner: {answer.words()} No search was run (see result.json 'check').",
+        file=sys.stderr,
+    )
+    if args.html is not None or args.view:
+        print("planner: nothing to replay: no plan exists", file=sys.stderr)
+    return EXIT_INFEASIBLE
 
 
 def _write_outputs(
@@ -460,6 +557,59 @@ def _view(replay: object, speed: float, loop: bool, wait: bool) -> None:
         print("\nviewer stopped", file=sys.stderr)
     finally:
         signal.signal(signal.SIGTERM, previous)
+
+
+def _cmd_check(args: argparse.Namespace) -> int:
+    from planner.files import check_output_folder
+    from planner.task.scenario import load_scenario
+
+    if args.out is not None:
+        check_output_folder(args.out)
+    scenario = load_scenario(args.scenario)
+
+    from planner.planar import kernels
+    from planner.search.evaluator import general_kernels_cached
+    from planner.task.feasibility import DEFAULT_BUDGET, check
+    from planner.task.problem import build_problem
+
+    if not kernels.cached():
+        print(
+            "planner: compiling the kernels for this machine (once, 10-40 s) ...", file=sys.stderr
+        )
+        kernels.compile_kernels(processes=_processes())
+    problem = build_problem(scenario)
+    if not general_kernels_cached(problem):
+        print(
+            "planner: compiling the kernels of this arm's search for this machine "
+            "(once, 20-60 s) ...",
+            file=sys.stderr,
+        )
+    budget = DEFAULT_BUDGET if args.budget is None else args.budget
+    answer = check(problem, budget=budget)
+    if not answer.infeasible and not args.no_search:
+        print(
+            f"planner: no proof of infeasibility ({answer.seconds:.2f} s); "
+            "searching for a plan ...",
+            file=sys.stderr,
+        )
+        answer = check(problem, search=True, seed=args.seed, budget=budget)
+    print(answer.words())
+    if answer.plan is not None:
+        p = answer.plan
+        state = "passed" if p.feasible else "failed"
+        print(
+            f"search: seed {p.seed}, F_penalty {p.evaluation.penalty:.3f}, dense verification "
+            f"{state}, {p.search_seconds:.2f} s"
+        )
+    if args.out is not None:
+        from planner.output.check_figure import write_check_figure
+        from planner.output.report import check_dict, write_json
+
+        args.out.mkdir(parents=True, exist_ok=True)
+        written = [write_json(check_dict(problem, answer), args.out / "check.json")]
+        written.append(write_check_figure(problem, answer, args.out / "check.png"))
+        print("wrote " + ", ".join(str(p) for p in written))
+    return {"feasible": EXIT_OK, "infeasible": EXIT_INFEASIBLE}.get(answer.status, EXIT_UNKNOWN)
 
 
 def _cmd_replay(args: argparse.Namespace) -> int:
@@ -617,6 +767,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     args = parser.parse_args(argv)
     commands = {
         "plan": _cmd_plan,
+        "check": _cmd_check,
         "replay": _cmd_replay,
         "scenario": _cmd_scenario,
         "sweep": _cmd_sweep,

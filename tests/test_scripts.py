@@ -76,3 +76,28 @@ def test_bench_sweep_quick(tmp_path):
     assert kill["final_rows"] == 6 and kill["rerun_exit_code"] == 0
     assert kill["interrupt_exit_code"] in (0, 130)  # 0: it had finished before the Ctrl-C
     assert data["resumed_equals_uninterrupted"] is True
+
+
+def test_bench_check_quick(tmp_path):
+    """The check bench on 3 + 2 layouts: every figure there, and no false "infeasible"."""
+    out = tmp_path / "bench_check.json"
+    assert load_script("bench_check").main(["--quick", "--json", str(out)]) == 0
+    data = json.loads(out.read_text())
+    assert data["quick"] is True and data["false_claims"] == 0
+    assert [a["layouts"] for a in data["arms"].values()] == [3, 2]
+    for row in data["rows"]:
+        assert row["check_seconds"] > 0 and row["plan_seconds"] > 0
+        assert not (row["status"] == "infeasible" and row["found"])
+        assert (row["long_search_found"] is None) == row["plan_found"]
+
+
+def test_bench_check_certifies_the_rrt_evidence():
+    """A polyline through an obstacle is refused, one clear of it proven free."""
+    bench = load_script("bench_check")
+    problem = planner.build_problem(planner.load_scenario())
+    q0 = problem.q_start
+    # joint 1 back by 0.3 rad from the start: the arm stays clear of the paper's circles
+    assert bench.certified_free(problem, np.array([q0, q0 - [0.15, 0, 0], q0 - [0.3, 0, 0]]))
+    # a full turn of joint 3 sweeps link 3 through obstacle 3
+    turn = np.array([q0 + [0, 0, a] for a in np.linspace(0, 2 * np.pi, 9)])
+    assert not bench.certified_free(problem, turn)

@@ -406,3 +406,36 @@ def test_an_unreachable_scheduler_exits_2_naming_it(tmp_path, capsys):
     err = capsys.readouterr().err.strip()
     assert err.startswith(f"planner: error: cannot reach the Dask scheduler at {address}"), err
     assert len(err.splitlines()) == 1
+
+
+def test_a_task_proven_infeasible_is_a_row_without_a_search(tmp_path):
+    """As planner plan: the check's proof, byte for byte its result.json, no search, no indices."""
+    import math as m
+
+    from planner.output.sweep_report import sweep_report as report
+    from planner.sweep.engine import run_task
+    from planner.task.scenario import Obstacle, scenario_toml
+
+    sc = planner.load_scenario()
+    th = planner.build_problem(sc).q_start[0]
+    extra = tuple(
+        Obstacle(center=(0.8 * m.cos(th + a), 0.8 * m.sin(th + a)), radius=0.2) for a in (1, -1)
+    )
+    path = tmp_path / "blocked.toml"
+    path.write_text(scenario_toml(sc.replace(obstacles=extra + sc.obstacles)))
+    spec = spec_from_dict(
+        {"scenarios": [str(path)], "seeds": [3], "optimizers": ["default"]},
+        base_dir=tmp_path,
+    )
+    row = run_task(spec.tasks[0], spec.spec_hash)
+    assert row["status"] == "ok" and row["feasible"] == 0 and row["verified"] == 0
+    assert row["evaluations"] == 0 and row.get("penalty") is None
+    out = tmp_path / "plan"
+    assert main(["plan", "--scenario", str(path), "--seed", "3", "--out", str(out), "-q"]) == 1
+    assert row["result_json"] == (out / "result.json").read_text()
+    assert json.loads(row["result_json"])["check"]["certificate"]["kind"] == "first_joint"
+    with ResultsDB(tmp_path / "runs.db") as db:
+        db.write(row)
+        rep = report(db.rows())  # a proof counts as a run without a verified plan
+    assert rep.cells[0].verified_share == 0 and rep.cells[0].median == m.inf
+    assert rep.write(tmp_path / "report")  # its plots skip the run without a history

@@ -832,6 +832,7 @@ class PairBounds:
         delta: float,
         gravity: np.ndarray | None = None,
         mask: np.ndarray | None = None,
+        cull: float | None = None,
     ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """Column and link clearances, exact (closed form or Coal) wherever below ``delta``.
 
@@ -843,6 +844,9 @@ class PairBounds:
                 torques G(q) into [N·m] (the same pass), or None.
             mask: ``(..., C)`` the columns to compute (the others are +inf
                 and cost nothing), or None: all.
+            cull: Pairs whose bounding spheres are this far apart get this
+                value as their bound [m] (default: delta + :data:`CULL`;
+                ``math.inf``: every pair gets its closed form or bound).
 
         Returns:
             ``(..., 3)`` end effector [m]; ``(..., C)`` the least distance of
@@ -855,7 +859,7 @@ class PairBounds:
         q = np.asarray(q, dtype=float)
         lead = q.shape[:-1]
         qf = q.reshape(-1, q.shape[-1])
-        cull = delta + CULL
+        cull = delta + CULL if cull is None else float(cull)
         g = None if gravity is None else gravity.reshape(qf.shape)
         if g is not None and not np.shares_memory(g, gravity):
             raise ValueError("gravity must be a C-contiguous (..., n) array")
@@ -897,13 +901,16 @@ class PairBounds:
         columns, _ = self._least(pairs)
         return ee.reshape(lead + (3,)), self._table(columns).reshape(lead + self._shape)
 
-    def distances(self, q: np.ndarray, delta: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    def distances(
+        self, q: np.ndarray, delta: float, cull: float | None = None
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Link-target distances, exact (closed form or Coal) wherever they are below ``delta``.
 
         Args:
             q: ``(..., n)`` configurations [rad].
             delta: Pairs without a closed form whose bound is below it get
                 Coal's distance [m].
+            cull: As for :meth:`columns`.
 
         Returns:
             ``(..., 3)`` end effector [m]; ``(..., n_links, n_targets)``
@@ -912,7 +919,7 @@ class PairBounds:
         """
         q = np.asarray(q, dtype=float)
         lead = q.shape[:-1]
-        ee, columns, _, queried = self.columns(q.reshape(-1, q.shape[-1]), delta)
+        ee, columns, _, queried = self.columns(q.reshape(-1, q.shape[-1]), delta, cull=cull)
         d = self._table(columns).reshape(lead + self._shape)
         return ee.reshape(lead + (3,)), d, queried.reshape(lead)
 

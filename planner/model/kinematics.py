@@ -41,6 +41,7 @@ __all__ = [
     "forward_kinematics",
     "inverse_kinematics",
     "inverse_kinematics_batch",
+    "last_link_tip",
     "planar_chain",
     "point_positions_xy",
     "posture_gene_names",
@@ -299,15 +300,26 @@ class PlanarGoalIK:
         p = point_positions_xy(self.robot, q)[k]
         if n >= 3:
             phi = self.orientation if self.orientation is not None else g[k]
-            theta = phi - end_effector_angle(self.robot)
-            c, s = np.cos(theta), np.sin(theta)
-            t_re, t_im = chain.t_re[n], chain.t_im[n]
-            tip = np.array([c * t_re - s * t_im, s * t_re + c * t_im])
+            tip = last_link_tip(self.robot, float(phi))
         else:
             tip = np.zeros(2)
         lu = float(np.hypot(chain.t_re[k + 1], chain.t_im[k + 1]))
         lv = float(np.hypot(chain.t_re[k + 2], chain.t_im[k + 2]))
         return np.asarray(position, dtype=float) - tip - p, abs(lu - lv), lu + lv
+
+
+def last_link_tip(robot: Robot, phi: float) -> np.ndarray:
+    """``(2,)`` from the last joint's origin to the end effector when E's orientation is ``phi``.
+
+    Planar arms: the end effector's translation in the last link's frame,
+    turned by that link's absolute angle ``phi - end_effector_angle(robot)``
+    [m]; the last joint's origin is then the goal less this.
+    """
+    chain = planar_chain(robot)
+    theta = phi - end_effector_angle(robot)
+    c, s = np.cos(theta), np.sin(theta)
+    t_re, t_im = chain.t_re[robot.nq], chain.t_im[robot.nq]
+    return np.array([c * t_re - s * t_im, s * t_re + c * t_im])
 
 
 def posture_gene_names(n: int, fixed_orientation: bool) -> tuple[str, ...]:

@@ -164,6 +164,14 @@ def result_from_dict(data: Mapping[str, Any], source: str = "<dict>") -> LoadedR
         )
     if version < 1:
         raise ResultError(source, f"'format_version' {version} is not valid")
+    if data.get("status") == "infeasible":
+        check = data.get("check")
+        words = check.get("words") if isinstance(check, Mapping) else None
+        raise ResultError(
+            source,
+            "holds no plan: the feasibility check proved that none exists"
+            + (f" ({words})" if isinstance(words, str) else ""),
+        )
 
     base_dir = data.get("scenario_base_dir")
     if base_dir is not None and not isinstance(base_dir, str):

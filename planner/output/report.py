@@ -14,7 +14,7 @@ import dataclasses
 import json
 import math
 from pathlib import Path
-from typing import IO, Any, NamedTuple
+from typing import IO, TYPE_CHECKING, Any, NamedTuple
 
 import numpy as np
 
@@ -24,12 +24,17 @@ from planner.task.objective import Evaluation
 from planner.task.problem import Problem, build_problem
 from planner.task.verification import violations
 
+if TYPE_CHECKING:
+    from planner.task.feasibility import Feasibility
+
 __all__ = [
     "FORMAT",
     "FORMAT_VERSION",
     "KeyStates",
+    "check_dict",
     "format_tables",
     "indices_dict",
+    "infeasible_dict",
     "key_states",
     "result_dict",
     "result_text",
@@ -190,8 +195,6 @@ def indices_dict(evaluation: Evaluation) -> dict[str, Any]:
 
 def result_dict(plan: Plan) -> dict[str, Any]:
     """Everything about a plan, as JSON-ready data."""
-    from planner import __version__
-
     problem = build_problem(plan.scenario)
     traj = problem.trajectory(plan.genes)
     ks = key_states(problem, plan.genes)
@@ -205,12 +208,7 @@ def result_dict(plan: Plan) -> dict[str, Any]:
         verification["worst_torque"]["excess"] = v.worst_torque.excess
     return _jsonable(
         {
-            "format": FORMAT,
-            "format_version": FORMAT_VERSION,
-            "planner_version": __version__,
-            "scenario": plan.scenario.to_dict(),
-            "scenario_base_dir": plan.scenario.base_dir,
-            "urdf_path": str(Path(problem.robot.urdf_path).resolve()),
+            **_header(problem),
             "seed": plan.seed,
             "feasible": plan.feasible,
             "genes": e.genes,
@@ -235,6 +233,57 @@ def result_dict(plan: Plan) -> dict[str, Any]:
             "history": [dataclasses.asdict(h) for h in plan.history],
         }
     )
+
+
+def _header(problem: Problem) -> dict[str, Any]:
+    """What every file of a run starts with: format, versions, the scenario, its URDF."""
+    from planner import __version__
+
+    return {
+        "format": FORMAT,
+        "format_version": FORMAT_VERSION,
+        "planner_version": __version__,
+        "scenario": problem.scenario.to_dict(),
+        "scenario_base_dir": problem.scenario.base_dir,
+        "urdf_path": str(Path(problem.robot.urdf_path).resolve()),
+    }
+
+
+def infeasible_dict(problem: Problem, feasibility: Feasibility, seed: int) -> dict[str, Any]:
+    """result.json of a ``planner plan`` that the check stopped: no plan exists.
+
+    The header of :func:`result_dict`, ``"feasible": false``, ``"status":
+    "infeasible"`` and the check's answer (``"check"``: its words and
+    certificate); no trajectory.
+    """
+    data = _header(problem)
+    data.update(
+        {
+            "seed": seed,
+            "feasible": False,
+            "status": "infeasible",
+            "check": feasibility.to_dict(),
+        }
+    )
+    return _jsonable(data)
+
+
+def check_dict(problem: Problem, feasibility: Feasibility) -> dict[str, Any]:
+    """check.json of ``planner check``: the header, the answer, and the search's plan if any."""
+    data = _header(problem)
+    data["format"] = FORMAT + ".check"
+    data.update(feasibility.to_dict())
+    data["certificate_seconds"] = feasibility.seconds
+    p = feasibility.plan
+    if p is not None:
+        data["plan"] = {
+            "seed": p.seed,
+            "feasible": p.feasible,
+            "penalty": p.evaluation.penalty,
+            "violations": violations(p.verification),
+            "search_seconds": p.search_seconds,
+        }
+    return _jsonable(data)
 
 
 def timing_dict(plan: Plan) -> dict[str, Any]:

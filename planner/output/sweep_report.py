@@ -231,7 +231,9 @@ class SweepReport:
             for r in self._cell_rows(c):
                 if r["status"] != "ok" or not r["result_json"]:
                     continue
-                history = json.loads(r["result_json"])["history"]
+                history = json.loads(r["result_json"]).get("history")
+                if history is None:  # proven infeasible before any search
+                    continue
                 curves.append({h["evaluations"]: h["best_penalty"] for h in history})
             if not curves:
                 continue

@@ -64,23 +64,48 @@ class PlanarClearance:
             np.ascontiguousarray(self._inv_len2[:, 0]),
         )
 
-    def pairs(self, points_xy: np.ndarray) -> np.ndarray:
+    def pairs(self, points_xy: np.ndarray, links: int | None = None) -> np.ndarray:
         """Signed clearance of every link to every obstacle [m].
 
         Args:
             points_xy: ``(..., n + 1, 2)`` joint origins and end effector in the
                 paper plane [m] (:func:`planner.model.kinematics.point_positions_xy`).
+            links: Only the first ``links`` links (default: all n).
 
         Returns:
-            ``(..., n, K)`` distances; negative values are penetration depths.
+            ``(..., n, K)`` distances (``links`` rows); negative values are
+            penetration depths.
         """
-        ax = points_xy[..., :-1, 0, None]
-        ay = points_xy[..., :-1, 1, None]
-        ux = points_xy[..., 1:, 0, None] - ax
-        uy = points_xy[..., 1:, 1, None] - ay
+        m = self._inv_len2.shape[0] if links is None else links
+        ax = points_xy[..., :m, 0, None]
+        ay = points_xy[..., :m, 1, None]
+        ux = points_xy[..., 1 : m + 1, 0, None] - ax
+        uy = points_xy[..., 1 : m + 1, 1, None] - ay
+        return self._clearance(ax, ay, ux, uy, self._inv_len2[:m])
+
+    def segment(self, a: np.ndarray, b: np.ndarray) -> np.ndarray:
+        """Signed clearance of capsules of the links' radius on segments ``a`` to ``b`` [m].
+
+        Args:
+            a: ``(..., 2)`` one end of each segment in the paper plane [m].
+            b: ``(..., 2)`` the other end [m].
+
+        Returns:
+            ``(..., K)`` distances to every obstacle; negative values are
+            penetration depths.
+        """
+        ax, ay = a[..., 0, None], a[..., 1, None]
+        ux, uy = b[..., 0, None] - ax, b[..., 1, None] - ay
+        inv = 1.0 / np.maximum(ux * ux + uy * uy, 1e-300)
+        return self._clearance(ax, ay, ux, uy, inv)
+
+    def _clearance(
+        self, ax: np.ndarray, ay: np.ndarray, ux: np.ndarray, uy: np.ndarray, inv: np.ndarray
+    ) -> np.ndarray:
+        """Segments from (ax, ay) along (ux, uy), ``inv`` = 1 / |u|^2: distance less the radii."""
         dx = self._cx - ax
         dy = self._cy - ay
-        t = (dx * ux + dy * uy) * self._inv_len2
+        t = (dx * ux + dy * uy) * inv
         np.clip(t, 0.0, 1.0, out=t)
         dx -= t * ux
         dy -= t * uy

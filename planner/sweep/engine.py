@@ -38,11 +38,14 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from datetime import UTC, datetime
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from planner.exceptions import PlannerError
 from planner.sweep.database import INDEX_COLUMNS, ResultsDB
 from planner.sweep.spec import SweepSpec, SweepTask, _sha
+
+if TYPE_CHECKING:
+    from planner.task.problem import Problem
 
 __all__ = ["SchedulerError", "SweepOutcome", "WarmPlanner", "run_sweep", "run_task"]
 
@@ -138,32 +141,53 @@ def _now() -> str:
     return datetime.now(UTC).isoformat(timespec="seconds")
 
 
+def _outcome(problem: Problem, seed: int) -> dict[str, Any]:
+    """The columns of a task's row that its check and plan fill in."""
+    from planner.output.report import infeasible_dict, result_dict, result_text
+    from planner.planning import plan
+    from planner.task.feasibility import check
+
+    answer = check(problem)
+    if answer.infeasible:  # no search: the row holds the proof, and no indices
+        return {
+            "status": "ok",
+            "feasible": 0,
+            "verified": 0,
+            "evaluations": 0,
+            "search_seconds": float(answer.seconds),
+            "result_json": result_text(infeasible_dict(problem, answer, seed)),
+        }
+    result = plan(problem, seed=seed)
+    data = result_dict(result)
+    out = {
+        "status": "ok",
+        "feasible": int(result.feasible),
+        "verified": int(bool(data["verification"]["passed"])),
+        "evaluations": int(result.evaluations),
+        "search_seconds": float(result.search_seconds),
+        "result_json": result_text(data),
+    }
+    out.update({k: data["indices"][k] for k in INDEX_COLUMNS})
+    return out
+
+
 def run_task(task: SweepTask, spec_hash: str, urdf: bytes | None = None) -> dict[str, Any]:
     """Plan one task (on a worker) and return its database row.
 
-    An exception of the plan becomes a ``failed`` row with the error; it is
-    not raised.
+    As ``planner plan``, it checks first that a plan can exist
+    (:func:`planner.task.feasibility.check`): a task proven infeasible is an
+    ``ok`` row, neither feasible nor verified, whose result.json holds the
+    proof (and no indices), without a search.  An exception of the plan
+    becomes a ``failed`` row with the error; it is not raised.
     """
     from planner import __version__
 
     t0 = time.perf_counter()
     row = task_row(task, spec_hash)
     try:
-        from planner.output.report import result_dict, result_text
-        from planner.planning import plan
         from planner.task.problem import build_problem
 
-        result = plan(build_problem(_worker_scenario(task, urdf)), seed=task.seed)
-        data = result_dict(result)
-        row.update(
-            status="ok",
-            feasible=int(result.feasible),
-            verified=int(bool(data["verification"]["passed"])),
-            evaluations=int(result.evaluations),
-            search_seconds=float(result.search_seconds),
-            result_json=result_text(data),
-        )
-        row.update({k: data["indices"][k] for k in INDEX_COLUMNS})
+        row.update(_outcome(build_problem(_worker_scenario(task, urdf)), task.seed))
     except Exception as exc:  # recorded, and the sweep goes on
         row.update(status="failed", error=f"{type(exc).__name__}: {exc}")
     row.update(
