@@ -91,6 +91,54 @@ def test_bench_check_quick(tmp_path):
         assert (row["long_search_found"] is None) == row["plan_found"]
 
 
+def test_bench_check_shipped(tmp_path):
+    """The shipped-scenario mode: scenarios with plans, so the check never says no."""
+    out = tmp_path / "shipped.json"
+    bench = load_script("bench_check")
+    args = ["--shipped", "--runs", "1", "--scenarios", "paper,planar5r", "--json", str(out)]
+    assert bench.main(args) == 0
+    rows = json.loads(out.read_text())["scenarios"]
+    assert [r["scenario"] for r in rows] == ["paper", "planar5r"]
+    for r in rows:
+        assert r["status"] == "unknown" and "first_joint" in r["checked"]
+        assert r["time_share"] == r["check_seconds_median"] / r["plan_seconds_median"]
+    assert {"ur5_shelf", "panda_table", "so100_desk"} <= set(bench.SHIPPED)
+
+
+def test_bench_check_goal_pool_holds_goal_configurations_turned_both_ways():
+    """Each pool configuration reaches the goal, clear and within limits; some turn past pi."""
+    from planner.model.kinematics import end_effector_xy, point_positions_xy
+
+    bench = load_script("bench_check")
+    problem = planner.build_problem(planner.load_scenario())
+    pool = bench.goal_pool(problem, count=200)
+    robot = problem.robot
+    np.testing.assert_allclose(
+        end_effector_xy(robot, pool), np.broadcast_to(problem.goal, (len(pool), 2)), atol=1e-9
+    )
+    assert not problem.collision.collides(pool, point_positions_xy(robot, pool)).any()
+    assert ((pool >= robot.lower_limits) & (pool <= robot.upper_limits)).all()
+    assert (np.abs(pool[:, 0]) > np.pi).any()  # joint 1 a turn up or down
+    travel = np.abs(pool - problem.q_start).sum(axis=1)
+    assert (np.diff(travel) >= 0).all()
+
+
+def test_bench_check_grid_path_is_a_certified_path_to_the_goal():
+    """The grid search's polyline starts at the start, ends at the goal, and is proven clear."""
+    from planner.model.kinematics import end_effector_xy
+
+    bench = load_script("bench_check")
+    problem = planner.build_problem(planner.load_scenario())
+    path = bench.grid_path(problem, bench.goal_pool(problem, count=200), cells=64)
+    assert path is not None
+    np.testing.assert_array_equal(path[0], problem.q_start)
+    np.testing.assert_allclose(
+        end_effector_xy(problem.robot, path[-1:])[0], problem.goal, atol=1e-9
+    )
+    assert np.abs(np.diff(path, axis=0)).max() <= np.pi  # each step the short way
+    assert bench.certified_free(problem, path)
+
+
 def test_bench_check_certifies_the_rrt_evidence():
     """A polyline through an obstacle is refused, one clear of it proven free."""
     bench = load_script("bench_check")

@@ -441,7 +441,9 @@ class GeneBounds:
         final_orientation: theta_g, the end effector's orientation at the goal [rad].
         goal_angle: The posture genes ``theta{i}_goal`` of arms with more
             than 3 joints: joint i's angle at the goal, for the first n - 3
-            joints [rad].
+            joints [rad]. Widen it up to the URDF limits (for example
+            +-2 pi) when the route may turn a joint past +-pi: with +-pi the
+            search cannot end there (docs/feasibility.md).
     """
 
     via_angle: tuple[float, float] = (-math.pi, math.pi)
