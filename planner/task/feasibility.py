@@ -58,7 +58,6 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 import pinocchio as pin
 
-from planner.model.distance import pair_bounds
 from planner.model.kinematics import forward_kinematics, last_link_tip, point_positions_xy
 from planner.model.robot import to_model_point
 from planner.planar.clearance import PlanarClearance
@@ -67,6 +66,7 @@ from planner.task.problem import Problem, build_problem
 from planner.task.scenario import Scenario
 
 if TYPE_CHECKING:
+    from planner.model.distance import PairBounds
     from planner.planning import Plan
 
 __all__ = [
@@ -435,7 +435,11 @@ class _Chain:
         #: planar capsules among circles: the closed forms of
         #: :class:`planner.planar.clearance.PlanarClearance` (exact, in the plane)
         self.planar = None if general else PlanarClearance(problem)
-        self.bounds = pair_bounds(self.collision) if general else None
+        self.bounds: PairBounds | None = None
+        if general:  # numba's compiled pass: imported only when a check needs it
+            from planner.model.distance import pair_bounds
+
+            self.bounds = pair_bounds(self.collision)
         #: the first joint's certified blocked arcs ``(a, b, pair)`` [rad], once found
         self.arcs: list[tuple[float, float, int]] | None = None
         #: each prefix stage's finest grids ``(blocked, which)``, by k
