@@ -250,7 +250,15 @@ _LINK = re.compile(r"\]\(([^)#\s]+)(?:#[^)]*)?\)")
 
 @pytest.mark.parametrize(
     "doc",
-    ["README.md", "docs/performance.md", "docs/scenario.md", "docs/sweeps.md", "docs/testing.md"],
+    [
+        "README.md",
+        "docs/performance.md",
+        "docs/scenario.md",
+        "docs/sweeps.md",
+        "docs/testing.md",
+        "docs/feasibility.md",
+        "docs/retiming.md",
+    ],
 )
 def test_relative_links_resolve(doc):
     path = ROOT / doc
@@ -310,3 +318,21 @@ def test_readme_names_every_subcommand():
             for option in action.option_strings:
                 if option.startswith("--") and option != "--help":
                     assert option in readme, f"planner {name} {option}"
+
+
+def _python_block(doc: str, heading: str) -> str:
+    """The first python code block after ``heading`` in ``doc``."""
+    text = (ROOT / doc).read_text("utf-8")
+    after = text[text.index(heading) :]
+    start = after.index("```python\n") + len("```python\n")
+    return after[start : after.index("```", start)]
+
+
+@pytest.mark.parametrize(
+    ("doc", "heading"),
+    [("README.md", "## Python API"), ("docs/retiming.md", "# Time-optimal retiming")],
+)
+def test_python_examples_run(doc, heading):
+    """The README's API example and docs/retiming.md's run as written, so they cannot rot."""
+    pytest.importorskip("toppra")
+    exec(compile(_python_block(doc, heading), doc, "exec"), {})

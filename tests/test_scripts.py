@@ -149,3 +149,16 @@ def test_bench_check_certifies_the_rrt_evidence():
     # a full turn of joint 3 sweeps link 3 through obstacle 3
     turn = np.array([q0 + [0, 0, a] for a in np.linspace(0, 2 * np.pi, 9)])
     assert not bench.certified_free(problem, turn)
+
+
+def test_bench_retime_quick(tmp_path):
+    """The retiming bench on 2 scenarios x 2 seeds: every retimed plan verified, none worse."""
+    out = tmp_path / "bench_retime.json"
+    assert load_script("bench_retime").main(["--quick", "--json", str(out)]) == 0
+    data = json.loads(out.read_text())
+    assert list(data["scenarios"]) == ["paper", "planar5r"]
+    done = [r for r in data["rows"] if r.get("retimed")]
+    assert done
+    for r in done:
+        assert r["retimed_verified"] and r["t_after"] < r["t_before"]
+        assert r["penalty_after"] < r["penalty_before"]

@@ -13,6 +13,7 @@ coarse screening of children (:mod:`planner.search.evaluator`).
 from __future__ import annotations
 
 import os
+from typing import Any
 
 import numpy as np
 import pinocchio as pin
@@ -20,7 +21,7 @@ import pinocchio as pin
 from planner.model.robot import Robot
 from planner.parallel import default_num_threads, threads_here
 
-__all__ = ["Dynamics"]
+__all__ = ["Dynamics", "rnea_function"]
 
 
 class Dynamics:
@@ -60,3 +61,18 @@ class Dynamics:
     def gravity(self, q: np.ndarray) -> np.ndarray:
         """Gravity torques G(q) [N·m] of a single configuration."""
         return np.array(pin.computeGeneralizedGravity(self.robot.model, self._data, q))
+
+
+def rnea_function(model: pin.Model) -> Any:
+    """``tau = f(q, qd, qdd)`` for one state, by ``pin.rnea`` on its own data [N·m].
+
+    For callers that take an inverse-dynamics function of one state, such as
+    toppra's ``JointTorqueConstraint``; batches go through :class:`Dynamics`.
+    """
+    data = model.createData()
+
+    def inverse_dynamics(q: np.ndarray, qd: np.ndarray, qdd: np.ndarray) -> np.ndarray:
+        # pin.rnea returns a view of data.tau: copy before the next call overwrites it
+        return np.array(pin.rnea(model, data, q, qd, qdd), dtype=float)
+
+    return inverse_dynamics

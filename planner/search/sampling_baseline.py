@@ -63,6 +63,8 @@ from typing import Any
 import numpy as np
 import pinocchio as pin
 
+from planner.model.dynamics import rnea_function
+
 __all__ = [
     "DEFAULT_MARGIN",
     "BaselineError",
@@ -396,16 +398,6 @@ def _as_limits(limits: np.ndarray | float, n: int, name: str) -> np.ndarray:
     return out
 
 
-def _inverse_dynamics(model: pin.Model) -> Callable[[np.ndarray, np.ndarray, np.ndarray], Any]:
-    data = model.createData()
-
-    def inv_dyn(q: np.ndarray, qd: np.ndarray, qdd: np.ndarray) -> np.ndarray:
-        # pin.rnea returns a view of data.tau: copy before the next call overwrites it
-        return np.array(pin.rnea(model, data, q, qd, qdd), dtype=float)
-
-    return inv_dyn
-
-
 def joint_torques(model: pin.Model, q: np.ndarray, qd: np.ndarray, qdd: np.ndarray) -> np.ndarray:
     """Inverse dynamics ``pin.rnea`` row by row [N·m].
 
@@ -418,7 +410,7 @@ def joint_torques(model: pin.Model, q: np.ndarray, qd: np.ndarray, qdd: np.ndarr
     Returns:
         ``(N, n)`` joint torques [N·m].
     """
-    inv = _inverse_dynamics(model)
+    inv = rnea_function(model)
     return np.array([inv(a, b, c) for a, b, c in zip(q, qd, qdd, strict=True)]).reshape(
         np.shape(q)
     )
@@ -449,7 +441,7 @@ def _retime(
     constraints = [
         constraint.JointVelocityConstraint(np.column_stack([-vel, vel])),
         constraint.JointTorqueConstraint(
-            _inverse_dynamics(model),
+            rnea_function(model),
             np.column_stack([-tau, tau]),
             np.zeros(n),
             discretization_scheme=constraint.DiscretizationType.Interpolation,

@@ -50,7 +50,14 @@ else:
     distance = lazy_import("planner.model.distance")
     kernels = lazy_import("planner.planar.kernels")
 
-__all__ = ["BatchEvaluation", "Evaluation", "evaluate", "evaluate_batch", "indices"]
+__all__ = [
+    "BatchEvaluation",
+    "Evaluation",
+    "evaluate",
+    "evaluate_batch",
+    "evaluate_trajectory",
+    "indices",
+]
 
 
 @dataclass(frozen=True, eq=False)
@@ -374,6 +381,28 @@ def evaluate_batch(
     else:
         tau = problem.dynamics.torques(s.q, s.qd, s.qdd)
     return indices(problem, s, tau, durations, collides, reachable, points)
+
+
+def evaluate_trajectory(
+    problem: Problem, trajectory: Trajectory, samples_per_segment: int
+) -> BatchEvaluation:
+    """The paper's indices of trajectories given as such (a retimed plan, say), not as genes.
+
+    The same sums as :func:`evaluate_batch` (eqs. 37-41), over
+    ``samples_per_segment`` samples per segment of each trajectory; the goal
+    counts as reached (the trajectory ends where it ends).
+
+    Args:
+        problem: The built problem (weights, limits, geometry).
+        trajectory: B trajectories, any segment count.
+        samples_per_segment: Sampling density.
+    """
+    s = trajectory.sample(samples_per_segment)
+    points = point_positions_xy(problem.robot, s.q) if problem.robot.planar else None
+    collides = problem.collision.collides(s.q, points)
+    tau = problem.dynamics.torques(s.q, s.qd, s.qdd)
+    reachable = np.ones(trajectory.batch, dtype=bool)
+    return indices(problem, s, tau, trajectory.durations, collides, reachable, points)
 
 
 def evaluate(

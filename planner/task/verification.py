@@ -18,8 +18,17 @@ import numpy as np
 from planner.model.certification import certify
 from planner.task.objective import sample_genes
 from planner.task.problem import Problem
+from planner.task.trajectory import Trajectory, TrajectorySamples
 
-__all__ = ["Contact", "TorqueExcess", "VelocityExcess", "Verification", "verify", "violations"]
+__all__ = [
+    "Contact",
+    "TorqueExcess",
+    "VelocityExcess",
+    "Verification",
+    "verify",
+    "verify_trajectory",
+    "violations",
+]
 
 
 @dataclass(frozen=True)
@@ -200,11 +209,38 @@ def verify(problem: Problem, genes: np.ndarray, factor: int | None = None) -> Ve
             velocity_checked=bool(problem.scenario.constraints.velocity_limits),
             within_velocity_limits=False,
         )
+    return verify_trajectory(problem, problem.trajectory(g), k, samples=s)
+
+
+def verify_trajectory(
+    problem: Problem,
+    trajectory: Trajectory,
+    samples_per_segment: int,
+    samples: TrajectorySamples | None = None,
+) -> Verification:
+    """The dense check of any one trajectory of the problem's arm: a plan's, or a retimed one.
+
+    Args:
+        problem: The built problem (geometry, limits).
+        trajectory: One trajectory (batch of 1), of any segment count and
+            degree up to 5, ending wherever it ends (the goal is not
+            re-checked here: a plan's end is its goal configuration).
+        samples_per_segment: Samples per segment, both ends included once;
+            the continuous-time certificate runs between them.
+        samples: The trajectory's samples at that density, if already taken.
+    """
+    if trajectory.batch != 1:
+        raise ValueError(f"verify_trajectory takes one trajectory, not {trajectory.batch}")
+    k = int(samples_per_segment)
+    if k < 1:
+        raise ValueError(f"samples_per_segment must be at least 1, got {samples_per_segment!r}")
+    s = trajectory.sample(k) if samples is None else samples
+    n_obs = problem.collision.n_obstacles
+    limits = problem.robot.torque_limits
     t, q = s.t[0], s.q[0]
     tau = problem.dynamics.torques(s.q, s.qd, s.qdd)[0]
     dist = problem.collision.distances(q)  # (N, links, obstacles)
     collides = (dist <= 0).any(axis=(1, 2))
-    trajectory = problem.trajectory(g)
     cert = certify(trajectory, problem.collision, k, dist)
     first_contact = None
     if cert.contact_time is not None:
