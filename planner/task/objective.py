@@ -398,11 +398,18 @@ def evaluate_trajectory(
         samples_per_segment: Sampling density.
     """
     s = trajectory.sample(samples_per_segment)
+    reachable = np.ones(trajectory.batch, dtype=bool)
+    return _every_sample(problem, s, trajectory.durations, reachable)
+
+
+def _every_sample(
+    problem: Problem, s: TrajectorySamples, durations: np.ndarray, reachable: np.ndarray
+) -> BatchEvaluation:
+    """The indices of sampled trajectories, torques and contacts at every sample (no pruning)."""
+    tau = problem.dynamics.torques(s.q, s.qd, s.qdd)
     points = point_positions_xy(problem.robot, s.q) if problem.robot.planar else None
     collides = problem.collision.collides(s.q, points)
-    tau = problem.dynamics.torques(s.q, s.qd, s.qdd)
-    reachable = np.ones(trajectory.batch, dtype=bool)
-    return indices(problem, s, tau, trajectory.durations, collides, reachable, points)
+    return indices(problem, s, tau, durations, collides, reachable, points)
 
 
 def evaluate(
@@ -424,10 +431,7 @@ def evaluate(
         raise ValueError("evaluate takes one individual; use evaluate_batch for more")
     k = samples_per_segment or problem.scenario.trajectory.samples_per_segment
     s, durations, reachable = sample_genes(problem, g, k)
-    tau = problem.dynamics.torques(s.q, s.qd, s.qdd)
-    points = point_positions_xy(problem.robot, s.q) if problem.robot.planar else None
-    collides = problem.collision.collides(s.q, points)
-    e = indices(problem, s, tau, durations, collides, reachable, points)
+    e = _every_sample(problem, s, durations, reachable)
     k_obs = problem.collision.n_obstacles
     if reachable[0]:
         clearance = problem.collision.distances(s.q[0])[..., :k_obs].min(axis=(0, 1))

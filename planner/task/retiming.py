@@ -213,14 +213,14 @@ class _PlanPath:
         T = self.end
         s = self.time_of(np.asarray(sigma, dtype=float))
         inner = np.clip(s, 1e-6 * T, T - 1e-6 * T)
-        x = self.trajectory.at(s)
-        y = self.trajectory.at(inner)
+        both = self.trajectory.at(np.concatenate([s, inner]))  # angles at s, rates inside
+        k = len(s)
         _, d1, d2 = self._sigma(inner / T)
         d1 = (d1 / T)[:, None]  # dσ/ds
         d2 = (d2 / T**2)[:, None]  # d²σ/ds²
-        qs = y.qd[0] / d1
-        qss = (y.qdd[0] - qs * d2) / d1**2
-        return x.q[0], qs, qss
+        qs = both.qd[0, k:] / d1
+        qss = (both.qdd[0, k:] - qs * d2) / d1**2
+        return both.q[0, :k], qs, qss
 
     def __call__(self, s: Any, order: int = 0) -> np.ndarray:
         scalar = np.ndim(s) == 0
@@ -381,7 +381,7 @@ def _hermite_of(path: _PlanPath, grid: np.ndarray, speed: np.ndarray) -> Traject
         raise RetimeError("TOPP-RA's path speed is zero on a grid interval", 0.0, "stalled")
     u = (speed[1:] ** 2 - speed[:-1] ** 2) / (2 * ds)
     times = np.concatenate([[0.0], np.cumsum(2 * ds / (speed[:-1] + speed[1:]))])
-    p, dp, ddp = path(grid, 0), path(grid, 1), path(grid, 2)
+    p, dp, ddp = path.derivatives(grid)
     qd = dp * speed[:, None]
     qd[0] = 0.0
     qd[-1] = 0.0  # rest, exactly
