@@ -101,8 +101,9 @@ _PLAN_DESCRIPTION = """\
 Plan a motion: build the problem, check that a plan can exist ('planner check'
 without its search: when a proof shows none does, say why, write result.json
 and check.png, and stop), run the search (with a progress bar), re-check the
-best plans densely (certified between samples), print Tables 1 and 2, and
-write result.json, timing.json and Figures 6-13 to --out."""
+best plans densely (certified between samples), with --retime toppra retime
+the plan time-optimally and re-check it, print Tables 1 and 2, and write
+result.json, timing.json and Figures 6-13 to --out."""
 
 _CHECK_DESCRIPTION = """\
 Check whether a plan can exist, before searching: look for a proof that none
@@ -176,7 +177,7 @@ def build_parser() -> argparse.ArgumentParser:
     Every option has a help string, and the help shows its default
     (:class:`argparse.ArgumentDefaultsHelpFormatter`); tests/test_cli.py holds it so.
     """
-    from planner.task.scenario import builtin_scenario_names
+    from planner.task.scenario import RETIME_METHODS, builtin_scenario_names
 
     parser = argparse.ArgumentParser(
         prog="planner",
@@ -223,6 +224,14 @@ def build_parser() -> argparse.ArgumentParser:
         metavar="NAME",
         help="default, paper (the paper's GA as printed), cmaes or de "
         "(default: the scenario's ga.optimizer)",
+    )
+    p.add_argument(
+        "--retime",
+        choices=RETIME_METHODS,
+        default=None,
+        help="retime the verified plan time-optimally under the torque (and velocity) "
+        "limits: toppra (TOPP-RA, docs/retiming.md), or none "
+        "(default: the scenario's trajectory.retime, none unless it says so)",
     )
     p.add_argument("--no-figures", action="store_true", help="skip the PNG figures")
     p.add_argument(
@@ -393,6 +402,9 @@ def _cmd_plan(args: argparse.Namespace) -> int:
         overrides["optimizer"] = args.optimizer
     if overrides:
         scenario = scenario.replace(ga=dataclasses.replace(scenario.ga, **overrides))
+    if args.retime is not None:
+        sampling = dataclasses.replace(scenario.trajectory, retime=args.retime)
+        scenario = scenario.replace(trajectory=sampling)
 
     from planner.search.backend import requested_backend
 
@@ -400,13 +412,14 @@ def _cmd_plan(args: argparse.Namespace) -> int:
 
     from tqdm import tqdm
 
-    from planner.output.report import format_tables
+    from planner.output.report import format_tables, retiming_text
     from planner.planar import kernels
-    from planner.planning import plan
+    from planner.planning import check_retime_method, plan
     from planner.search.evaluator import general_kernels_cached
     from planner.task.problem import build_problem
     from planner.task.verification import violations
 
+    check_retime_method(scenario)  # toppra installed, before the compile and the search
     if not kernels.cached():  # a first run: compile on two cores at once where there are two
         if not args.quiet:
             print(
@@ -462,6 +475,12 @@ def _cmd_plan(args: argparse.Namespace) -> int:
         f"seed {result.seed}: F_penalty {result.evaluation.penalty:.3f}, "
         f"{result.evaluations} evaluations, {result.search_seconds:.2f} s search"
     )
+    if result.retiming is not None:
+        line = f"{retiming_text(result.retiming)} ({result.retiming.seconds:.2f} s)"
+        if result.retimed:
+            print(line)
+        else:  # the search's plan stands: say why, where warnings go
+            print("planner: " + line, file=sys.stderr)
     print("wrote " + ", ".join(str(p) for p in written))
     status = EXIT_OK
     if not result.feasible:

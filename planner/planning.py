@@ -1,9 +1,13 @@
-"""Planning: build the problem, run the optimizer, verify, report.
+"""Planning: build the problem, run the optimizer, verify, retime, report.
 
 :func:`plan` is the package's main entry point.  After the search, the hall of
 fame (the best distinct feasible individuals) is re-checked densely, best
 first, and the first that passes is the plan; when none passes, the best one
-is reported with its failed verification.
+is reported with its failed verification.  With ``trajectory.retime =
+"toppra"`` the plan's path is then retimed time-optimally
+(:func:`planner.task.retiming.retime`) and verified again; the retimed
+trajectory becomes the plan when it passes and its F_penalty is not worse
+(:class:`Retiming` records what happened).
 
 In Jupyter a :class:`Plan` shows itself: its HTML repr is the paper's Table 2
 with the verification's verdict, and :meth:`Plan.show` embeds the
@@ -13,24 +17,30 @@ self-contained meshcat replay in the cell.
 from __future__ import annotations
 
 import html
+import importlib.util
 import math
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
+from planner.exceptions import ScenarioError
 from planner.search import GenerationStats, make_optimizer
-from planner.task.objective import Evaluation, evaluate
+from planner.task.objective import Evaluation, evaluate, evaluate_plan_trajectory
 from planner.task.problem import Problem, build_problem
 from planner.task.scenario import Scenario
-from planner.task.verification import Verification, verify, violations
+from planner.task.trajectory import Trajectory
+from planner.task.verification import Verification, verify, verify_trajectory, violations
 
 if TYPE_CHECKING:
     from IPython.display import HTML
 
-__all__ = ["Plan", "plan"]
+__all__ = ["Plan", "Retiming", "check_retime_method", "matching_density", "plan"]
+
+#: :attr:`Retiming.status` values.
+RETIMING_STATUSES = ("retimed", "rejected", "failed", "skipped")
 
 #: Height of :meth:`Plan.show`'s frame: default and accepted range [px].
 SHOW_HEIGHT = 480
@@ -38,6 +48,84 @@ SHOW_HEIGHT_RANGE = (120, 4000)
 
 _TABLE_STYLE = "border-collapse:collapse;margin:0.2em 0;font-variant-numeric:tabular-nums"
 _CELL = "padding:2px 10px;border-bottom:1px solid #d8dbe0"
+
+
+def matching_density(scenario: Scenario, trajectory: Trajectory, per_plan_segment: int) -> int:
+    """Samples per segment of ``trajectory`` that sample it as densely as a plan is sampled.
+
+    A plan of the scenario's family has ``via_points + 1`` segments; at
+    ``per_plan_segment`` samples each it has ``per_plan_segment (via_points +
+    1) + 1`` samples.  The answer gives ``trajectory`` at least as many
+    (a retimed plan has one segment per TOPP-RA grid interval), and is
+    ``per_plan_segment`` itself for a trajectory of the plan's segment count.
+
+    Args:
+        scenario: The scenario (its ``trajectory.via_points``).
+        trajectory: The trajectory to sample (batch of 1).
+        per_plan_segment: Samples per segment of a plan of the family (>= 1).
+    """
+    plan_segments = scenario.trajectory.via_points + 1
+    segments = int(trajectory.durations.shape[1])
+    return max(1, -(-int(per_plan_segment) * plan_segments // segments))
+
+
+@dataclass(frozen=True)
+class Retiming:
+    """What ``trajectory.retime`` made of a plan (:func:`plan`).
+
+    Attributes:
+        method: The scenario's ``trajectory.retime`` (``"toppra"``).
+        status: ``"retimed"``: the retimed trajectory is the plan;
+            ``"rejected"``: it was made but failed the dense verification or
+            scored a higher F_penalty, and the search's trajectory stays the
+            plan; ``"failed"``: no retiming within the limits
+            (:class:`~planner.task.retiming.RetimeError`); ``"skipped"``:
+            nothing to retime (the plan's goal is out of reach).
+        reason: Why it is not the plan (empty when ``"retimed"``).
+        original_duration: The search's plan's duration [s].
+        original_penalty: Its F_penalty at the search's density.
+        duration: The retimed duration [s] (None: no retiming).
+        penalty: The retimed trajectory's F_penalty, sampled at least as
+            densely as the plan (:func:`matching_density`); None: no retiming.
+        verified: The retimed trajectory passed the dense verification.
+        margin: The torque and speed margin that held, a fraction of the
+            limits (the last one tried when ``"failed"``; None when skipped).
+        grid_points: TOPP-RA's grid points (0: no retiming).
+        segments: Segments of the retimed trajectory (0: no retiming).
+        max_torque_ratio: Largest |τ_i| / τ_i,max at the retiming's own check
+            samples (None: no retiming).
+        via_times: When the retimed motion passes the plan's via points [s].
+        toppra_status: toppra's return code, or why the retiming failed.
+        seconds: Wall time of the retiming, its verification and evaluation [s].
+    """
+
+    method: str
+    status: str
+    reason: str
+    original_duration: float
+    original_penalty: float
+    duration: float | None = None
+    penalty: float | None = None
+    verified: bool = False
+    margin: float | None = None
+    grid_points: int = 0
+    segments: int = 0
+    max_torque_ratio: float | None = None
+    via_times: tuple[float, ...] = ()
+    toppra_status: str = ""
+    seconds: float = 0.0
+
+    def __post_init__(self) -> None:
+        if self.status not in RETIMING_STATUSES:
+            raise ValueError(
+                f"Retiming.status must be one of {', '.join(RETIMING_STATUSES)}, "
+                f"got {self.status!r}"
+            )
+
+    @property
+    def retimed(self) -> bool:
+        """The retimed trajectory is the plan."""
+        return self.status == "retimed"
 
 
 @dataclass(frozen=True, eq=False)
@@ -50,13 +138,20 @@ class Plan:
     Attributes:
         scenario: The scenario planned for.
         seed: The GA seed used.
-        genes: ``(size,)`` the chosen individual's genes.
-        evaluation: Its indices at the search's density.
-        verification: Its dense re-check.
+        genes: ``(size,)`` the chosen individual's genes (the search's, also
+            when the plan was retimed).
+        evaluation: The indices of the plan's :attr:`trajectory`: the genes'
+            at the search's density, a retimed one sampled at least as
+            densely (:func:`matching_density`).
+        verification: The dense re-check of :attr:`trajectory`.
         history: GA progress, one entry per generation.
         evaluations: Chromosomes evaluated by the GA.
         candidate_rank: Rank (0 = best) in the hall of fame of the chosen individual.
-        search_seconds: Wall time of the GA and the verification [s].
+        search_seconds: Wall time of the GA and the verification [s] (the
+            retiming's is :attr:`Retiming.seconds`).
+        trajectory: The motion that is the plan (batch of 1): the genes'
+            trajectory, or the retimed one.  Left out (None), the genes'.
+        retiming: What ``trajectory.retime`` did, or None (``"none"``).
     """
 
     scenario: Scenario
@@ -68,23 +163,55 @@ class Plan:
     evaluations: int
     candidate_rank: int
     search_seconds: float
+    trajectory: Trajectory = None  # type: ignore[assignment]  # None: the genes', set below
+    retiming: Retiming | None = None
+
+    def __post_init__(self) -> None:
+        if self.trajectory is None:
+            genes_trajectory = build_problem(self.scenario).trajectory(self.genes)
+            object.__setattr__(self, "trajectory", genes_trajectory)
 
     @property
     def feasible(self) -> bool:
         """The plan passed the dense verification."""
         return self.verification.passed and self.evaluation.feasible
 
+    @property
+    def retimed(self) -> bool:
+        """The plan is the retimed trajectory (``trajectory.retime``), not the genes'."""
+        return self.retiming is not None and self.retiming.retimed
+
+    @property
+    def key_times(self) -> np.ndarray:
+        """``(m + 2,)`` when the plan starts, passes each via point, and ends [s]."""
+        ends = np.concatenate([[0.0], np.cumsum(self.trajectory.durations[0])])
+        if not self.retimed:
+            return ends
+        assert self.retiming is not None
+        return np.concatenate([[0.0], self.retiming.via_times, ends[-1:]])
+
+    @property
+    def dense_samples_per_segment(self) -> int:
+        """Samples per segment of :attr:`trajectory` at the verification's density.
+
+        ``trajectory.samples_per_segment`` x ``verify_factor`` for the genes'
+        trajectory; a retimed one gets at least as many samples in all
+        (:func:`matching_density`).
+        """
+        spec = self.scenario.trajectory
+        k = spec.samples_per_segment * spec.verify_factor
+        return matching_density(self.scenario, self.trajectory, k)
+
     def table2(self) -> list[tuple[str, str]]:
         """The paper's Table 2 for this plan: ``(quantity, value)`` rows, as in the report.
 
         The values are those of :func:`planner.output.report.format_tables`:
-        the indices of :attr:`evaluation` and the via-point times of
-        :func:`planner.output.report.key_states`, to three decimals.
+        the indices of :attr:`evaluation` and the via-point times
+        :attr:`key_times`, to three decimals.
         """
-        from planner.output.report import key_states, table2_rows
+        from planner.output.report import table2_rows
 
-        times = key_states(build_problem(self.scenario), self.genes).times
-        return table2_rows(self, times)
+        return table2_rows(self, self.key_times)
 
     def _repr_html_(self) -> str:
         """Jupyter's view of the plan: Table 2 and the dense verification's verdict."""
@@ -187,12 +314,36 @@ class Plan:
         return HTML(frame)
 
 
+def check_retime_method(scenario: Scenario) -> None:
+    """Fail at once when the scenario's ``trajectory.retime`` cannot run here.
+
+    Raises:
+        ScenarioError: ``"toppra"`` without the ``toppra`` package installed.
+    """
+    method = scenario.trajectory.retime
+    if method == "toppra" and importlib.util.find_spec("toppra") is None:
+        raise ScenarioError(
+            "trajectory.retime",
+            "'toppra' needs the 'toppra' package: pip install 'planner[baselines]' "
+            '(or retime = "none")',
+            method,
+        )
+
+
 def plan(
     scenario: Scenario | Problem,
     seed: int | None = None,
     progress: Callable[[GenerationStats], None] | None = None,
 ) -> Plan:
     """Plan a motion with the scenario's optimizer (``ga.optimizer``).
+
+    With ``trajectory.retime = "toppra"``, the verified plan's path is then
+    retimed (:func:`planner.task.retiming.retime`) and the retimed trajectory
+    verified at the plan's sample count (:func:`matching_density`); it becomes
+    the plan (:attr:`Plan.trajectory`, :attr:`Plan.evaluation`,
+    :attr:`Plan.verification`) when it passes and its F_penalty is not
+    worse.  :attr:`Plan.retiming` says what happened; a retiming that fails
+    leaves the search's plan, and says why.
 
     Args:
         scenario: The scenario (or an already built problem).
@@ -201,12 +352,17 @@ def plan(
 
     Returns:
         The plan; check :attr:`Plan.feasible`.
+
+    Raises:
+        ScenarioError: ``trajectory.retime = "toppra"`` without toppra
+            installed (before the search).
     """
     problem = scenario if isinstance(scenario, Problem) else build_problem(scenario)
     sc = problem.scenario
     seed = sc.ga.seed if seed is None else int(seed)
     if seed < 0:
         raise ValueError(f"seed must be >= 0, got {seed}")
+    check_retime_method(sc)
     t0 = time.perf_counter()
     rng = np.random.default_rng(seed)
     result = make_optimizer(problem, sc.ga).run(rng, progress)
@@ -221,14 +377,97 @@ def plan(
     assert check is not None
     genes = result.candidates[chosen].copy()
     elapsed = time.perf_counter() - t0
+    evaluation = evaluate(problem, genes)
+    trajectory = problem.trajectory(genes)
+    retiming = None
+    if sc.trajectory.retime != "none":
+        trajectory, evaluation, check, retiming = _retime(
+            problem, genes, trajectory, evaluation, check
+        )
     return Plan(
         scenario=sc,
         seed=seed,
         genes=genes,
-        evaluation=evaluate(problem, genes),
+        evaluation=evaluation,
         verification=check,
         history=result.history,
         evaluations=result.evaluations,
         candidate_rank=chosen,
         search_seconds=elapsed,
+        trajectory=trajectory,
+        retiming=retiming,
     )
+
+
+def _retime(
+    problem: Problem,
+    genes: np.ndarray,
+    trajectory: Trajectory,
+    evaluation: Evaluation,
+    verification: Verification,
+) -> tuple[Trajectory, Evaluation, Verification, Retiming]:
+    """The plan after ``trajectory.retime``: the retimed one if it passes and is not worse.
+
+    Returns:
+        The plan's trajectory, evaluation and verification (the retimed
+        trajectory's, or the arguments unchanged), and the record.
+    """
+    from planner.task.retiming import RetimeError, retime
+
+    sc = problem.scenario
+    spec = sc.trajectory
+    t0 = time.perf_counter()
+
+    def record(status: str, reason: str = "", **done: Any) -> Retiming:
+        return Retiming(
+            method=spec.retime,
+            status=status,
+            reason=reason,
+            original_duration=float(trajectory.total_time[0]),
+            original_penalty=float(evaluation.penalty),
+            seconds=time.perf_counter() - t0,
+            **done,
+        )
+
+    keep = (trajectory, evaluation, verification)
+    if not evaluation.reachable:
+        return *keep, record("skipped", "the plan's goal is out of reach: no motion to retime")
+    try:
+        r = retime(problem, trajectory)
+    except RetimeError as exc:
+        return *keep, record("failed", str(exc), margin=exc.margin, toppra_status=exc.status)
+    new = r.trajectory
+    k_verify = matching_density(sc, new, spec.samples_per_segment * spec.verify_factor)
+    v = verify_trajectory(problem, new, k_verify)
+    e = evaluate_plan_trajectory(
+        problem, genes, new, matching_density(sc, new, spec.samples_per_segment)
+    )
+    if not v.passed:
+        status = "rejected"
+        reason = "the retimed trajectory failed the dense verification: " + (
+            "; ".join(violations(v)) or "a check failed"
+        )
+    elif not e.penalty <= evaluation.penalty:
+        status = "rejected"
+        reason = (
+            f"the retimed trajectory's F_penalty {e.penalty:.3f} is worse than "
+            f"the plan's {evaluation.penalty:.3f}"
+        )
+    else:
+        status, reason = "retimed", ""
+    done = record(
+        status,
+        reason,
+        duration=r.duration,
+        penalty=float(e.penalty),
+        verified=v.passed,
+        margin=r.margin,
+        grid_points=r.grid_points,
+        segments=int(new.durations.shape[1]),
+        max_torque_ratio=r.max_torque_ratio,
+        via_times=r.via_times,
+        toppra_status=r.status,
+    )
+    if status == "retimed":
+        return new, e, v, done
+    return *keep, done

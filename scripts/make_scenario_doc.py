@@ -374,6 +374,12 @@ BOUNDS: dict[str, Bound] = {
         accept=(2,),
     ),
     "trajectory.verify_factor": Bound("≥ 10", reject=(9, 0), accept=(10,)),
+    "trajectory.retime": Bound(
+        _or(sc.RETIME_METHODS),
+        reject=("topra", "TOPPRA", "", "true"),
+        accept=sc.RETIME_METHODS,
+        build='"toppra" needs `pip install -e ".[baselines]"` (checked before the search)',
+    ),
     "bounds.via_angle": _INTERVAL,
     "bounds.via_velocity": _INTERVAL,
     "bounds.segment_time": Bound(

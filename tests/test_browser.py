@@ -402,6 +402,45 @@ def test_html_time_parameter_pauses_there(chromium, pages, tmp_path):
     assert 'id="replay-error" hidden' in dom  # WebGL started
 
 
+@pytest.fixture(scope="module")
+def retimed_page(tmp_path_factory):
+    """The free plan retimed by TOPP-RA (1000 segments, via point at 0.68 s, not 2.0 s):
+    its result (as ``planner plan --retime toppra`` writes the trajectory and the
+    ``"retiming"`` block) and its HTML replay."""
+    pytest.importorskip("toppra")
+    from planner.task.retiming import retime
+
+    tmp = tmp_path_factory.mktemp("retimed")
+    sc = planner.load_scenario()
+    problem = planner.build_problem(sc)
+    r = retime(problem, problem.trajectory(FREE_GENES))
+    data = replay_data(sc, FREE_GENES)
+    data["trajectory"]["durations"] = r.trajectory.durations[0].tolist()
+    data["trajectory"]["coefficients"] = r.trajectory.coefficients[0].tolist()
+    data["retiming"] = {"status": "retimed", "via_times": list(r.via_times)}
+    res = load_result(write_json(data, tmp / "retimed.json"))
+    scene = ReplayScene(res)
+    return write_html(res, tmp / "retimed.html", scene=scene), scene, problem, r
+
+
+def test_retimed_html_shows_the_arm_at_the_via_point_at_the_retimed_time(
+    chromium, retimed_page, tmp_path
+):
+    page, scene, problem, r = retimed_page
+    (t_via,) = r.via_times
+    np.testing.assert_allclose(scene.q_at(np.array([t_via]))[0], FREE_GENES[:3], atol=1e-9)
+    shot = screenshot(chromium, page.as_uri() + f"?t={t_via:.4f}", tmp_path, "retimed")
+    orange = mass_orange(shot)
+    tips = scene.camera.project(_tip_points(scene, t_via), WIDTH, HEIGHT)
+    for p in tips:
+        assert near(orange, p, 8) > 10, f"no mass sphere at {p.round()} px at t={t_via} s"
+    # the plan in its own (slower) time is elsewhere then: the page plays the retimed motion
+    slow = problem.trajectory(FREE_GENES).at(np.array([t_via])).q[0]
+    tool = scene.camera.project(scene.joint_positions(slow)[-1:], WIDTH, HEIGHT)[0]
+    assert np.linalg.norm(tool - tips[-1]) > 60
+    assert near(orange, tool, 4) == 0
+
+
 def test_html_play_pause_and_time_slider(browser, pages):
     page, scene, _ = pages["free"]
     T = scene.result.duration

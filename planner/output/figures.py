@@ -21,6 +21,11 @@
   individual's travel time, joint distance and path length over the
   generations (generations before the first feasible individual are left out).
 
+Figures 6-10 show the plan's :attr:`~planner.planning.Plan.trajectory`: the
+retimed one when ``trajectory.retime`` made it the plan, with its via points
+where the retimed motion passes them, sampled as densely as the plan's
+verification samples it.
+
 Every figure is a standalone :class:`matplotlib.figure.Figure` on the Agg
 canvas (no pyplot state), and every file is written atomically.  Matplotlib is
 imported when a figure is first drawn, not with this module.  The axes are
@@ -135,6 +140,7 @@ class _Motion:
             base), the joint origins and the end effector at the start, via
             and final times [m]; None for planar plans.
         xyz: Spatial plans: ``(N, n + 2, 3)`` the same at the dense samples.
+        note: What the titles add: ``" (retimed)"`` for a retimed plan, else "".
     """
 
     problem: Problem
@@ -148,6 +154,7 @@ class _Motion:
     xy: np.ndarray
     ends_xyz: np.ndarray | None = None
     xyz: np.ndarray | None = None
+    note: str = ""
 
 
 def _skeleton(problem: Problem, q: np.ndarray) -> np.ndarray:
@@ -158,12 +165,12 @@ def _skeleton(problem: Problem, q: np.ndarray) -> np.ndarray:
 
 
 def _motion(plan: Plan) -> _Motion:
+    """The plan's :attr:`~planner.planning.Plan.trajectory` (retimed or not), sampled."""
     problem = build_problem(plan.scenario)
-    traj = problem.trajectory(plan.genes)
-    spec = plan.scenario.trajectory
-    dense = traj.sample(spec.samples_per_segment * spec.verify_factor)
+    traj = plan.trajectory
+    dense = traj.sample(plan.dense_samples_per_segment)
     tau = problem.dynamics.torques(dense.q[0], dense.qd[0], dense.qdd[0])
-    ends = np.concatenate([[0.0], np.cumsum(traj.durations[0])])
+    ends = plan.key_times
     via_times = ends[1:-1]
     via = traj.at(via_times)
     via_tau = problem.dynamics.torques(via.q[0], via.qd[0], via.qdd[0])
@@ -182,6 +189,7 @@ def _motion(plan: Plan) -> _Motion:
         ends_xy=point_positions_xy(problem.robot, q_ends),
         xy=point_positions_xy(problem.robot, dense.q[0]),
         **spatial,
+        note=" (retimed)" if plan.retimed else "",
     )
 
 
@@ -520,7 +528,7 @@ def _fig_path(plan: Plan, mo: _Motion) -> Figure:
     _title(
         ax,
         f"Fig. 6: Cartesian path with obstacle avoidance\n"
-        f"{ok}, min clearance {clear:.3f} m, t_total {plan.evaluation.t_total:.3f} s",
+        f"{ok}, min clearance {clear:.3f} m, t_total {plan.evaluation.t_total:.3f} s{mo.note}",
     )
     ax.grid(True, alpha=0.3)
     legend = fig.legend(handles=handles, loc="outside right upper", fontsize=8)
@@ -917,7 +925,7 @@ def _fig_path_spatial(plan: Plan, mo: _Motion) -> Figure:
         0.5,
         1.0 - _PAD * fig.dpi / fig.bbox.height,
         f"Fig. 6: Cartesian path with obstacle avoidance, in three views\n"
-        f"{ok}, {clear}, t_total {plan.evaluation.t_total:.3f} s",
+        f"{ok}, {clear}, t_total {plan.evaluation.t_total:.3f} s{mo.note}",
         ha="center",
         va="top",
         fontsize=10,
@@ -972,7 +980,7 @@ def _fig_time(
     ax.set_xlim(0.0, float(mo.ends[-1]))
     ax.set_xlabel("time [s]")
     ax.set_ylabel(ylabel)
-    _title(ax, f"Fig. {number}: {title}")
+    _title(ax, f"Fig. {number}: {title}{mo.note}")
     ax.grid(True, alpha=0.3)
     ncols = 3 if spatial else min(n + 1, 4)  # the joint names are wider than "joint i"
     legend = fig.legend(loc="outside lower center", fontsize=8, ncols=ncols)

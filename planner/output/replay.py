@@ -51,6 +51,9 @@ class LoadedResult:
         trajectory: The joint trajectory, a batch of one.
         feasible: Whether the plan passed the dense verification (``None`` if
             the result does not say).
+        retimed_via_times: A retimed plan's via-point times [s] (its
+            ``"retiming"`` block's), or None: the segment ends are the via
+            points.
     """
 
     source: str
@@ -62,6 +65,7 @@ class LoadedResult:
     q_start: np.ndarray
     trajectory: Trajectory
     feasible: bool | None
+    retimed_via_times: np.ndarray | None = None
 
     @property
     def duration(self) -> float:
@@ -75,7 +79,14 @@ class LoadedResult:
 
     @property
     def via_times(self) -> np.ndarray:
-        """``(S - 1,)`` times at which the arm passes the via points [s]."""
+        """``(m,)`` times at which the arm passes the via points [s].
+
+        The ends of the trajectory's segments but the last; for a retimed
+        plan (one segment per TOPP-RA grid interval), the times its
+        ``"retiming"`` block records.
+        """
+        if self.retimed_via_times is not None:
+            return self.retimed_via_times
         return self.segment_ends[1:-1]
 
     @property
@@ -219,6 +230,7 @@ def result_from_dict(data: Mapping[str, Any], source: str = "<dict>") -> LoadedR
         raise ResultError(source, "'genes' must map gene names to numbers")
     genes = {str(k): float(v) for k, v in genes_raw.items()}
 
+    via_times = _retimed_via_times(source, data, float(durations.sum()))
     urdf_path = _find_urdf(source, data, scenario)
     feasible = data.get("feasible")
     return LoadedResult(
@@ -231,7 +243,23 @@ def result_from_dict(data: Mapping[str, Any], source: str = "<dict>") -> LoadedR
         q_start=q_start,
         trajectory=Trajectory(coefficients=coeffs[None], durations=durations[None]),
         feasible=bool(feasible) if isinstance(feasible, bool) else None,
+        retimed_via_times=via_times,
     )
+
+
+def _retimed_via_times(source: str, data: Mapping[str, Any], duration: float) -> np.ndarray | None:
+    """The via-point times of a retimed plan's ``"retiming"`` block, checked; else None."""
+    block = data.get("retiming")
+    if block is None:
+        return None
+    if not isinstance(block, Mapping):
+        raise ResultError(source, "'retiming' must be an object")
+    if block.get("status") != "retimed":  # the trajectory is the search's
+        return None
+    times = _array(source, "retiming.via_times", block.get("via_times"), 1)
+    if not ((times > 0).all() and (times < duration).all() and (np.diff(times) > 0).all()):
+        raise ResultError(source, f"'retiming.via_times' must increase within (0, {duration:g}) s")
+    return times
 
 
 def _find_urdf(source: str, data: Mapping[str, Any], scenario: Scenario) -> Path:

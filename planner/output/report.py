@@ -3,9 +3,13 @@
 result.json (``FORMAT``, version ``FORMAT_VERSION``) holds the scenario, the
 seed, the genes by name, every index, the dense verification, the trajectory
 (durations and polynomial coefficients, enough to replay it without the
-optimizer) and the per-generation history.  Timings are kept apart, in
-timing.json (:func:`timing_dict`), so that the same scenario and seed give a
-byte-identical result.json.
+optimizer) and the per-generation history.  The indices, the verification,
+the key states and the trajectory are those of the plan's
+:attr:`~planner.planning.Plan.trajectory`: the retimed one when the
+scenario's ``trajectory.retime`` made it the plan, and then a ``"retiming"``
+block (:class:`~planner.planning.Retiming`) says so.  Timings are kept
+apart, in timing.json (:func:`timing_dict`), so that the same scenario and
+seed give a byte-identical result.json.
 """
 
 from __future__ import annotations
@@ -19,9 +23,10 @@ from typing import IO, TYPE_CHECKING, Any, NamedTuple
 import numpy as np
 
 from planner.files import write_atomic
-from planner.planning import Plan
+from planner.planning import Plan, Retiming
 from planner.task.objective import Evaluation
 from planner.task.problem import Problem, build_problem
+from planner.task.trajectory import Trajectory
 from planner.task.verification import violations
 
 if TYPE_CHECKING:
@@ -36,9 +41,12 @@ __all__ = [
     "indices_dict",
     "infeasible_dict",
     "key_states",
+    "plan_key_states",
     "result_dict",
     "result_text",
+    "retiming_text",
     "timing_dict",
+    "trajectory_key_states",
     "write_json",
 ]
 
@@ -67,19 +75,46 @@ class KeyStates(NamedTuple):
 
 
 def key_states(problem: Problem, genes: np.ndarray) -> KeyStates:
-    """Table 1's states: start, each via point, goal, and dense maxima."""
+    """Table 1's states of the genes' trajectory: start, each via point, goal, and dense maxima."""
     traj = problem.trajectory(genes)
     ends = np.concatenate([[0.0], np.cumsum(traj.durations[0])])
-    m = len(ends) - 2
-    labels = ("t=0", *(f"via {k + 1}" if m > 1 else "via" for k in range(m)), "final")
-    s = traj.at(ends)
-    tau = problem.dynamics.torques(s.q[0], s.qd[0], s.qdd[0])
     k = problem.scenario.trajectory.samples_per_segment * problem.scenario.trajectory.verify_factor
-    dense = traj.sample(k)
+    return trajectory_key_states(problem, traj, ends, k)
+
+
+def plan_key_states(plan: Plan, problem: Problem | None = None) -> KeyStates:
+    """Table 1's states of a plan's :attr:`~planner.planning.Plan.trajectory` (retimed or not).
+
+    At :attr:`~planner.planning.Plan.key_times`, the dense maxima at
+    :attr:`~planner.planning.Plan.dense_samples_per_segment`; for a plan
+    that was not retimed, :func:`key_states` of its genes.
+    """
+    problem = build_problem(plan.scenario) if problem is None else problem
+    return trajectory_key_states(
+        problem, plan.trajectory, plan.key_times, plan.dense_samples_per_segment
+    )
+
+
+def trajectory_key_states(
+    problem: Problem, trajectory: Trajectory, times: np.ndarray, samples_per_segment: int
+) -> KeyStates:
+    """Table 1's states of any trajectory of the problem's arm.
+
+    Args:
+        problem: The built problem.
+        trajectory: The motion (batch of 1).
+        times: ``(m + 2,)`` its start, via point and final times [s].
+        samples_per_segment: Density of the maxima over the motion.
+    """
+    m = len(times) - 2
+    labels = ("t=0", *(f"via {k + 1}" if m > 1 else "via" for k in range(m)), "final")
+    s = trajectory.at(times)
+    tau = problem.dynamics.torques(s.q[0], s.qd[0], s.qdd[0])
+    dense = trajectory.sample(samples_per_segment)
     dense_tau = problem.dynamics.torques(dense.q[0], dense.qd[0], dense.qdd[0])
     return KeyStates(
         labels=labels,
-        times=ends,
+        times=times,
         q=s.q[0],
         tau=tau,
         max_abs_q=np.abs(dense.q[0]).max(axis=0),
@@ -100,7 +135,7 @@ def table2_rows(plan: Plan, times: np.ndarray) -> list[tuple[str, str]]:
             :func:`key_states`).
     """
     e = plan.evaluation
-    return [
+    rows = [
         ("path traveling time [s]", f"{e.t_total:.3f}"),
         ("total joints moving distance [rad]", f"{e.f_theta:.3f}"),
         ("path length [m]", f"{e.f_traj:.3f}"),
@@ -108,12 +143,16 @@ def table2_rows(plan: Plan, times: np.ndarray) -> list[tuple[str, str]]:
         ("torque excess f_torque [N·m]", f"{e.f_torque:.3f}"),
         ("F_penalty", f"{e.penalty:.3f}"),
     ]
+    r = plan.retiming
+    if r is not None and r.retimed:
+        rows.append((f"retimed ({r.method}) from time [s]", f"{r.original_duration:.3f}"))
+    return rows
 
 
 def format_tables(plan: Plan) -> str:
     """The paper's Table 1 and Table 2 for a plan, as text."""
     problem = build_problem(plan.scenario)
-    ks = key_states(problem, plan.genes)
+    ks = plan_key_states(plan, problem)
     n = problem.robot.nq
     head = "  " + " " * 22 + "".join(f"{'joint' + str(i + 1):>10}" for i in range(n))
     lines = ["Table 1: joint angles and torques", head, " joint angle [rad]"]
@@ -150,6 +189,18 @@ def format_tables(plan: Plan) -> str:
             f"at t={w.time:.3f} s"
         )
     return "\n".join(lines)
+
+
+def retiming_text(r: Retiming) -> str:
+    """What the retiming did, in one line."""
+    head = f"Retiming ({r.method}): "
+    if r.retimed:
+        return (
+            head + f"retimed, T {r.original_duration:.3f} -> {r.duration:.3f} s, F_penalty "
+            f"{r.original_penalty:.3f} -> {r.penalty:.3f} (margin {r.margin:g}, "
+            f"{r.segments} segments)"
+        )
+    return head + f"{r.status}; the search's plan is kept: {r.reason}"
 
 
 def _jsonable(value: Any) -> Any:
@@ -196,8 +247,8 @@ def indices_dict(evaluation: Evaluation) -> dict[str, Any]:
 def result_dict(plan: Plan) -> dict[str, Any]:
     """Everything about a plan, as JSON-ready data."""
     problem = build_problem(plan.scenario)
-    traj = problem.trajectory(plan.genes)
-    ks = key_states(problem, plan.genes)
+    traj = plan.trajectory
+    ks = plan_key_states(plan, problem)
     e = plan.evaluation
     indices = indices_dict(e)
     v = plan.verification
@@ -206,6 +257,10 @@ def result_dict(plan: Plan) -> dict[str, Any]:
     verification["violations"] = violations(v)
     if v.worst_torque is not None:
         verification["worst_torque"]["excess"] = v.worst_torque.excess
+    retiming: dict[str, Any] = {}
+    if plan.retiming is not None:
+        retiming["retiming"] = _jsonable(plan.retiming)
+        del retiming["retiming"]["seconds"]  # a wall time: timing.json's
     return _jsonable(
         {
             **_header(problem),
@@ -228,6 +283,7 @@ def result_dict(plan: Plan) -> dict[str, Any]:
                 "durations": traj.durations[0],
                 "coefficients": traj.coefficients[0],
             },
+            **retiming,
             "evaluations": plan.evaluations,
             "candidate_rank": plan.candidate_rank,
             "history": [dataclasses.asdict(h) for h in plan.history],
@@ -288,7 +344,10 @@ def check_dict(problem: Problem, feasibility: Feasibility) -> dict[str, Any]:
 
 def timing_dict(plan: Plan) -> dict[str, Any]:
     """The run's timings (timing.json), kept apart from the reproducible result."""
-    return _jsonable({"format": FORMAT + ".timing", "search_seconds": plan.search_seconds})
+    data: dict[str, Any] = {"format": FORMAT + ".timing", "search_seconds": plan.search_seconds}
+    if plan.retiming is not None:
+        data["retime_seconds"] = plan.retiming.seconds
+    return _jsonable(data)
 
 
 def result_text(data: dict[str, Any]) -> str:

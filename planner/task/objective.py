@@ -55,6 +55,7 @@ __all__ = [
     "Evaluation",
     "evaluate",
     "evaluate_batch",
+    "evaluate_plan_trajectory",
     "evaluate_trajectory",
     "indices",
 ]
@@ -431,6 +432,42 @@ def evaluate(
         raise ValueError("evaluate takes one individual; use evaluate_batch for more")
     k = samples_per_segment or problem.scenario.trajectory.samples_per_segment
     s, durations, reachable = sample_genes(problem, g, k)
+    return _evaluation(problem, g[0], s, durations, reachable)
+
+
+def evaluate_plan_trajectory(
+    problem: Problem, genes: np.ndarray, trajectory: Trajectory, samples_per_segment: int
+) -> Evaluation:
+    """The :class:`Evaluation` of a plan that moves along ``trajectory`` (a retimed one).
+
+    The indices of :func:`evaluate_trajectory` (the goal counts as reached)
+    and the clearances of :func:`evaluate`, at ``samples_per_segment``
+    samples per segment of the trajectory; :attr:`Evaluation.genes` are
+    ``genes`` (the search's, which no longer time the motion).
+
+    Args:
+        problem: The built problem.
+        genes: ``(size,)`` the plan's genes, in chromosome order.
+        trajectory: Its motion (batch of 1), any segment count.
+        samples_per_segment: Sampling density (>= 1).
+    """
+    g = problem.chromosome.check(genes)
+    if g.shape[0] != 1 or trajectory.batch != 1:
+        raise ValueError("evaluate_plan_trajectory takes one individual and one trajectory")
+    if int(samples_per_segment) < 1:
+        raise ValueError(f"samples_per_segment must be at least 1, got {samples_per_segment!r}")
+    s = trajectory.sample(int(samples_per_segment))
+    return _evaluation(problem, g[0], s, trajectory.durations, np.ones(1, dtype=bool))
+
+
+def _evaluation(
+    problem: Problem,
+    genes: np.ndarray,
+    s: TrajectorySamples,
+    durations: np.ndarray,
+    reachable: np.ndarray,
+) -> Evaluation:
+    """The :class:`Evaluation` of one individual's samples (batch of one)."""
     e = _every_sample(problem, s, durations, reachable)
     k_obs = problem.collision.n_obstacles
     if reachable[0]:
@@ -438,7 +475,7 @@ def evaluate(
     else:
         clearance = np.full(k_obs, np.nan)
     return Evaluation(
-        genes=problem.chromosome.as_dict(g[0]),
+        genes=problem.chromosome.as_dict(genes),
         t_total=float(e.t_total[0]),
         f_theta=float(e.f_theta[0]),
         f_traj=float(e.f_traj[0]),

@@ -50,6 +50,7 @@ import numpy as np
 
 from planner.model.dynamics import rnea_function
 from planner.task.problem import Problem
+from planner.task.time_optimal import fraction_of, path_derivatives, path_order, sigma_of
 from planner.task.trajectory import Trajectory
 
 __all__ = [
@@ -99,6 +100,9 @@ class Retimed:
         max_torque_ratio: Largest |τ_i| / τ_i,max over the check's samples.
         status: toppra's return code (``"Ok"``).
         seconds: Wall time of the retiming, every margin tried [s].
+        via_times: When the retimed motion passes the plan's via points (the
+            ends of its segments but the last) [s]: knots of the retimed
+            trajectory, since the grid holds them.
     """
 
     trajectory: Trajectory
@@ -108,6 +112,7 @@ class Retimed:
     max_torque_ratio: float
     status: str
     seconds: float
+    via_times: tuple[float, ...] = ()
 
     @property
     def duration(self) -> float:
@@ -174,53 +179,21 @@ class _PlanPath:
     def __init__(self, trajectory: Trajectory) -> None:
         self.trajectory = trajectory
         self.end = float(trajectory.total_time[0])
-        ends = trajectory.at(np.array([0.0, self.end]))
-        scale = 1.0 + float(np.abs(trajectory.sample(20).qdd).max())
-        #: 3: the smoothstep map (zero accelerations at both ends); 2: the cosine map
-        self.order = 3 if float(np.abs(ends.qdd).max()) <= 1e-9 * scale else 2
-
-    def _sigma(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """σ, dσ/dx and d²σ/dx² at fractions x of the plan's time."""
-        if self.order == 3:
-            sigma = x**3 * (10.0 - 15.0 * x + 6.0 * x**2)
-            d1 = 30.0 * x**2 * (1.0 - x) ** 2
-            d2 = 60.0 * x * (1.0 - x) * (1.0 - 2.0 * x)
-            return sigma, d1, d2
-        return (
-            0.5 * (1.0 - np.cos(np.pi * x)),
-            0.5 * np.pi * np.sin(np.pi * x),
-            (0.5 * np.pi**2 * np.cos(np.pi * x)),
-        )
+        #: SMOOTHSTEP (zero accelerations at both ends) or COSINE (:func:`path_order`)
+        self.order = int(path_order(trajectory)[0])
 
     def parameter_of(self, s: np.ndarray) -> np.ndarray:
         """The parameter σ at the plan's times s [s]."""
-        return self._sigma(np.asarray(s, dtype=float) / self.end)[0]
+        return sigma_of(self.order, np.asarray(s, dtype=float) / self.end)[0]
 
     def time_of(self, sigma: np.ndarray) -> np.ndarray:
-        """The plan's time s [s] at parameters σ (σ is increasing: bisection, to rounding)."""
-        target = np.clip(np.asarray(sigma, dtype=float), 0.0, 1.0)
-        if self.order == 2:
-            return self.end / np.pi * np.arccos(1.0 - 2.0 * target)
-        lo, hi = np.zeros_like(target), np.ones_like(target)
-        for _ in range(60):
-            mid = 0.5 * (lo + hi)
-            below = self._sigma(mid)[0] < target
-            lo, hi = np.where(below, mid, lo), np.where(below, hi, mid)
-        return self.end * 0.5 * (lo + hi)
+        """The plan's time s [s] at parameters σ (:func:`fraction_of`)."""
+        return self.end * fraction_of(self.order, sigma)
 
     def derivatives(self, sigma: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """q, dq/dσ and d²q/dσ² at ``(K,)`` parameters: ``(K, n)`` each."""
-        T = self.end
-        s = self.time_of(np.asarray(sigma, dtype=float))
-        inner = np.clip(s, 1e-6 * T, T - 1e-6 * T)
-        both = self.trajectory.at(np.concatenate([s, inner]))  # angles at s, rates inside
-        k = len(s)
-        _, d1, d2 = self._sigma(inner / T)
-        d1 = (d1 / T)[:, None]  # dσ/ds
-        d2 = (d2 / T**2)[:, None]  # d²σ/ds²
-        qs = both.qd[0, k:] / d1
-        qss = (both.qdd[0, k:] - qs * d2) / d1**2
-        return both.q[0, :k], qs, qss
+        """q, dq/dσ and d²q/dσ² at ``(K,)`` parameters, ``(K, n)`` each."""
+        q, qs, qss = path_derivatives(self.trajectory, np.asarray(sigma, dtype=float), self.order)
+        return q[0], qs[0], qss[0]
 
     def __call__(self, s: Any, order: int = 0) -> np.ndarray:
         scalar = np.ndim(s) == 0
@@ -342,6 +315,7 @@ def retime(
                 max_torque_ratio=ratio,
                 status=status,
                 seconds=time.perf_counter() - t0,
+                via_times=_via_times(path, grid, retimed),
             )
         if m * MARGIN_GROWTH > max_margin:
             why = "a joint speed" if fast and ratio <= 1.0 else f"torque {ratio:.4f} x a limit"
@@ -364,6 +338,14 @@ def _grid(path: _PlanPath, points: int) -> np.ndarray:
     grid = np.unique(np.concatenate([np.linspace(0.0, 1.0, points), [0.0, 1.0], ends[:-1]]))
     keep = np.concatenate([[True], np.diff(grid) > 1e-12])
     return np.clip(grid[keep], 0.0, 1.0)
+
+
+def _via_times(path: _PlanPath, grid: np.ndarray, retimed: Trajectory) -> tuple[float, ...]:
+    """The retimed trajectory's times [s] at the plan's via points: its knots at their σ."""
+    vias = path.parameter_of(np.cumsum(path.trajectory.durations[0])[:-1])
+    index = np.abs(grid[None, :] - vias[:, None]).argmin(axis=1)
+    knots = np.concatenate([[0.0], np.cumsum(retimed.durations[0])])
+    return tuple(float(knots[i]) for i in index)
 
 
 def _hermite_of(path: _PlanPath, grid: np.ndarray, speed: np.ndarray) -> Trajectory:

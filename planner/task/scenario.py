@@ -295,16 +295,20 @@ class ConstraintsSpec:
 OBSTACLE_SHAPES = ("circle", "sphere", "box", "cylinder", "capsule", "halfspace")
 
 
-def _one_of(key: str, value: object, choices: tuple[str, ...]) -> None:
+def _one_of(key: str, value: object, choices: tuple[str, ...], name_value: bool = False) -> None:
     """Raise a :class:`ScenarioError` for ``key`` unless ``value`` is one of ``choices``.
 
-    The message lists the choices and names the closest one.
+    The message lists the choices and names the closest one; with
+    ``name_value`` it starts with the bad value itself.
     """
     if value in choices:
         return
     close = get_close_matches(str(value), choices, n=1)
     hint = f" (did you mean '{close[0]}'?)" if close else ""
-    raise ScenarioError(key, f"must be one of {', '.join(repr(n) for n in choices)}{hint}", value)
+    head = f"{value!r} is not valid: " if name_value else ""
+    raise ScenarioError(
+        key, f"{head}must be one of {', '.join(repr(n) for n in choices)}{hint}", value
+    )
 
 
 #: The dimensions [m] each shape needs (besides its placement).
@@ -397,6 +401,11 @@ class Obstacle:
         return self.shape == "circle"
 
 
+#: Values of ``trajectory.retime``: none (the paper's family as searched), or
+#: TOPP-RA's time-optimal retiming of the plan (:mod:`planner.task.retiming`).
+RETIME_METHODS = ("none", "toppra")
+
+
 @dataclass(frozen=True)
 class SamplingSpec:
     """Trajectory structure and how densely it is checked.
@@ -405,13 +414,20 @@ class SamplingSpec:
         via_points: Number m_p of via points (>= 1).
         samples_per_segment: Time samples per segment in the search.
         verify_factor: Density multiplier of the final check (>= 10).
+        retime: ``"none"`` (the default: the plan is the search's polynomials,
+            as the paper's) or ``"toppra"``: the verified plan's path is
+            retimed time-optimally under the torque (and velocity) limits,
+            verified again, and becomes the plan when it passes and its
+            F_penalty is not worse (:func:`planner.plan`, docs/retiming.md).
     """
 
     via_points: int = 1
     samples_per_segment: int = 50
     verify_factor: int = 10
+    retime: str = "none"
 
     def __post_init__(self) -> None:
+        _one_of("trajectory.retime", self.retime, RETIME_METHODS, name_value=True)
         if not 1 <= self.via_points <= MAX_VIA_POINTS:
             raise ScenarioError(
                 "trajectory.via_points", f"must lie in [1, {MAX_VIA_POINTS}]", self.via_points
@@ -676,6 +692,10 @@ class Scenario:
                 del robot[key]
         if "locked_joints" in robot:
             robot["locked_joints"] = dict(self.robot.locked_joints)
+        if self.trajectory.retime == "none":
+            # the default is left out: result.json and a sweep's variant hashes stay those
+            # of the scenario as it was before the key existed
+            del out["trajectory"]["retime"]
         out["obstacles"] = []
         for o in self.obstacles:
             d = _plain(dataclasses.asdict(o))
@@ -820,8 +840,9 @@ def _toml_value(key: str, v: Any) -> str:
 def scenario_toml(scenario: Scenario) -> str:
     """The scenario as TOML text that :func:`load_scenario` reads back to the same scenario.
 
-    Every key is written (defaults included), except those whose value is
-    None (unset); relative paths stay relative to :attr:`Scenario.base_dir`.
+    Every key of :meth:`Scenario.to_dict` is written (defaults included;
+    unset keys, empty lists and ``trajectory.retime = "none"`` are left
+    out); relative paths stay relative to :attr:`Scenario.base_dir`.
     """
     data = scenario.to_dict()
     lines: list[str] = []
