@@ -206,12 +206,12 @@ class Plan:
         """The paper's Table 2 for this plan: ``(quantity, value)`` rows, as in the report.
 
         The values are those of :func:`planner.output.report.format_tables`:
-        the indices of :attr:`evaluation` and the via-point times
-        :attr:`key_times`, to three decimals.
+        the indices of :attr:`evaluation`, the via-point times
+        :attr:`key_times` and the torque rate and steps, to three decimals.
         """
-        from planner.output.report import table2_rows
+        from planner.output.report import plan_key_states, table2_rows
 
-        return table2_rows(self, self.key_times)
+        return table2_rows(self, plan_key_states(self))
 
     def _repr_html_(self) -> str:
         """Jupyter's view of the plan: Table 2 and the dense verification's verdict."""

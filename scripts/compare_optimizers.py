@@ -53,7 +53,10 @@ from typing import Any
 
 import numpy as np
 
-OPTIMIZERS = ("default", "paper", "cmaes", "de", "rrt_toppra")
+OPTIMIZERS = ("default", "paper", "cmaes", "de", "rrt_toppra", "retimed")
+#: The default optimizer with ``trajectory.retime = "toppra"``: the search's plan retimed
+#: time-optimally (docs/retiming.md).  Not the paper's family: left out of the best known.
+RETIMED = "retimed"
 #: The standard pipeline of spatial arms (OMPL's RRT-Connect, then TOPP-RA), run on
 #: the spatial scenarios only; the GA optimizers other than "default" on the planar ones.
 PIPELINE = "rrt_toppra"
@@ -65,6 +68,9 @@ EXTRA_SCENARIOS = ("planar5r", "paper_mp2", "paper_mp3", *SPATIAL_SCENARIOS)
 PAPER_MEDIAN_TARGET = 24.30
 PLANAR5R_RATIO_TARGET = 1.02
 TIME_RATIO_TARGET = 2.0
+#: Issue 16: the retimed plan's median F_penalty on the paper's scenario, below optimal
+#: control's 21.37 (Crocoddyl Box-FDDP, warm-started by hand).
+RETIMED_PAPER_TARGET = 21.3
 
 
 # -- scenarios -----------------------------------------------------------------------------
@@ -170,9 +176,14 @@ def _run_pipeline(job: tuple[str, dict, str, int, int]) -> dict:
     name, data, optimizer, seed, factor = job
     problem = planner.build_problem(scenario_from_dict(data))
     t0 = time.perf_counter()
+    t_total = rate = math.nan
     try:
         r = plan_problem(problem, seed)
         feasible, penalty = r.verified, r.penalty
+        t_total = float(r.t_total)
+        # its motion is sampled (a spline's samples), not a polynomial: the rate between samples
+        dt = np.diff(r.plan.times)[:, None]
+        rate = float(np.abs(np.diff(r.plan.tau, axis=0) / np.where(dt > 0, dt, np.inf)).max())
     except BaselineError:
         feasible, penalty = False, math.inf
     return {
@@ -185,14 +196,19 @@ def _run_pipeline(job: tuple[str, dict, str, int, int]) -> dict:
         "search_penalty": float(penalty),
         "evaluations": 0,
         "seconds": time.perf_counter() - t0,
+        "t_total": t_total,
+        "max_torque_rate": rate,
         "genes": [],
     }
 
 
 def _applies(scenario: str, optimizer: str) -> bool:
-    """Spatial scenarios: the default optimizer and the pipeline; planar: the GA optimizers."""
+    """Spatial scenarios: the default optimizer and the pipeline; planar: the GA optimizers.
+
+    The default optimizer retimed (:data:`RETIMED`) runs on every scenario.
+    """
     if scenario in SPATIAL_SCENARIOS:
-        return optimizer in ("default", PIPELINE)
+        return optimizer in ("default", PIPELINE, RETIMED)
     return optimizer != PIPELINE
 
 
@@ -275,8 +291,15 @@ def _init_worker() -> None:
     os.environ["PLANNER_NUM_THREADS"] = "1"
 
 
-def _sweep_spec(folder: Path, name: str, optimizers: list[str], seeds: list[int], factor: int):
-    """The sweep spec of one scenario's GA runs at ``factor`` x its budget."""
+def _sweep_spec(
+    folder: Path,
+    name: str,
+    optimizers: list[str],
+    seeds: list[int],
+    factor: int,
+    retime: bool = False,
+):
+    """The sweep spec of one scenario's GA runs at ``factor`` x its budget (retimed or not)."""
     from planner.sweep import spec_from_dict
 
     data: dict[str, Any] = {
@@ -284,23 +307,31 @@ def _sweep_spec(folder: Path, name: str, optimizers: list[str], seeds: list[int]
         "seeds": seeds,
         "optimizers": optimizers,
     }
+    grid: dict[str, list[Any]] = {}
     if factor > 1:
         import planner
 
         generations = planner.load_scenario(folder / f"{name}.toml").ga.generations
-        data["grid"] = {"ga.generations": [generations * factor]}
+        grid["ga.generations"] = [generations * factor]
+    if retime:
+        grid["trajectory.retime"] = ["toppra"]
+    if grid:
+        data["grid"] = grid
     return spec_from_dict(data, folder)
 
 
-def _run_of(row: dict, name: str, factor: int) -> dict:
-    """A sweep row as a run of this comparison (a plan not verified scores +inf)."""
+def _run_of(row: dict, name: str, factor: int, label: str | None = None) -> dict:
+    """A sweep row as a run of this comparison (a plan not verified scores +inf).
+
+    ``label``: the optimizer's name in the comparison (default: the row's).
+    """
     result = json.loads(row["result_json"]) if row["result_json"] else None
     if row["status"] != "ok" or result is None:
         raise RuntimeError(f"{name}/{row['optimizer']} seed {row['seed']}: {row['error']}")
     penalty = math.inf if row["penalty"] is None else float(row["penalty"])
     return {
         "scenario": name,
-        "optimizer": row["optimizer"],
+        "optimizer": label or row["optimizer"],
         "seed": row["seed"],
         "budget_factor": factor,
         "feasible": bool(row["feasible"]),
@@ -308,6 +339,8 @@ def _run_of(row: dict, name: str, factor: int) -> dict:
         "search_penalty": penalty,
         "evaluations": int(row["evaluations"]),
         "seconds": float(row["search_seconds"]),
+        "t_total": float(result["indices"]["t_total"]),
+        "max_torque_rate": float(max(result["key_states"]["max_abs_tau_rate"])),
         "genes": [float(v) for v in result["genes"].values()],
     }
 
@@ -330,17 +363,19 @@ def run_all(jobs: list[tuple], processes: int, folder: Path, db: Path) -> list[d
         text = scenario_toml(scenario_from_dict(data))
         if not path.is_file() or path.read_text() != text:
             path.write_text(text)
-    groups: dict[tuple[str, int], tuple[list[str], list[int]]] = {}
+    groups: dict[tuple[str, int, bool], tuple[list[str], list[int]]] = {}
     for name, _, optimizer, seed, factor in jobs:
         if optimizer != PIPELINE:
-            opts, seeds = groups.setdefault((name, factor), ([], []))
-            opts.extend([optimizer] if optimizer not in opts else [])
+            retime = optimizer == RETIMED
+            real = "default" if retime else optimizer
+            opts, seeds = groups.setdefault((name, factor, retime), ([], []))
+            opts.extend([real] if real not in opts else [])
             seeds.extend([seed] if seed not in seeds else [])
     specs, where = [], {}
-    for (name, factor), (opts, seeds) in groups.items():
-        spec = _sweep_spec(folder, name, opts, seeds, factor)
+    for (name, factor, retime), (opts, seeds) in groups.items():
+        spec = _sweep_spec(folder, name, opts, seeds, factor, retime)
         specs.append(spec)
-        where.update({t.key: (name, factor) for t in spec.tasks})
+        where.update({t.key: (name, factor, RETIMED if retime else None) for t in spec.tasks})
     rows: dict[tuple[str, str, int, int], dict] = {}
     if specs:
         spec = combine(specs)
@@ -350,10 +385,9 @@ def run_all(jobs: list[tuple], processes: int, folder: Path, db: Path) -> list[d
                 raise KeyboardInterrupt
             for row in results.rows():
                 if row["task"] in where:
-                    name, factor = where[row["task"]]
-                    rows[(name, row["optimizer"], row["seed"], factor)] = _run_of(
-                        row, name, factor
-                    )
+                    name, factor, label = where[row["task"]]
+                    run = _run_of(row, name, factor, label)
+                    rows[(name, run["optimizer"], row["seed"], factor)] = run
     out = []
     for job in jobs:
         name, _, optimizer, seed, factor = job
@@ -394,6 +428,7 @@ def summarize(runs: list[dict], best: dict[str, float]) -> list[dict]:
                 continue
             pen = [r["penalty"] for r in rs]
             ratio = [p / best[sc] for p in pen]
+            ok = [r for r in rs if r["feasible"]]  # T and the torque rate of verified plans
             rows.append(
                 {
                     "scenario": sc,
@@ -405,14 +440,47 @@ def summarize(runs: list[dict], best: dict[str, float]) -> list[dict]:
                     "q3": quantile(pen, 0.75),
                     "median_ratio": quantile(ratio, 0.5),
                     "seconds": statistics.median(r["seconds"] for r in rs),
+                    "t_total": _median_of(ok, "t_total"),
+                    "max_torque_rate": _median_of(ok, "max_torque_rate"),
                     "best_known": best[sc],
                 }
             )
     return rows
 
 
+def _median_of(runs: list[dict], key: str) -> float:
+    """The median of ``key`` over ``runs`` that have it (runs of older comparisons may not)."""
+    values = [r[key] for r in runs if r.get(key) is not None and not math.isnan(r[key])]
+    return statistics.median(values) if values else math.nan
+
+
 def _fmt(x: float, digits: int = 3) -> str:
+    if math.isnan(x):
+        return "—"
     return "inf" if math.isinf(x) else f"{x:.{digits}f}"
+
+
+def retimed_against_default(runs: list[dict]) -> dict[str, dict[str, Any]]:
+    """Per scenario, the retimed plan of each seed against the same seed's plan (same search).
+
+    Returns, for every scenario with both: the seeds compared, whether the
+    retimed plan was never worse, and the median and least gain in F_penalty.
+    """
+    default = {(r["scenario"], r["seed"]): r for r in runs if r["optimizer"] == "default"}
+    out: dict[str, dict[str, Any]] = {}
+    for r in runs:
+        d = default.get((r["scenario"], r["seed"]))
+        if r["optimizer"] != RETIMED or d is None:
+            continue
+        entry = out.setdefault(r["scenario"], {"gains": []})
+        entry["gains"].append(d["penalty"] - r["penalty"])
+    for entry in out.values():
+        gains = [g for g in entry.pop("gains") if not math.isnan(g)]
+        entry["seeds"] = len(gains)
+        entry["never_worse"] = all(g >= 0 for g in gains)
+        entry["gain_median"] = quantile(gains, 0.5) if gains else math.nan
+        entry["gain_min"] = min(gains) if gains else math.nan
+    return out
 
 
 def markdown(rows: list[dict], meta: dict) -> str:
@@ -422,15 +490,17 @@ def markdown(rows: list[dict], meta: dict) -> str:
         lines += [f"Made by `{meta['command']}`.", ""]
     lines += [
         "| scenario | best known | optimizer | verified feasible | median F_penalty "
-        "| IQR | median / best known | time per run [s] |",
-        "|---|---|---|---|---|---|---|---|",
+        "| IQR | median / best known | median T [s] | median max torque rate [N·m/s] "
+        "| time per run [s] |",
+        "|---|---|---|---|---|---|---|---|---|---|",
     ]
     for r in rows:
         lines.append(
             f"| {r['scenario']} | {_fmt(r['best_known'])} | {r['optimizer']} "
             f"| {100 * r['feasible_share']:.0f} % | {_fmt(r['median'])} "
             f"| {_fmt(r['q1'])} – {_fmt(r['q3'])} | {_fmt(r['median_ratio'])} "
-            f"| {r['seconds']:.2f} |"
+            f"| {_fmt(r.get('t_total', math.nan))} "
+            f"| {_fmt(r.get('max_torque_rate', math.nan), 0)} | {r['seconds']:.2f} |"
         )
     lines.append("")
     lines.append(
@@ -456,6 +526,24 @@ def markdown(rows: list[dict], meta: dict) -> str:
             f"{meta['seconds_default']['planar5r']:.2f} s, paper "
             f"{meta['seconds_default']['paper']:.2f} s: ratio {ratio:.2f}."
         )
+    retimed = meta.get("retimed") or {}
+    if retimed:
+        lines += [
+            "",
+            f'`{RETIMED}` is `default` with `trajectory.retime = "toppra"`: the same search '
+            "and plan, its path then retimed time-optimally (docs/retiming.md). It is not "
+            "in the paper's family, so it is left out of the best known, and its "
+            "'median / best known' is against the family's best. Per seed, against "
+            "`default`'s plan of the same seed:",
+            "",
+            "| scenario | seeds | retimed never worse | median gain in F_penalty | least gain |",
+            "|---|---|---|---|---|",
+        ]
+        for name, e in retimed.items():
+            lines.append(
+                f"| {name} | {e['seeds']} | {'yes' if e['never_worse'] else 'NO'} "
+                f"| {_fmt(e['gain_median'])} | {_fmt(e['gain_min'])} |"
+            )
     lines.append("")
     lines.append("Targets for `default`:")
     for name, ok in meta["targets"].items():
@@ -463,8 +551,12 @@ def markdown(rows: list[dict], meta: dict) -> str:
     return "\n".join(lines) + "\n"
 
 
-def targets(rows: list[dict], time_ratio: float | None = None) -> dict[str, bool]:
-    """The issue's targets for the default optimizer."""
+def targets(
+    rows: list[dict],
+    time_ratio: float | None = None,
+    retimed: dict[str, dict[str, Any]] | None = None,
+) -> dict[str, bool]:
+    """The issues' targets for the default optimizer, and for it retimed (issue 16)."""
     by = {(r["scenario"], r["optimizer"]): r for r in rows}
     scen = list(dict.fromkeys(r["scenario"] for r in rows))
     d = {s: by[(s, "default")] for s in scen if (s, "default") in by}
@@ -499,6 +591,19 @@ def targets(rows: list[dict], time_ratio: float | None = None) -> dict[str, bool
     if time_ratio is not None:
         out[f"planar5r's search time <= {TIME_RATIO_TARGET:g} x the paper scenario's"] = (
             time_ratio <= TIME_RATIO_TARGET
+        )
+    if ("paper", RETIMED) in by and "paper" in d:
+        r = by[("paper", RETIMED)]
+        out[f"{RETIMED}: median <= {RETIMED_PAPER_TARGET} on the paper's scenario"] = (
+            r["median"] <= RETIMED_PAPER_TARGET
+        )
+        out[f"{RETIMED}: every run verified on the paper's scenario"] = r["feasible_share"] == 1
+        out[f"{RETIMED}: time per run <= 3 x default's on the paper's scenario"] = (
+            r["seconds"] <= 3 * d["paper"]["seconds"]
+        )
+    if retimed is not None:
+        out[f"{RETIMED}: never worse than default's plan, per seed, on every scenario"] = all(
+            e["never_worse"] for e in retimed.values()
         )
     return out
 
@@ -650,7 +755,7 @@ def main(argv: list[str] | None = None) -> int:
         (n, data[n], o, 1000, args.best_factor)
         for n, _ in scenarios
         for o in optimizers
-        if _applies(n, o) and o != PIPELINE
+        if _applies(n, o) and o not in (PIPELINE, RETIMED)
     ]
     with tempfile.TemporaryDirectory(prefix="compare-") as tmp:
         db = args.db if args.db is not None else Path(tmp) / "compare.db"
@@ -679,7 +784,9 @@ def main(argv: list[str] | None = None) -> int:
     long_runs = [r for r in results if r["budget_factor"] > 1]
     best: dict[str, float] = {}
     best_run: dict[str, dict] = {}
-    for r in results:
+    for r in results:  # the paper's family: retimed plans are not in it
+        if r["optimizer"] == RETIMED:
+            continue
         if r["feasible"] and r["penalty"] < best.get(r["scenario"], math.inf):
             best[r["scenario"]], best_run[r["scenario"]] = r["penalty"], r
     for name, _ in scenarios:
@@ -719,7 +826,8 @@ def main(argv: list[str] | None = None) -> int:
         "seconds_default": seconds_default,
         "time_ratio_planar5r_paper": time_ratio,
     }
-    meta["targets"] = targets(rows, time_ratio)
+    meta["retimed"] = retimed_against_default(runs)
+    meta["targets"] = targets(rows, time_ratio, meta["retimed"] or None)
     args.out.mkdir(parents=True, exist_ok=True)
     (args.out / "compare.md").write_text(markdown(rows, meta))
     box_plot(runs, best, args.out / "compare.png")

@@ -540,10 +540,19 @@ def test_compare_optimizers_quick(tmp_path):
     assert cmp.main(["--quick", "--out", str(tmp_path), "--processes", "1"]) == 0
     data = json.loads((tmp_path / "compare.json").read_text())
     rows = data["summary"]
-    assert {r["optimizer"] for r in rows} == set(OPTIMIZER_NAMES)
+    assert {r["optimizer"] for r in rows} == {*OPTIMIZER_NAMES, cmp.RETIMED}
     assert {r["scenario"] for r in rows} == {"paper", "layout1"}
     for r in rows:
         assert 0 <= r["feasible_share"] <= 1 and r["runs"] == 2
+    # the retimed runs are default's plans (same seeds, same search) with less time
+    runs = {(r["scenario"], r["optimizer"], r["seed"]): r for r in data["runs"]}
+    for (name, opt, seed), r in runs.items():
+        if opt == cmp.RETIMED and r["feasible"]:
+            plain = runs[(name, "default", seed)]
+            assert r["penalty"] <= plain["penalty"] and r["t_total"] < plain["t_total"]
+            assert r["max_torque_rate"] > 0
+    assert all(b["optimizer"] != cmp.RETIMED for b in data["best_known"].values())
+    assert set(data["meta"]["retimed"]) == {"paper", "layout1"}
     for name, best in data["best_known"].items():
         # the best known plan is verified: dense torque check and certified collisions
         sc = scenario_from_dict(data["scenarios"][name])
@@ -551,6 +560,7 @@ def test_compare_optimizers_quick(tmp_path):
         assert v.passed
     table = (tmp_path / "compare.md").read_text()
     assert "| paper |" in table and "median / best known" in table
+    assert "retimed never worse" in table and "median max torque rate" in table
     assert (tmp_path / "compare.png").stat().st_size > 1000
 
 

@@ -24,7 +24,13 @@ from planner.model.kinematics import point_positions_xy
 from planner.model.planar_arm import PlanarArm, write_planar_arm
 from planner.output.figures import FIGURE_NAMES, render_figures
 from planner.output.replay import load_result, result_from_dict
-from planner.output.report import format_tables, result_dict, result_text, timing_dict
+from planner.output.report import (
+    format_tables,
+    plan_key_states,
+    result_dict,
+    result_text,
+    timing_dict,
+)
 from planner.output.viewer import ReplayScene
 from planner.planning import Retiming, matching_density
 from planner.task import retiming as retiming_module
@@ -220,6 +226,11 @@ def test_retime_toppra_writes_the_retimed_plan(runs):
     # time-optimal: joint 1 at its limit (less TOPP-RA's margin) somewhere, where it was not
     assert data["key_states"]["max_abs_tau"][0] == pytest.approx(50.0 * (1 - r["margin"]))
     assert plain["key_states"]["max_abs_tau"][1] < 29.0 < data["key_states"]["max_abs_tau"][1]
+    # the price of time-optimality: torque steps at TOPP-RA's switches, where the plan had none
+    assert max(plain["key_states"]["max_abs_tau_jump"]) < 1e-9
+    assert max(data["key_states"]["max_abs_tau_jump"]) > 10.0
+    rates = data["key_states"]["max_abs_tau_rate"], plain["key_states"]["max_abs_tau_rate"]
+    assert max(rates[0]) > max(rates[1])
     # the search is the same: its genes, history and rank
     for key in ("genes", "history", "evaluations", "candidate_rank", "seed"):
         assert data[key] == plain[key], key
@@ -308,6 +319,9 @@ def test_tables_say_it_was_retimed_only_when_it_was(retimed_plan):
     assert retimed["retimed (toppra) from time [s]"] == (
         f"{retimed_plan.retiming.original_duration:.3f}"
     )
+    ks = plan_key_states(retimed_plan)
+    assert retimed["max torque rate [N·m/s]"] == f"{ks.max_abs_tau_rate.max():.3f}"
+    assert retimed["max torque step at a knot [N·m]"] == f"{ks.max_abs_tau_jump.max():.3f}"
     text = format_tables(retimed_plan)
     assert "retimed (toppra) from time [s]" in text
     assert f"via (t={retimed_plan.retiming.via_times[0]:.3f} s)" in text

@@ -162,3 +162,53 @@ def test_bench_retime_quick(tmp_path):
     for r in done:
         assert r["retimed_verified"] and r["t_after"] < r["t_before"]
         assert r["penalty_after"] < r["penalty_before"]
+        # the torque steps of time-optimality, and the hall-of-fame pick's own retimed plans
+        assert r["step_after"] > 1.0 and r["rate_after"] > r["rate_before"]
+        if r["hof_penalty"] is not None:  # verified, from the same hall of fame
+            assert r["hof_rank"] < r["hof_size"] and r["hof_penalty"] < r["penalty_before"]
+
+
+def test_compare_optimal_control_scores_its_answers_like_plans():
+    """The optimal-control job is the plan's, and an answer of its knots scores as the plan.
+
+    Crocoddyl runs in an environment of its own (scripts/optimal_control_baseline.py);
+    here the main environment's half: the job, and the scoring of an answer, fed
+    the retimed plan's own knots.
+    """
+    pytest.importorskip("toppra")
+    import dataclasses
+
+    from planner.model.robot import to_plane_point
+
+    cmp = load_script("compare_optimal_control")
+    sc = planner.load_scenario()
+    sc = sc.replace(trajectory=dataclasses.replace(sc.trajectory, retime="toppra"))
+    plan = planner.plan(sc, seed=0)
+    assert plan.retimed and plan.feasible
+    job = cmp.job_of(plan, [1.1], 100, 50)
+    problem = planner.build_problem(sc)
+    centres = np.array([c for c, _ in job["obstacles"]])
+    np.testing.assert_allclose(to_plane_point(centres), [o.center for o in sc.obstacles])
+    goal = plan.trajectory.at(np.array([plan.evaluation.t_total])).q[0, 0]
+    np.testing.assert_allclose(job["q_goal"], goal)
+    assert job["torque_limits"] == problem.robot.torque_limits.tolist()
+    assert job["weights"]["joint"] == sc.weights.joint_distance
+    # an "answer" that is the plan's own knots (q, q̇, and q̈ at both ends of each segment)
+    traj = plan.trajectory
+    ends = np.concatenate([[0.0], np.cumsum(traj.durations[0])])
+    s = traj.sample_segments(1)
+    answer = {
+        "duration": float(ends[-1]),
+        "times": ends.tolist(),
+        "q": np.concatenate([s.q[0, :, 0], s.q[0, -1:, 1]]).tolist(),
+        "qd": np.concatenate([s.qd[0, :, 0], s.qd[0, -1:, 1]]).tolist(),
+        "qdd_start": s.qdd[0, :, 0].tolist(),
+        "qdd_end": s.qdd[0, :, 1].tolist(),
+        "seconds": 0.0,
+        "converged": True,
+        "iterations": 0,
+    }
+    scored = cmp.score(plan, answer)
+    assert scored["verified"], scored["violations"]
+    assert scored["penalty"] == pytest.approx(plan.evaluation.penalty, rel=1e-9)
+    assert scored["f_theta"] == pytest.approx(plan.evaluation.f_theta, rel=1e-9)

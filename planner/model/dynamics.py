@@ -21,7 +21,12 @@ import pinocchio as pin
 from planner.model.robot import Robot
 from planner.parallel import default_num_threads, threads_here
 
-__all__ = ["Dynamics", "rnea_function"]
+__all__ = ["RATE_STEP", "Dynamics", "rnea_function"]
+
+#: Step [rad] of the fastest joint in :meth:`Dynamics.torque_rates`' central
+#: difference along q̇: truncation (step² |q̇| ∂³τ) and rounding (1e-16 τ /
+#: step) both near 1e-9 of the rate.
+RATE_STEP = 1e-5
 
 
 class Dynamics:
@@ -53,6 +58,39 @@ class Dynamics:
             return np.zeros(shape)
         tau = pin.rneaInParallel(threads_here(self.num_threads, self._owner), self._pool, Q, V, A)
         return np.asarray(tau).T.reshape(shape)
+
+    def torque_rates(
+        self, q: np.ndarray, qd: np.ndarray, qdd: np.ndarray, qddd: np.ndarray
+    ) -> np.ndarray:
+        """dτ/dt [N·m/s] along motions, for arrays of shape ``(..., n)`` [rad, rad/s, ...].
+
+        dτ/dt = ∂τ/∂q q̇ + ∂τ/∂q̇ q̈ + M(q) q⃛, from four batched RNEA passes
+        (:meth:`torques`) and one more for G:
+
+        * M(q) q⃛ = RNEA(q, 0, q⃛) - G(q), exactly;
+        * ∂τ/∂q̇ q̈ = (RNEA(q, q̇ + q̈, 0) - RNEA(q, q̇ - q̈, 0)) / 2, exactly:
+          the velocity terms are a quadratic form in q̇;
+        * ∂τ/∂q q̇ by a central difference along q̇, a step of
+          :data:`RATE_STEP` rad for the fastest joint: about 1e-9 relative
+          (tests/test_dynamics.py holds it to Pinocchio's analytic
+          ``computeRNEADerivatives``).
+
+        Revolute and prismatic joints only (q and q̇ of the same size).
+        """
+        q = np.asarray(q, dtype=float)
+        qd = np.asarray(qd, dtype=float)
+        qdd = np.asarray(qdd, dtype=float)
+        qddd = np.asarray(qddd, dtype=float)
+        zero = np.zeros_like(q)
+        speed = np.abs(qd).max(axis=-1, keepdims=True)
+        eps = np.where(speed > 0.0, RATE_STEP / np.where(speed > 0.0, speed, 1.0), 0.0)
+        plus = self.torques(q + eps * qd, qd, qdd)
+        minus = self.torques(q - eps * qd, qd, qdd)
+        with np.errstate(invalid="ignore", divide="ignore"):
+            by_q = np.where(eps > 0.0, (plus - minus) / (2.0 * eps), 0.0)
+        by_qd = 0.5 * (self.torques(q, qd + qdd, zero) - self.torques(q, qd - qdd, zero))
+        by_qddd = self.torques(q, zero, qddd) - self.torques(q, zero, zero)
+        return by_q + by_qd + by_qddd
 
     def torque(self, q: np.ndarray, qd: np.ndarray, qdd: np.ndarray) -> np.ndarray:
         """Joint torques [N·m] of a single state by ``pinocchio.rnea``."""

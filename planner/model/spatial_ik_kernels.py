@@ -46,16 +46,12 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from numba import njit
+
+from planner.compiled import inner as _inner
+from planner.compiled import jit as _jit
 
 __all__ = ["frame_rows", "ik_rows", "log3_rows"]
 
-_jit = njit(cache=True, nogil=True, error_model="numpy")
-#: Inner functions: called only from compiled code, so without the wrappers
-#: that let Python call them (less to compile; see planner/planar/kernels.py).
-_inner = njit(  # type: ignore[call-overload]  # options the stubs omit
-    cache=True, nogil=True, error_model="numpy", no_cpython_wrapper=True, no_cfunc_wrapper=True
-)
 
 #: Indices of ``settings`` (:func:`ik_rows`): the largest step [rad], the
 #: initial damping, the position [m] and rotation [rad] tolerances, the

@@ -26,6 +26,7 @@ from planner.files import write_atomic
 from planner.planning import Plan, Retiming
 from planner.task.objective import Evaluation
 from planner.task.problem import Problem, build_problem
+from planner.task.smoothness import torque_smoothness
 from planner.task.trajectory import Trajectory
 from planner.task.verification import violations
 
@@ -64,6 +65,11 @@ class KeyStates(NamedTuple):
         tau: ``(K, n)`` joint torques [N·m].
         max_abs_q: ``(n,)`` peak |theta| over the densely sampled motion [rad].
         max_abs_tau: ``(n,)`` peak |tau| over the densely sampled motion [N·m].
+        max_abs_tau_rate: ``(n,)`` peak |dtau/dt| inside the segments [N·m/s]
+            (:func:`planner.task.smoothness.torque_smoothness`).
+        max_abs_tau_jump: ``(n,)`` largest torque step at a knot [N·m]: zero
+            (to rounding) for the paper's family, TOPP-RA's switches for a
+            retimed plan.
     """
 
     labels: tuple[str, ...]
@@ -72,6 +78,8 @@ class KeyStates(NamedTuple):
     tau: np.ndarray
     max_abs_q: np.ndarray
     max_abs_tau: np.ndarray
+    max_abs_tau_rate: np.ndarray
+    max_abs_tau_jump: np.ndarray
 
 
 def key_states(problem: Problem, genes: np.ndarray) -> KeyStates:
@@ -112,6 +120,7 @@ def trajectory_key_states(
     tau = problem.dynamics.torques(s.q[0], s.qd[0], s.qdd[0])
     dense = trajectory.sample(samples_per_segment)
     dense_tau = problem.dynamics.torques(dense.q[0], dense.qd[0], dense.qdd[0])
+    smooth = torque_smoothness(problem, trajectory, samples_per_segment)
     return KeyStates(
         labels=labels,
         times=times,
@@ -119,6 +128,8 @@ def trajectory_key_states(
         tau=tau,
         max_abs_q=np.abs(dense.q[0]).max(axis=0),
         max_abs_tau=np.abs(dense_tau).max(axis=0),
+        max_abs_tau_rate=smooth.max_abs_rate,
+        max_abs_tau_jump=smooth.max_abs_jump,
     )
 
 
@@ -126,15 +137,19 @@ def _row(label: str, values: np.ndarray, width: int = 10) -> str:
     return f"  {label:<22}" + "".join(f"{v:>{width}.3f}" for v in values)
 
 
-def table2_rows(plan: Plan, times: np.ndarray) -> list[tuple[str, str]]:
+def table2_rows(plan: Plan, ks: KeyStates) -> list[tuple[str, str]]:
     """The paper's Table 2: ``(quantity, value)`` rows, values to three decimals.
+
+    The paper's six rows, then the largest torque rate and torque step of
+    any joint (:class:`KeyStates`), then, for a retimed plan, its duration
+    before the retiming.
 
     Args:
         plan: The plan.
-        times: ``(m + 2,)`` its key-state times [s] (start, vias, goal:
-            :func:`key_states`).
+        ks: Its key states (:func:`plan_key_states`).
     """
     e = plan.evaluation
+    times = ks.times
     rows = [
         ("path traveling time [s]", f"{e.t_total:.3f}"),
         ("total joints moving distance [rad]", f"{e.f_theta:.3f}"),
@@ -142,6 +157,8 @@ def table2_rows(plan: Plan, times: np.ndarray) -> list[tuple[str, str]]:
         ("intermediate time [s]", ", ".join(f"{t:.3f}" for t in times[1:-1])),
         ("torque excess f_torque [N·m]", f"{e.f_torque:.3f}"),
         ("F_penalty", f"{e.penalty:.3f}"),
+        ("max torque rate [N·m/s]", f"{float(ks.max_abs_tau_rate.max()):.3f}"),
+        ("max torque step at a knot [N·m]", f"{float(ks.max_abs_tau_jump.max()):.3f}"),
     ]
     r = plan.retiming
     if r is not None and r.retimed:
@@ -164,8 +181,9 @@ def format_tables(plan: Plan) -> str:
         lines.append(_row(f"{label} (t={t:.3f} s)", tau))
     lines.append(_row("maximum |torque|", ks.max_abs_tau))
     lines.append(_row("torque limit", problem.robot.torque_limits))
+    lines.append(_row("max |rate| [N·m/s]", ks.max_abs_tau_rate))
     lines += ["", "Table 2: values of the plan"]
-    lines += [f"  {label:<36}{value:>10}" for label, value in table2_rows(plan, ks.times)]
+    lines += [f"  {label:<36}{value:>10}" for label, value in table2_rows(plan, ks)]
     v = plan.verification
     verdict = "PASSED" if v.passed else "FAILED"
     lines += [
@@ -276,6 +294,8 @@ def result_dict(plan: Plan) -> dict[str, Any]:
                 "tau": ks.tau,
                 "max_abs_q": ks.max_abs_q,
                 "max_abs_tau": ks.max_abs_tau,
+                "max_abs_tau_rate": ks.max_abs_tau_rate,
+                "max_abs_tau_jump": ks.max_abs_tau_jump,
             },
             "trajectory": {
                 "joint_names": list(problem.robot.joint_names),

@@ -54,7 +54,9 @@ from collections.abc import Iterator, Sequence
 from typing import Any
 
 import numpy as np
-from numba import njit
+
+from planner.compiled import inner as _inner
+from planner.compiled import jit as _jit
 
 __all__ = [
     "COMPILE_GROUPS",
@@ -81,15 +83,6 @@ __all__ = [
     "via_coefficients_into",
 ]
 
-_jit = njit(cache=True, nogil=True, error_model="numpy")
-#: Inner functions: compiled once for all their callers, called only from
-#: compiled code, so without the wrappers that let Python call them (about a
-#: third of the compile time when they had them).  numba's IR inlining
-#: (``inline="always"``) was dropped: it made their callers' compile longer,
-#: for no run time measurable here.
-_inner = njit(  # type: ignore[call-overload]  # options the stubs omit
-    cache=True, nogil=True, error_model="numpy", no_cpython_wrapper=True, no_cfunc_wrapper=True
-)
 #: Index 0 and True as values numba does not type as literals: a literal
 #: argument would compile a second specialization of the inner function it is
 #: passed to (about as costly as the first).

@@ -55,8 +55,9 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from numba import njit
 
+from planner.compiled import inner as _inner
+from planner.compiled import jit as _jit
 from planner.model.distance import (
     CULL,
     SLACK,
@@ -74,11 +75,6 @@ __all__ = [
     "interval_flags_into",
     "level_into",
 ]
-
-_jit = njit(cache=True, nogil=True, error_model="numpy")
-_inner = njit(  # type: ignore[call-overload]  # options the stubs omit
-    cache=True, nogil=True, error_model="numpy", no_cpython_wrapper=True, no_cfunc_wrapper=True
-)
 
 
 @_inner

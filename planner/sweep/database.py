@@ -20,7 +20,7 @@ verified       ``verification.passed`` of result.json (0/1)
 t_total ...    the plan's indices [s, rad, m, N·m]: t_total, f_theta, f_traj,
                f_torque, penalty (F_penalty), fitness (F_fit)
 evaluations    chromosome evaluations the search used
-search_seconds the plan's own time (``planner.plan``) [s]
+search_seconds the plan's own time (``planner.plan``: search, verification, retiming) [s]
 task_seconds   the task's time on the worker, problem building included [s]
 host           the worker's host name
 planner_version the planner's version on the worker

@@ -164,7 +164,9 @@ def _outcome(problem: Problem, seed: int) -> dict[str, Any]:
         "feasible": int(result.feasible),
         "verified": int(bool(data["verification"]["passed"])),
         "evaluations": int(result.evaluations),
-        "search_seconds": float(result.search_seconds),
+        # the plan's own time: the search, its verification and any retiming
+        "search_seconds": float(result.search_seconds)
+        + (result.retiming.seconds if result.retiming is not None else 0.0),
         "result_json": result_text(data),
     }
     out.update({k: data["indices"][k] for k in INDEX_COLUMNS})

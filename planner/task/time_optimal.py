@@ -39,8 +39,9 @@ says why), :func:`path_derivatives` for a batch.
 from __future__ import annotations
 
 import numpy as np
-from numba import njit
 
+from planner.compiled import inner as _inner
+from planner.compiled import jit as _jit
 from planner.parallel import parallel_kernels, run_parts
 from planner.task.problem import Problem
 from planner.task.trajectory import Trajectory
@@ -56,10 +57,6 @@ __all__ = [
     "time_optimal_durations",
 ]
 
-_jit = njit(cache=True, nogil=True, error_model="numpy")
-_inner = njit(  # type: ignore[call-overload]  # options the stubs omit
-    cache=True, nogil=True, error_model="numpy", no_cpython_wrapper=True, no_cfunc_wrapper=True
-)
 
 #: The parameter maps σ(x): the smoothstep 10 x³ - 15 x⁴ + 6 x⁵ (a plan at rest
 #: with zero acceleration at both ends), and (1 - cos πx) / 2 (any other plan at rest).

@@ -47,6 +47,7 @@ else:
 
 
 __all__ = [
+    "SegmentSamples",
     "Trajectory",
     "TrajectorySamples",
     "quartic_coefficients",
@@ -107,6 +108,28 @@ class TrajectorySamples(NamedTuple):
     q: np.ndarray
     qd: np.ndarray
     qdd: np.ndarray
+
+
+class SegmentSamples(NamedTuple):
+    """Every segment of a trajectory sampled on its own, both ends included, with the jerk.
+
+    Unlike :class:`TrajectorySamples`, a segment's end and the next one's
+    start are two samples at the same time: their one-sided values, which
+    differ where the trajectory's acceleration (or jerk) jumps at a knot.
+
+    Attributes:
+        t: ``(B, S, K + 1)`` times from the start [s].
+        q: ``(B, S, K + 1, n)`` joint angles [rad].
+        qd: ``(B, S, K + 1, n)`` joint velocities [rad/s].
+        qdd: ``(B, S, K + 1, n)`` joint accelerations [rad/s^2].
+        qddd: ``(B, S, K + 1, n)`` joint jerks [rad/s^3].
+    """
+
+    t: np.ndarray
+    q: np.ndarray
+    qd: np.ndarray
+    qdd: np.ndarray
+    qddd: np.ndarray
 
 
 @dataclass(frozen=True, eq=False)
@@ -218,6 +241,28 @@ class Trajectory:
             qdd,
         )
         return TrajectorySamples(t=t, q=q, qd=qd, qdd=qdd)
+
+    def sample_segments(self, samples_per_segment: int) -> SegmentSamples:
+        """Sample each segment at ``samples_per_segment + 1`` uniform local times, ends included.
+
+        The angles and their first three time derivatives from the power
+        basis (numpy, batched); a knot appears once per segment it bounds
+        (:class:`SegmentSamples`).
+        """
+        k = int(samples_per_segment)
+        if k < 1:
+            raise ValueError(f"samples_per_segment must be >= 1, got {k}")
+        tau = self.durations[:, :, None] * (np.arange(k + 1) / k)  # (B, S, K + 1)
+        powers = np.arange(_DEG)
+        basis = np.zeros((4, *tau.shape, _DEG))
+        falling = np.ones(_DEG)  # p (p - 1) ... (p - d + 1)
+        for d in range(4):
+            exponent = np.maximum(powers - d, 0)
+            basis[d] = falling * tau[..., None] ** exponent
+            falling = falling * (powers - d)
+        q, qd, qdd, qddd = np.einsum("bsnp,dbskp->dbskn", self.coefficients, basis)
+        t = self.segment_starts[:, :, None] + tau
+        return SegmentSamples(t=t, q=q, qd=qd, qdd=qdd, qddd=qddd)
 
     def at(self, t: np.ndarray) -> TrajectorySamples:
         """Evaluate at global times ``t`` [s], shape ``(K,)`` or ``(B, K)``.
