@@ -132,14 +132,13 @@ def score(plan: Any, solve: dict[str, Any]) -> dict[str, Any]:
 def run(seed: int, args: argparse.Namespace) -> dict[str, Any]:
     """One seed: the retimed plan, optimal control from it, both scored."""
     import planner
+    from planner.task.smoothness import torque_smoothness
 
     sc = planner.load_scenario()
     sc = sc.replace(trajectory=dataclasses.replace(sc.trajectory, retime="toppra"))
     t0 = time.perf_counter()
     plan = planner.plan(sc, seed=seed)
     plan_seconds = time.perf_counter() - t0
-    from planner.task.smoothness import torque_smoothness
-
     problem = planner.build_problem(sc)
     row: dict[str, Any] = {
         "seed": seed,

@@ -59,20 +59,33 @@ class Dynamics:
         tau = pin.rneaInParallel(threads_here(self.num_threads, self._owner), self._pool, Q, V, A)
         return np.asarray(tau).T.reshape(shape)
 
+    def torque_sets(
+        self, *states: tuple[np.ndarray, np.ndarray, np.ndarray]
+    ) -> tuple[np.ndarray, ...]:
+        """Torques [N·m] of several ``(q, qd, qdd)`` sets of one shape, in one batched RNEA call.
+
+        The same values as :meth:`torques` of each set (RNEA is per state), for
+        one ``rneaInParallel`` call instead of one a set.
+        """
+        if not states:
+            return ()
+        q, qd, qdd = (np.stack([np.asarray(s[j], dtype=float) for s in states]) for j in range(3))
+        return tuple(self.torques(q, qd, qdd))
+
     def torque_rates(
         self, q: np.ndarray, qd: np.ndarray, qdd: np.ndarray, qddd: np.ndarray
     ) -> np.ndarray:
         """dτ/dt [N·m/s] along motions, for arrays of shape ``(..., n)`` [rad, rad/s, ...].
 
-        dτ/dt = ∂τ/∂q q̇ + ∂τ/∂q̇ q̈ + M(q) q⃛, from four batched RNEA passes
-        (:meth:`torques`) and one more for G:
+        dτ/dt = ∂τ/∂q q̇ + ∂τ/∂q̇ q̈ + M(q) q⃛, from RNEA at six states a
+        sample, in one batched call (:meth:`torque_sets`):
 
         * M(q) q⃛ = RNEA(q, 0, q⃛) - G(q), exactly;
         * ∂τ/∂q̇ q̈ = (RNEA(q, q̇ + q̈, 0) - RNEA(q, q̇ - q̈, 0)) / 2, exactly:
           the velocity terms are a quadratic form in q̇;
         * ∂τ/∂q q̇ by a central difference along q̇, a step of
           :data:`RATE_STEP` rad for the fastest joint: about 1e-9 relative
-          (tests/test_dynamics.py holds it to Pinocchio's analytic
+          (tests/test_smoothness.py holds it to Pinocchio's analytic
           ``computeRNEADerivatives``).
 
         Revolute and prismatic joints only (q and q̇ of the same size).
@@ -84,13 +97,17 @@ class Dynamics:
         zero = np.zeros_like(q)
         speed = np.abs(qd).max(axis=-1, keepdims=True)
         eps = np.where(speed > 0.0, RATE_STEP / np.where(speed > 0.0, speed, 1.0), 0.0)
-        plus = self.torques(q + eps * qd, qd, qdd)
-        minus = self.torques(q - eps * qd, qd, qdd)
+        plus, minus, faster, slower, jerk, gravity = self.torque_sets(
+            (q + eps * qd, qd, qdd),
+            (q - eps * qd, qd, qdd),
+            (q, qd + qdd, zero),
+            (q, qd - qdd, zero),
+            (q, zero, qddd),
+            (q, zero, zero),
+        )
         with np.errstate(invalid="ignore", divide="ignore"):
             by_q = np.where(eps > 0.0, (plus - minus) / (2.0 * eps), 0.0)
-        by_qd = 0.5 * (self.torques(q, qd + qdd, zero) - self.torques(q, qd - qdd, zero))
-        by_qddd = self.torques(q, zero, qddd) - self.torques(q, zero, zero)
-        return by_q + by_qd + by_qddd
+        return by_q + 0.5 * (faster - slower) + (jerk - gravity)
 
     def torque(self, q: np.ndarray, qd: np.ndarray, qdd: np.ndarray) -> np.ndarray:
         """Joint torques [N·m] of a single state by ``pinocchio.rnea``."""

@@ -328,7 +328,7 @@ def time_optimal_durations(
     The same problem as :func:`planner.task.retiming.retime` solves for one
     plan with toppra (torque limits scaled by 1 - ``margin``, the speed
     limits with ``constraints.velocity_limits``), on a grid of ``points``
-    parameters uniform in σ, batched: three ``rneaInParallel`` calls and
+    parameters uniform in σ, batched: one ``rneaInParallel`` call and
     one compiled pass per plan.  Every plan must have the same parameter map
     (:func:`path_order`; the plans of one chromosome family do).
 
@@ -355,9 +355,9 @@ def time_optimal_durations(
     grid = np.linspace(0.0, 1.0, points)
     q, q1, q2 = path_derivatives(trajectory, grid, int(orders[0]))
     zero = np.zeros_like(q)
-    g = dynamics.torques(q, zero, zero)
-    a = dynamics.torques(q, zero, q1) - g
-    b = dynamics.torques(q, q1, q2) - g
+    g, a, b = dynamics.torque_sets((q, zero, zero), (q, zero, q1), (q, q1, q2))
+    a = a - g
+    b = b - g
     limit = robot.torque_limits * (1.0 - margin)
     rows = trajectory.batch
     speed_x = np.full((rows, points), np.inf)

@@ -199,15 +199,21 @@ class Trajectory:
         return np.cumsum(self.durations, axis=1) - self.durations
 
     @staticmethod
-    def _basis(tau: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """Power basis and its first two derivatives at ``tau``: ``(..., 6)`` each."""
+    def _basis(tau: np.ndarray, derivatives: int = 3) -> tuple[np.ndarray, ...]:
+        """The power basis at ``tau`` and its first ``derivatives - 1`` time derivatives.
+
+        ``(..., 6)`` each; the d-th is k (k - 1) ... (k - d + 1) tau^(k - d) in slot k >= d.
+        """
         p = tau[..., None] ** np.arange(_DEG)
         k = np.arange(_DEG)
-        dp = np.zeros_like(p)
-        dp[..., 1:] = k[1:] * p[..., :-1]
-        ddp = np.zeros_like(p)
-        ddp[..., 2:] = (k[2:] * (k[2:] - 1)) * p[..., :-2]
-        return p, dp, ddp
+        out = [p]
+        falling = np.ones(_DEG, dtype=int)
+        for d in range(1, derivatives):
+            falling = falling * (k - d + 1)
+            dp = np.zeros_like(p)
+            dp[..., d:] = falling[d:] * p[..., :-d]
+            out.append(dp)
+        return tuple(out)
 
     def _eval_local(self, seg: np.ndarray, tau: np.ndarray) -> tuple[np.ndarray, ...]:
         """q, q', q'' at local times ``tau`` (B, K) of segments ``seg`` (B, K)."""
@@ -253,14 +259,9 @@ class Trajectory:
         if k < 1:
             raise ValueError(f"samples_per_segment must be >= 1, got {k}")
         tau = self.durations[:, :, None] * (np.arange(k + 1) / k)  # (B, S, K + 1)
-        powers = np.arange(_DEG)
-        basis = np.zeros((4, *tau.shape, _DEG))
-        falling = np.ones(_DEG)  # p (p - 1) ... (p - d + 1)
-        for d in range(4):
-            exponent = np.maximum(powers - d, 0)
-            basis[d] = falling * tau[..., None] ** exponent
-            falling = falling * (powers - d)
-        q, qd, qdd, qddd = np.einsum("bsnp,dbskp->dbskn", self.coefficients, basis)
+        q, qd, qdd, qddd = (
+            np.einsum("bsnp,bskp->bskn", self.coefficients, basis) for basis in self._basis(tau, 4)
+        )
         t = self.segment_starts[:, :, None] + tau
         return SegmentSamples(t=t, q=q, qd=qd, qdd=qdd, qddd=qddd)
 
