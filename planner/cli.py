@@ -233,6 +233,15 @@ def build_parser() -> argparse.ArgumentParser:
         "limits: toppra (TOPP-RA, docs/retiming.md), or none "
         "(default: the scenario's trajectory.retime, none unless it says so)",
     )
+    p.add_argument(
+        "--max-torque-rate",
+        type=float,
+        default=None,
+        metavar="N_M_PER_S",
+        help="bound every joint's torque rate |dtau/dt| [N·m/s]: the search, the "
+        "retiming and the verification keep it (default: the scenario's "
+        "constraints.max_torque_rate, none unless it says so)",
+    )
     p.add_argument("--no-figures", action="store_true", help="skip the PNG figures")
     p.add_argument(
         "--no-check",
@@ -405,6 +414,9 @@ def _cmd_plan(args: argparse.Namespace) -> int:
     if args.retime is not None:
         sampling = dataclasses.replace(scenario.trajectory, retime=args.retime)
         scenario = scenario.replace(trajectory=sampling)
+    if args.max_torque_rate is not None:
+        bounded = dataclasses.replace(scenario.constraints, max_torque_rate=args.max_torque_rate)
+        scenario = scenario.replace(constraints=bounded)
 
     from planner.search.backend import requested_backend
 

@@ -97,6 +97,14 @@ class Retiming:
         via_times: When the retimed motion passes the plan's via points [s].
         toppra_status: toppra's return code, or why the retiming failed.
         seconds: Wall time of the retiming, its verification and evaluation [s].
+        max_torque_rate: Under ``constraints.max_torque_rate``: the retimed
+            motion's largest |dτ_i/dt| at the retiming's check [N·m/s]
+            (None without a bound, or no retiming); the next four likewise.
+        time_law: ``"smoothed"`` (TOPP-RA's, smoothed over ``rate_window``)
+            or ``"plan"`` (the plan's own, scaled): :class:`~planner.task.retiming.Retimed`.
+        rate_window: The smoothing window, in TOPP-RA's time [s].
+        speed_scale: The speed scale λ the time law runs at.
+        time_optimal_duration: TOPP-RA's own duration, whose torques step [s].
     """
 
     method: str
@@ -114,6 +122,11 @@ class Retiming:
     via_times: tuple[float, ...] = ()
     toppra_status: str = ""
     seconds: float = 0.0
+    max_torque_rate: float | None = None
+    time_law: str | None = None
+    rate_window: float | None = None
+    speed_scale: float | None = None
+    time_optimal_duration: float | None = None
 
     def __post_init__(self) -> None:
         if self.status not in RETIMING_STATUSES:
@@ -467,6 +480,11 @@ def _retime(
         max_torque_ratio=r.max_torque_ratio,
         via_times=r.via_times,
         toppra_status=r.status,
+        max_torque_rate=r.max_torque_rate,
+        time_law=r.time_law,
+        rate_window=r.rate_window,
+        speed_scale=r.speed_scale,
+        time_optimal_duration=r.time_optimal_duration,
     )
     if status == "retimed":
         return new, e, v, done

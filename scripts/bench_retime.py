@@ -208,6 +208,24 @@ def summarize(rows: list[dict[str, Any]]) -> dict[str, Any]:
     return out
 
 
+def record(
+    script: str, argv: list[str] | None, quick: bool, t0: float, **parts: Any
+) -> dict[str, Any]:
+    """A bench's JSON record: its command, the machine, its total time, then ``parts``."""
+    return {
+        "command": f"python scripts/{script} " + " ".join(argv or sys.argv[1:]),
+        "quick": quick,
+        "machine": {
+            "cpus": os.cpu_count(),
+            "platform": platform.platform(),
+            "processor": platform.processor(),
+            "python": platform.python_version(),
+        },
+        "total_seconds": time.perf_counter() - t0,
+        **parts,
+    }
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--seeds", type=int, default=20, help="seeds per scenario")
@@ -247,19 +265,7 @@ def main(argv: list[str] | None = None) -> int:
                 )
         else:
             print(f"{name}: {s['verified']}/{s['runs']} plans verified, none retimed")
-    data = {
-        "command": "python scripts/bench_retime.py " + " ".join(argv or sys.argv[1:]),
-        "quick": args.quick,
-        "machine": {
-            "cpus": os.cpu_count(),
-            "platform": platform.platform(),
-            "processor": platform.processor(),
-            "python": platform.python_version(),
-        },
-        "total_seconds": time.perf_counter() - t0,
-        "scenarios": summary,
-        "rows": rows,
-    }
+    data = record("bench_retime.py", argv, args.quick, t0, scenarios=summary, rows=rows)
     if args.json is not None:
         args.json.write_text(json.dumps(data, indent=2) + "\n")
         print(f"wrote {args.json}")

@@ -422,6 +422,13 @@ BOUNDS: dict[str, Bound] = {
         accept=(True, False, In("spatial", False)),
         build="true needs velocity limits in the URDF",
     ),
+    "constraints.max_torque_rate": Bound(
+        "> 0, finite",
+        reject=(0.0, -_EPS, [], [1.0, 0.0, 1.0], "fast"),
+        accept=(_EPS, 1e6, [100.0, 200.0, 50.0]),
+        build="a list: one bound per joint",
+        build_reject=([100.0, 200.0],),
+    ),
 }
 
 #: Constraints between keys, per section.

@@ -212,3 +212,17 @@ def test_compare_optimal_control_scores_its_answers_like_plans():
     assert scored["verified"], scored["violations"]
     assert scored["penalty"] == pytest.approx(plan.evaluation.penalty, rel=1e-9)
     assert scored["f_theta"] == pytest.approx(plan.evaluation.f_theta, rel=1e-9)
+
+
+def test_bench_rate_bound_quick(tmp_path):
+    """The torque-rate bench: every verified bounded plan keeps its bound, with no torque step."""
+    out = tmp_path / "bench_rate_bound.json"
+    assert load_script("bench_rate_bound").main(["--quick", "--json", str(out)]) == 0
+    data = json.loads(out.read_text())
+    bounded = [r for r in data["rows"] if r["bound"] is not None and r["verified"]]
+    assert {r["retime"] for r in bounded} == {"none", "toppra"}
+    for r in bounded:
+        assert r["within_bound"] and r["max_rate"] <= r["bound"] and r["max_step"] < 1e-6
+    assert any(
+        r["max_step"] > 1.0 for r in data["rows"] if r["bound"] is None and r["retime"] == "toppra"
+    )

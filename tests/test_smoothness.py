@@ -63,7 +63,8 @@ def test_the_rate_is_zero_at_rest_and_the_mass_matrix_times_the_jerk_from_rest(p
     jerk = rng.uniform(-5, 5, (20, 3))
     rates = problem.dynamics.torque_rates(q, zero, zero, jerk)
     ref = np.array([ref_mass_matrix(qi)[0] @ ji for qi, ji in zip(q, jerk, strict=True)])
-    np.testing.assert_allclose(rates, ref, rtol=0, atol=1e-10)
+    # the central difference's rounding: ~1e-15 of the gravity torque over the step
+    np.testing.assert_allclose(rates, ref, rtol=0, atol=1e-8)
 
 
 def test_segment_samples_are_the_trajectory_with_both_ends_and_its_jerk(problem):

@@ -23,9 +23,9 @@ from planner.parallel import default_num_threads, threads_here
 
 __all__ = ["RATE_STEP", "Dynamics", "rnea_function"]
 
-#: Step [rad] of the fastest joint in :meth:`Dynamics.torque_rates`' central
-#: difference along q̇: truncation (step² |q̇| ∂³τ) and rounding (1e-16 τ /
-#: step) both near 1e-9 of the rate.
+#: How far [rad, rad/s, rad/s²] :meth:`Dynamics.torque_rates`' central
+#: difference moves q, q̇ and q̈: truncation and rounding both near 1e-10 of
+#: the rate.
 RATE_STEP = 1e-5
 
 
@@ -77,37 +77,71 @@ class Dynamics:
     ) -> np.ndarray:
         """dτ/dt [N·m/s] along motions, for arrays of shape ``(..., n)`` [rad, rad/s, ...].
 
-        dτ/dt = ∂τ/∂q q̇ + ∂τ/∂q̇ q̈ + M(q) q⃛, from RNEA at six states a
-        sample, in one batched call (:meth:`torque_sets`):
-
-        * M(q) q⃛ = RNEA(q, 0, q⃛) - G(q), exactly;
-        * ∂τ/∂q̇ q̈ = (RNEA(q, q̇ + q̈, 0) - RNEA(q, q̇ - q̈, 0)) / 2, exactly:
-          the velocity terms are a quadratic form in q̇;
-        * ∂τ/∂q q̇ by a central difference along q̇, a step of
-          :data:`RATE_STEP` rad for the fastest joint: about 1e-9 relative
-          (tests/test_smoothness.py holds it to Pinocchio's analytic
-          ``computeRNEADerivatives``).
+        dτ/dt = ∂τ/∂q q̇ + ∂τ/∂q̇ q̈ + M(q) q⃛: the derivative of τ along the
+        curve c(h) = (q + h q̇ + h² q̈ / 2 + h³ q⃛ / 6, q̇ + h q̈ + h² q⃛ / 2,
+        q̈ + h q⃛), whose tangent at h = 0 is (q̇, q̈, q⃛), by a central
+        difference of RNEA at c(h) and c(-h), two states a sample in one
+        batched call (:meth:`torque_sets`).  The step h moves q, q̇ and q̈ by
+        at most about :data:`RATE_STEP`: truncation (h²) and rounding (1e-16
+        τ / h) near 1e-10 of the rate, 1e-9 N·m/s where the rate is small beside
+        the gravity torque (tests/test_smoothness.py holds it to
+        Pinocchio's analytic ``computeRNEADerivatives``).
 
         Revolute and prismatic joints only (q and q̇ of the same size).
         """
+        return self._rates(q, qd, qdd, qddd, False)[0]
+
+    def torque_rate_parts(
+        self, q: np.ndarray, qd: np.ndarray, qdd: np.ndarray, qddd: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """dτ/dt [N·m/s] (:meth:`torque_rates`) and its gravity part dG/dt = ∂G/∂q q̇.
+
+        A motion run s times slower has dτ/dt = (dτ/dt - dG/dt) / s³ + (dG/dt) / s
+        at the same path points (the inertial torque scales as 1 / s², and
+        time runs s times slower): what the search's time-scaling repair needs.
+        dG/dt by the same central difference along q̇ (two more RNEA states, in
+        the same batched call).
+        """
+        rate, gravity_rate = self._rates(q, qd, qdd, qddd, True)
+        assert gravity_rate is not None
+        return rate, gravity_rate
+
+    def _rates(
+        self, q: np.ndarray, qd: np.ndarray, qdd: np.ndarray, qddd: np.ndarray, split: bool
+    ) -> tuple[np.ndarray, np.ndarray | None]:
         q = np.asarray(q, dtype=float)
         qd = np.asarray(qd, dtype=float)
         qdd = np.asarray(qdd, dtype=float)
         qddd = np.asarray(qddd, dtype=float)
-        zero = np.zeros_like(q)
-        speed = np.abs(qd).max(axis=-1, keepdims=True)
-        eps = np.where(speed > 0.0, RATE_STEP / np.where(speed > 0.0, speed, 1.0), 0.0)
-        plus, minus, faster, slower, jerk, gravity = self.torque_sets(
-            (q + eps * qd, qd, qdd),
-            (q - eps * qd, qd, qdd),
-            (q, qd + qdd, zero),
-            (q, qd - qdd, zero),
-            (q, zero, qddd),
-            (q, zero, zero),
+        # the step: each of q, q̇, q̈ moves by at most about RATE_STEP [rad, rad/s, rad/s²]
+        pace = np.maximum(
+            np.abs(qd).max(axis=-1, keepdims=True),
+            np.maximum(
+                np.sqrt(np.abs(qdd).max(axis=-1, keepdims=True)),
+                np.cbrt(np.abs(qddd).max(axis=-1, keepdims=True)),
+            ),
         )
+        moving = pace > 0.0
+        h = np.where(moving, RATE_STEP / np.where(moving, pace, 1.0), 0.0)
+        ahead = (
+            q + h * (qd + h * (qdd / 2 + h * qddd / 6)),
+            qd + h * (qdd + h * qddd / 2),
+            qdd + h * qddd,
+        )
+        behind = (
+            q - h * (qd - h * (qdd / 2 - h * qddd / 6)),
+            qd - h * (qdd - h * qddd / 2),
+            qdd - h * qddd,
+        )
+        states = [ahead, behind]
+        if split:
+            zero = np.zeros_like(q)
+            states += [(ahead[0], zero, zero), (behind[0], zero, zero)]
+        out = self.torque_sets(*states)
         with np.errstate(invalid="ignore", divide="ignore"):
-            by_q = np.where(eps > 0.0, (plus - minus) / (2.0 * eps), 0.0)
-        return by_q + 0.5 * (faster - slower) + (jerk - gravity)
+            rate = np.where(moving, (out[0] - out[1]) / (2.0 * h), 0.0)
+            g_rate = np.where(moving, (out[2] - out[3]) / (2.0 * h), 0.0) if split else None
+        return rate, g_rate
 
     def torque(self, q: np.ndarray, qd: np.ndarray, qdd: np.ndarray) -> np.ndarray:
         """Joint torques [N·m] of a single state by ``pinocchio.rnea``."""

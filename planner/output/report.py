@@ -206,6 +206,13 @@ def format_tables(plan: Plan) -> str:
             f"  worst torque: joint {w.joint} {w.torque:.3f} N·m (limit {w.limit:g}) "
             f"at t={w.time:.3f} s"
         )
+    if v.rate_checked:
+        bound = problem.torque_rate_limits
+        assert bound is not None
+        lines.append(
+            f"  within max_torque_rate ({', '.join(f'{b:g}' for b in bound)} N·m/s, "
+            f"no torque steps): {v.within_torque_rate}"
+        )
     return "\n".join(lines)
 
 
@@ -213,12 +220,28 @@ def retiming_text(r: Retiming) -> str:
     """What the retiming did, in one line."""
     head = f"Retiming ({r.method}): "
     if r.retimed:
+        bounded = ""
+        if r.time_law is not None:
+            bounded = (
+                f"; within max_torque_rate: the {r.time_law} time law, largest rate "
+                f"{r.max_torque_rate:.1f} N·m/s, TOPP-RA's own {r.time_optimal_duration:.3f} s"
+            )
         return (
             head + f"retimed, T {r.original_duration:.3f} -> {r.duration:.3f} s, F_penalty "
             f"{r.original_penalty:.3f} -> {r.penalty:.3f} (margin {r.margin:g}, "
-            f"{r.segments} segments)"
+            f"{r.segments} segments{bounded})"
         )
     return head + f"{r.status}; the search's plan is kept: {r.reason}"
+
+
+#: The fields of a :class:`~planner.planning.Retiming` set only under a torque-rate bound.
+RATE_BOUND_FIELDS = (
+    "max_torque_rate",
+    "time_law",
+    "rate_window",
+    "speed_scale",
+    "time_optimal_duration",
+)
 
 
 def _jsonable(value: Any) -> Any:
@@ -275,10 +298,16 @@ def result_dict(plan: Plan) -> dict[str, Any]:
     verification["violations"] = violations(v)
     if v.worst_torque is not None:
         verification["worst_torque"]["excess"] = v.worst_torque.excess
+    if not v.rate_checked:  # no torque-rate bound: result.json as it always was
+        for key in ("rate_checked", "within_torque_rate", "worst_rate"):
+            del verification[key]
     retiming: dict[str, Any] = {}
     if plan.retiming is not None:
         retiming["retiming"] = _jsonable(plan.retiming)
         del retiming["retiming"]["seconds"]  # a wall time: timing.json's
+        if not v.rate_checked:  # no torque-rate bound: the block as it always was
+            for key in RATE_BOUND_FIELDS:
+                del retiming["retiming"][key]
     return _jsonable(
         {
             **_header(problem),

@@ -104,6 +104,7 @@ from planner.parallel import parallel_kernels, run_parts
 from planner.planar.dynamics import PlanarDynamics
 from planner.search.backend import check_backend, select_backend
 from planner.search.base import OptimizerResult, Progress, feasibility_first_order
+from planner.task import smoothness
 from planner.task.chromosome import Chromosome
 from planner.task.objective import (
     CONTACT_VIOLATION,
@@ -334,6 +335,8 @@ class SearchEvaluator(CachedEvaluator):
         self._body = self._planar.body if self._planar else (zero, zero, zero, zero, 0.0)
         #: joint speed limits [rad/s] with ``constraints.velocity_limits``, else None
         self._speed = velocity_limits_of(problem)
+        #: the bound on |dτ_i/dt| [N·m/s] with ``constraints.max_torque_rate``, else None
+        self._rate = problem.torque_rate_limits
         self._no_tau = np.empty((0, 0, robot.nq))
         ch = problem.chromosome
         self._velocities, self._durations = ch.velocity_columns, ch.time_columns
@@ -603,6 +606,10 @@ class SearchEvaluator(CachedEvaluator):
             floor = np.zeros(b)
         else:  # the slowest time scale that keeps every sampled speed within its limit
             floor = (np.abs(s.qd) / self._speed).max(axis=(1, 2)) * _SPEED_ROUNDING
+        rates = None
+        if self._rate is not None and rows.size:  # and every sampled torque rate
+            rates = _rate_parts(dyn, p.traj, s, rows)
+            floor[rows] = np.maximum(floor[rows], rate_floor(*rates, self._rate))
         kernels.search_values_into(
             np.ascontiguousarray(p.search),
             np.ascontiguousarray(p.fit),
@@ -628,6 +635,8 @@ class SearchEvaluator(CachedEvaluator):
         speeding = None
         if self._speed is not None:
             speeding = _speed_values(self.problem, table, s.qd, genes, scaled, self._durations)
+        if rates is not None and self._rate is not None:
+            _rate_values(table, rates, rows, self._rate, genes, scaled, self._durations)
         return table, max_abs, max_abs_r, scaled, speeding
 
     def _evaluate_new(self, genes: np.ndarray) -> BatchEvaluation:
@@ -903,6 +912,90 @@ def _speed_values(
     table[kernels.R_FITNESS] = np.where(ex_rep > 0, 0.0, table[kernels.R_FITNESS])
     table[kernels.S_VIOLATION] += ex_rep
     return ex_raw, ex_rep
+
+
+def _rate_parts(
+    dyn: Any, traj: Trajectory, s: TrajectorySamples, rows: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """Inertial and gravity parts of dτ/dt [N·m/s] at the samples of ``rows``.
+
+    ``(R, N + S - 1, n)``: the samples, then both sides of each inner knot
+    (:func:`planner.task.smoothness.sample_states`).
+
+    A time scale s turns them into inertial / s³ + gravity / s
+    (:meth:`planner.model.dynamics.Dynamics.torque_rate_parts`).
+    """
+    k = (s.q.shape[1] - 1) // traj.durations.shape[1]
+    sub = Trajectory(coefficients=traj.coefficients[rows], durations=traj.durations[rows])
+    taken = TrajectorySamples(*(x[rows] for x in s))
+    rate, gravity = dyn.torque_rate_parts(*smoothness.sample_states(sub, k, taken))
+    return rate - gravity, gravity
+
+
+def rate_floor(inertial: np.ndarray, gravity: np.ndarray, bound: np.ndarray) -> np.ndarray:
+    """``(R,)`` a time scale at and above which every sampled |dτ_i/dt| keeps its bound.
+
+    At scale s a sample's rate is inertial / s³ + gravity / s, at most
+    a / s³ + g / s in units of the bound (a = |inertial| / bound, g =
+    |gravity| / bound), which falls with s: the scale is the largest over
+    the samples and joints of the one positive root of s³ - g s² - a = 0
+    (Cardano's formula, then two Newton steps), :data:`_SPEED_ROUNDING`
+    above; 0 where every rate is 0.
+
+    Args:
+        inertial, gravity: ``(R, N, n)`` the parts at s = 1 [N·m/s].
+        bound: ``(n,)`` the bound [N·m/s].
+    """
+    rows = len(inertial)
+    a = (np.abs(inertial) / bound).reshape(rows, -1)
+    g = (np.abs(gravity) / bound).reshape(rows, -1)
+    # each root lies in [max(a^(1/3), g), max((2 a)^(1/3), 2 g)]: only the samples whose
+    # upper end passes the row's largest lower end can hold the row's largest root
+    low = np.maximum(np.cbrt(a.max(axis=1)), g.max(axis=1))[:, None]  # (rows, 1)
+    row, col = np.nonzero((2.0 * a >= low**3) | (2.0 * g >= low))
+    a, g = a[row, col], g[row, col]
+    # s = y + g / 3: y³ + p y + c = 0, p = -g² / 3, c = -(2 g³ / 27 + a), one real root
+    half = g**3 / 27.0 + a / 2.0  # -c / 2 >= 0
+    root = np.sqrt(np.maximum(half**2 - g**6 / 729.0, 0.0))
+    s = np.cbrt(half + root) + np.cbrt(half - root) + g / 3.0
+    for _ in range(2):  # Newton on s³ - g s² - a, convex beyond its root
+        slope = s * (3.0 * s - 2.0 * g)
+        safe = slope > 0.0
+        s = np.where(safe, s - (s**3 - g * s**2 - a) / np.where(safe, slope, 1.0), s)
+    out = np.zeros(rows)
+    if row.size:  # np.nonzero lists the rows in order: the largest root of each run
+        first = np.flatnonzero(np.diff(row, prepend=-1))
+        out[row[first]] = np.maximum.reduceat(s, first)
+    return out * _SPEED_ROUNDING
+
+
+def _rate_values(
+    table: np.ndarray,
+    rates: tuple[np.ndarray, np.ndarray],
+    rows: np.ndarray,
+    bound: np.ndarray,
+    genes: np.ndarray,
+    scaled: np.ndarray,
+    times: slice,
+) -> None:
+    """Add ``constraints.max_torque_rate`` to a search-values table, as :func:`_speed_values`.
+
+    The exact evaluation's violation (s = 1: the sum of max(0, |dτ_i/dt| /
+    bound_i - 1) over the samples, :func:`planner.task.smoothness.sampled_rate_violation`
+    of the paper's C² polynomials, which have no torque steps) zeroes its
+    fitness and adds to its violation; the repaired chromosome's (rates
+    inertial / s³ + gravity / s at its scale s, whose floor keeps them within
+    the bound where the gene bounds allow) zeroes the repaired fitness and
+    adds to the search violation.
+    """
+    inertial, gravity = rates
+    s = (scaled[rows, times.start] / genes[rows, times.start])[:, None, None]
+    raw = np.maximum(np.abs(inertial + gravity) / bound - 1.0, 0.0).sum(axis=(1, 2))
+    rep = np.maximum(np.abs(inertial / s**3 + gravity / s) / bound - 1.0, 0.0).sum(axis=(1, 2))
+    table[kernels.EV_VIOLATION, rows] += raw
+    table[kernels.EV_FITNESS, rows] = np.where(raw > 0, 0.0, table[kernels.EV_FITNESS, rows])
+    table[kernels.R_FITNESS, rows] = np.where(rep > 0, 0.0, table[kernels.R_FITNESS, rows])
+    table[kernels.S_VIOLATION, rows] += rep
 
 
 def _joint_excess(robot: Robot, q: np.ndarray) -> np.ndarray:

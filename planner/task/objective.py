@@ -14,7 +14,10 @@ Two more conditions zero the fitness like a collision does: posture genes
 for which the goal is out of reach (no configuration exists), and a joint
 leaving its URDF position limits at a sample; with
 ``constraints.velocity_limits``, so does a joint faster than its URDF
-velocity limit (its excess [rad/s] adds to the violation).
+velocity limit (its excess [rad/s] adds to the violation); with
+``constraints.max_torque_rate``, so does a torque rate |dτ_i/dt| above the
+bound at a sample, or a torque step (its relative excess adds to the
+violation: :func:`planner.task.smoothness.sampled_rate_violation`).
 
 How far an infeasible individual is from feasibility is its *violation*
 (:attr:`BatchEvaluation.violation`, 0 exactly when F_fit > 0): summed over
@@ -41,6 +44,7 @@ from planner.model.kinematics import PlanarGoalIK, end_effector_path_points, poi
 from planner.planar.clearance import PlanarClearance
 from planner.task.problem import Problem, build_problem
 from planner.task.scenario import Scenario
+from planner.task.smoothness import sampled_rate_violation
 from planner.task.trajectory import Trajectory, TrajectorySamples
 
 if TYPE_CHECKING:
@@ -157,6 +161,7 @@ def indices(
     reachable: np.ndarray,
     points_xy: np.ndarray | None = None,
     violation: np.ndarray | None = None,
+    rate_violation: np.ndarray | None = None,
 ) -> BatchEvaluation:
     """Combine sampled quantities into the paper's indices.
 
@@ -172,7 +177,15 @@ def indices(
             already computed.
         violation: ``(B,)`` the violation measure, if already computed (it
             must be the module docstring's).
+        rate_violation: ``(B,)`` the torque-rate violation
+            (:func:`planner.task.smoothness.sampled_rate_violation`), needed
+            when the scenario sets ``constraints.max_torque_rate``.
+
+    Raises:
+        ValueError: The scenario bounds the torque rate and ``rate_violation`` is missing.
     """
+    if problem.torque_rate_limits is not None and rate_violation is None:
+        raise ValueError("constraints.max_torque_rate is set: indices needs rate_violation")
     robot = problem.robot
     w = problem.scenario.weights
     q = samples.q
@@ -192,11 +205,15 @@ def indices(
     speeding = velocity_excess(problem, samples.qd)
     if speeding is not None:
         within &= speeding == 0
+    if rate_violation is not None:
+        within &= rate_violation == 0
     ok = reachable & collision_free & within
     if violation is None:
         violation = _violation(problem, q, collides, reachable, points_xy)
     if speeding is not None:
         violation = violation + speeding
+    if rate_violation is not None:
+        violation = violation + rate_violation
     penalty = np.where(reachable, penalty, np.inf)
     fitness = np.where(ok, 1.0 / np.where(ok, penalty, 1.0), 0.0)
     return BatchEvaluation(
@@ -366,7 +383,8 @@ def evaluate_batch(
     """
     g = problem.chromosome.check(genes)
     k = samples_per_segment or problem.scenario.trajectory.samples_per_segment
-    s, durations, reachable = sample_genes(problem, g, k)
+    traj, reachable = genes_trajectory(problem, g)
+    s, durations = traj.sample(k), traj.durations
     points = point_positions_xy(problem.robot, s.q) if problem.robot.planar else None
     if prune:  # coarse to fine: a trajectory is done at its first colliding sample found
         collides = problem.collision.trajectories_collide(s.q, points)[:, None]
@@ -380,8 +398,24 @@ def evaluate_batch(
         if need.any():
             tau[need] = problem.dynamics.torques(s.q[need], s.qd[need], s.qdd[need])
     else:
+        need = reachable
         tau = problem.dynamics.torques(s.q, s.qd, s.qdd)
-    return indices(problem, s, tau, durations, collides, reachable, points)
+    rates = _rate_violation(problem, traj, k, s, need)
+    return indices(problem, s, tau, durations, collides, reachable, points, rate_violation=rates)
+
+
+def _rate_violation(
+    problem: Problem, traj: Trajectory, k: int, s: TrajectorySamples, rows: np.ndarray
+) -> np.ndarray | None:
+    """The torque-rate violation of trajectories ``rows`` (0 elsewhere), or None (no bound)."""
+    if problem.torque_rate_limits is None:
+        return None
+    out = np.zeros(traj.batch)
+    if rows.any():
+        sub = Trajectory(coefficients=traj.coefficients[rows], durations=traj.durations[rows])
+        taken = TrajectorySamples(*(x[rows] for x in s))
+        out[rows] = sampled_rate_violation(problem, sub, k, taken)
+    return out
 
 
 def evaluate_trajectory(
@@ -400,17 +434,24 @@ def evaluate_trajectory(
     """
     s = trajectory.sample(samples_per_segment)
     reachable = np.ones(trajectory.batch, dtype=bool)
-    return _every_sample(problem, s, trajectory.durations, reachable)
+    return _every_sample(problem, trajectory, s, samples_per_segment, reachable)
 
 
 def _every_sample(
-    problem: Problem, s: TrajectorySamples, durations: np.ndarray, reachable: np.ndarray
+    problem: Problem,
+    trajectory: Trajectory,
+    s: TrajectorySamples,
+    k: int,
+    reachable: np.ndarray,
 ) -> BatchEvaluation:
     """The indices of sampled trajectories, torques and contacts at every sample (no pruning)."""
     tau = problem.dynamics.torques(s.q, s.qd, s.qdd)
     points = point_positions_xy(problem.robot, s.q) if problem.robot.planar else None
     collides = problem.collision.collides(s.q, points)
-    return indices(problem, s, tau, durations, collides, reachable, points)
+    rates = _rate_violation(problem, trajectory, k, s, reachable)
+    return indices(
+        problem, s, tau, trajectory.durations, collides, reachable, points, rate_violation=rates
+    )
 
 
 def evaluate(
@@ -431,8 +472,8 @@ def evaluate(
     if g.shape[0] != 1:
         raise ValueError("evaluate takes one individual; use evaluate_batch for more")
     k = samples_per_segment or problem.scenario.trajectory.samples_per_segment
-    s, durations, reachable = sample_genes(problem, g, k)
-    return _evaluation(problem, g[0], s, durations, reachable)
+    traj, reachable = genes_trajectory(problem, g)
+    return _evaluation(problem, g[0], traj, traj.sample(k), k, reachable)
 
 
 def evaluate_plan_trajectory(
@@ -456,19 +497,20 @@ def evaluate_plan_trajectory(
         raise ValueError("evaluate_plan_trajectory takes one individual and one trajectory")
     if int(samples_per_segment) < 1:
         raise ValueError(f"samples_per_segment must be at least 1, got {samples_per_segment!r}")
-    s = trajectory.sample(int(samples_per_segment))
-    return _evaluation(problem, g[0], s, trajectory.durations, np.ones(1, dtype=bool))
+    k = int(samples_per_segment)
+    return _evaluation(problem, g[0], trajectory, trajectory.sample(k), k, np.ones(1, dtype=bool))
 
 
 def _evaluation(
     problem: Problem,
     genes: np.ndarray,
+    trajectory: Trajectory,
     s: TrajectorySamples,
-    durations: np.ndarray,
+    k: int,
     reachable: np.ndarray,
 ) -> Evaluation:
     """The :class:`Evaluation` of one individual's samples (batch of one)."""
-    e = _every_sample(problem, s, durations, reachable)
+    e = _every_sample(problem, trajectory, s, k, reachable)
     k_obs = problem.collision.n_obstacles
     if reachable[0]:
         clearance = problem.collision.distances(s.q[0])[..., :k_obs].min(axis=(0, 1))

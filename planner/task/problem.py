@@ -26,7 +26,14 @@ from planner.task.chromosome import Chromosome
 from planner.task.scenario import Scenario
 from planner.task.trajectory import Trajectory
 
-__all__ = ["Problem", "build_problem", "collision_geometry", "load_robot", "spatial_collision"]
+__all__ = [
+    "Problem",
+    "build_problem",
+    "collision_geometry",
+    "load_robot",
+    "spatial_collision",
+    "torque_rate_limits",
+]
 
 
 @dataclass(frozen=True, eq=False)
@@ -80,6 +87,15 @@ class Problem:
         """Inverse-kinematics branch."""
         return self.scenario.robot.elbow
 
+    @property
+    def torque_rate_limits(self) -> np.ndarray | None:
+        """``(n,)`` the bound on each joint's |dτ_i/dt| [N·m/s], or None (no bound).
+
+        From ``constraints.max_torque_rate`` (one number for every joint, or
+        one per joint).
+        """
+        return torque_rate_limits(self.scenario, self.robot.nq)
+
     def goal_configurations(self, posture: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Goal configurations ``(B, n)`` and reachability ``(B,)`` of posture genes.
 
@@ -105,6 +121,26 @@ class Problem:
         return Trajectory.through_vias(self.q_start, d.q_via, d.v_via, q_goal, d.durations)
 
 
+def torque_rate_limits(scenario: Scenario, n: int) -> np.ndarray | None:
+    """``(n,)`` the scenario's torque-rate bound per joint [N·m/s], or None.
+
+    Raises:
+        ScenarioError: A list of bounds whose length is not the arm's joint count.
+    """
+    rate = scenario.constraints.max_torque_rate
+    if rate is None:
+        return None
+    if isinstance(rate, tuple):
+        if len(rate) != n:
+            raise ScenarioError(
+                "constraints.max_torque_rate",
+                f"has {len(rate)} values for an arm of {n} joints (give one, or one per joint)",
+                list(rate),
+            )
+        return np.asarray(rate, dtype=float)
+    return np.full(n, float(rate))
+
+
 def load_robot(scenario: Scenario) -> Robot:
     """The scenario's robot: its URDF, end effector, mesh folders and locked joints.
 
@@ -128,6 +164,7 @@ def _build(scenario: Scenario, num_threads: int | None) -> Problem:
     robot.require_planar()  # the task (a goal in the plane, circles) is planar
     if scenario.constraints.velocity_limits:
         robot.require_velocity_limits()
+    torque_rate_limits(scenario, robot.nq)  # a bound per joint: as many as joints
     goal_ik = _goal_ik(scenario, robot)
     q_start = _start_configuration(scenario, robot)
     if np.any(q_start < robot.lower_limits) or np.any(q_start > robot.upper_limits):
@@ -274,6 +311,7 @@ def _build_spatial(scenario: Scenario, robot: Robot, num_threads: int | None) ->
     """:func:`build_problem` of a spatial task: capsules for the search, hulls to verify."""
     if scenario.constraints.velocity_limits:
         robot.require_velocity_limits()
+    torque_rate_limits(scenario, robot.nq)
     q_start = _start_configuration(scenario, robot)
     _check_start_limits(robot, q_start)
     exact, search = spatial_collision(scenario, robot, num_threads)

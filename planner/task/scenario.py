@@ -286,9 +286,33 @@ class ConstraintsSpec:
             URDF's velocity limits [rad/s] (a sample above zeroes the fitness,
             like a collision).  Unset: on for spatial tasks, off for planar
             ones (the paper's scenario).
+        max_torque_rate: A bound on every joint's torque rate |dτ_i/dt|
+            [N·m/s]: one number for every joint, or one per joint.  Unset
+            (the default): no bound.  With a bound, the search's time-scaling
+            repair slows a plan until its sampled torque rates keep it (a
+            sample above zeroes the fitness, like a collision), the retiming
+            (``trajectory.retime = "toppra"``) smooths TOPP-RA's time law
+            until they do, with no torque step at a knot or at either end,
+            and the verification checks it (docs/retiming.md).
     """
 
     velocity_limits: bool | None = None
+    max_torque_rate: float | tuple[float, ...] | None = None
+
+    def __post_init__(self) -> None:
+        rate = self.max_torque_rate
+        if rate is None:
+            return
+        values = rate if isinstance(rate, tuple) else (rate,)
+        if not values:
+            raise ScenarioError(
+                "constraints.max_torque_rate", "must be a number or a non-empty list", rate
+            )
+        for v in values:
+            if not (math.isfinite(v) and v > 0):
+                raise ScenarioError(
+                    "constraints.max_torque_rate", "must be positive and finite [N·m/s]", rate
+                )
 
 
 #: Obstacle shapes: the paper's circle (planar tasks), then the solids of space.

@@ -14,7 +14,16 @@ reports both, per joint:
 * the largest |τ(knot⁺) - τ(knot⁻)| [N·m] over the knots: zero to rounding
   for the paper's family (C²: the acceleration is carried over at every via
   point), and for a retimed plan the steps of TOPP-RA's piecewise-constant
-  path acceleration.
+  path acceleration;
+* the largest |τ(0) - G(q(0))| and |τ(T) - G(q(T))| [N·m]: the step from the
+  torque that holds the arm at rest before the motion to the motion's first
+  torque, and back at its end.  Zero to rounding for the paper's family
+  (it starts and ends with zero acceleration); a time-optimal retiming
+  starts at full acceleration, a step as large as a torque limit.
+
+:func:`rate_excess` tells whether a motion keeps a torque-rate bound
+(``constraints.max_torque_rate``): every rate within it, and no step at a
+knot or at either end beyond rounding (:data:`STEP_TOLERANCE`).
 """
 
 from __future__ import annotations
@@ -24,13 +33,25 @@ from dataclasses import dataclass
 import numpy as np
 
 from planner.task.problem import Problem
-from planner.task.trajectory import Trajectory
+from planner.task.trajectory import Trajectory, TrajectorySamples
 
-__all__ = ["MIN_SAMPLES_PER_SEGMENT", "TorqueSmoothness", "torque_smoothness"]
+__all__ = [
+    "MIN_SAMPLES_PER_SEGMENT",
+    "STEP_TOLERANCE",
+    "TorqueSmoothness",
+    "rate_excess",
+    "sample_states",
+    "sampled_rate_violation",
+    "torque_smoothness",
+]
 
 #: Fewest sampling intervals per segment for the torque rate: dτ/dt is smooth
 #: inside a segment but not linear (the jerk of a quintic is quadratic in time).
 MIN_SAMPLES_PER_SEGMENT = 10
+
+#: A torque step [N·m] at a knot or an end at most this fraction of the
+#: joint's torque limit is rounding, not a step (a step's rate is unbounded).
+STEP_TOLERANCE = 1e-6
 
 
 @dataclass(frozen=True)
@@ -42,12 +63,20 @@ class TorqueSmoothness:
         max_abs_jump: ``(n,)`` largest |Δτ_i| at a knot [N·m] (zeros for one segment).
         rate_time: When the largest |dτ_i/dt| of any joint occurs [s].
         samples_per_segment: Sampling intervals per segment used.
+        max_abs_end_step: ``(n,)`` largest |τ_i - G_i(q)| at the start and
+            the end [N·m]: the step from the holding torque at rest.
+        max_rate_time: ``(n,)`` when each joint's largest |dτ_i/dt| occurs [s].
+        max_step_time: ``(n,)`` where each joint's largest step (at a knot or
+            an end) is [s].
     """
 
     max_abs_rate: np.ndarray
     max_abs_jump: np.ndarray
     rate_time: float
     samples_per_segment: int
+    max_abs_end_step: np.ndarray
+    max_rate_time: np.ndarray
+    max_step_time: np.ndarray
 
     @property
     def max_rate(self) -> float:
@@ -85,15 +114,126 @@ def torque_smoothness(
     rate = np.abs(dyn.torque_rates(q, qd, qdd, qddd))
     worst = np.unravel_index(int(np.argmax(rate)), rate.shape)
     n = q.shape[-1]
+    knots = s.t[0, 1:, 0]  # the inner knots' times
     if q.shape[0] > 1:
         ends = dyn.torques(q[:-1, -1], qd[:-1, -1], qdd[:-1, -1])
         starts = dyn.torques(q[1:, 0], qd[1:, 0], qdd[1:, 0])
-        jump = np.abs(starts - ends).max(axis=0)
+        steps = np.abs(starts - ends)  # (S - 1, n)
+        jump = steps.max(axis=0)
     else:
+        steps = np.zeros((0, n))
         jump = np.zeros(n)
+    rest = np.stack([q[0, 0], q[-1, -1]])
+    moving = dyn.torques(
+        rest, np.stack([qd[0, 0], qd[-1, -1]]), np.stack([qdd[0, 0], qdd[-1, -1]])
+    )
+    holding = dyn.torques(rest, np.zeros_like(rest), np.zeros_like(rest))
+    end_steps = np.abs(moving - holding)  # (2, n): start, end
+    every = np.concatenate([end_steps, steps])
+    times = np.concatenate([[s.t[0, 0, 0], s.t[0, -1, -1]], knots])
     return TorqueSmoothness(
         max_abs_rate=rate.reshape(-1, n).max(axis=0),
         max_abs_jump=jump,
         rate_time=float(s.t[0][worst[:2]]),
         samples_per_segment=k,
+        max_abs_end_step=end_steps.max(axis=0),
+        max_rate_time=s.t[0].reshape(-1)[np.argmax(rate.reshape(-1, n), axis=0)],
+        max_step_time=times[np.argmax(every, axis=0)],
     )
+
+
+def rate_excess(
+    smooth: TorqueSmoothness, limits: np.ndarray, torque_limits: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """How a motion misses a torque-rate bound, per joint.
+
+    Args:
+        smooth: The motion's rates and steps (:func:`torque_smoothness`).
+        limits: ``(n,)`` the bound on |dτ_i/dt| [N·m/s].
+        torque_limits: ``(n,)`` the torque limits [N·m] (the steps' tolerance:
+            :data:`STEP_TOLERANCE` of them).
+
+    Returns:
+        ``(n,)`` max(0, |dτ_i/dt| - bound) [N·m/s], and ``(n,)`` the largest
+        step of each joint beyond the tolerance (at a knot or an end) [N·m],
+        else 0.  Both zero: the bound holds at the samples.
+    """
+    limits = np.asarray(limits, dtype=float)
+    over = np.maximum(smooth.max_abs_rate - limits, 0.0)
+    step = np.maximum(smooth.max_abs_jump, smooth.max_abs_end_step)
+    tol = STEP_TOLERANCE * np.asarray(torque_limits, dtype=float)
+    return over, np.where(step > tol, step, 0.0)
+
+
+def sampled_rate_violation(
+    problem: Problem,
+    trajectory: Trajectory,
+    samples_per_segment: int,
+    samples: TrajectorySamples | None = None,
+) -> np.ndarray:
+    """``(B,)`` how far B trajectories miss ``constraints.max_torque_rate`` at their samples.
+
+    Sums max(0, |dτ_i/dt| / bound_i - 1) over the samples of
+    :meth:`~planner.task.trajectory.Trajectory.sample` and the joints, plus
+    step_i / τ_i,max for every torque step beyond :data:`STEP_TOLERANCE` at
+    a knot or an end (a step's rate is unbounded).  Zero: the bound holds at
+    the samples.  The paper's polynomials have no steps (C², at rest with
+    zero acceleration at both ends).
+
+    Args:
+        problem: The built problem; its scenario must set the bound.
+        trajectory: B trajectories.
+        samples_per_segment: Sampling intervals per segment.
+        samples: Their samples at that density (:meth:`Trajectory.sample`), if taken.
+
+    Raises:
+        ValueError: The scenario sets no bound.
+    """
+    limits = problem.torque_rate_limits
+    if limits is None:
+        raise ValueError("the scenario sets no constraints.max_torque_rate")
+    k = int(samples_per_segment)
+    s = trajectory.sample(k) if samples is None else samples
+    q, qd, qdd, qddd = sample_states(trajectory, k, s)
+    rate = problem.dynamics.torque_rates(q, qd, qdd, qddd)
+    total = np.maximum(np.abs(rate) / limits - 1.0, 0.0).sum(axis=(1, 2))
+    return total + _step_violation(problem, trajectory)
+
+
+def sample_states(
+    trajectory: Trajectory, samples_per_segment: int, samples: TrajectorySamples
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """q, q̇, q̈ and q⃛ at the samples of :meth:`Trajectory.sample`, then at each inner knot's left.
+
+    ``(B, N + S - 1, n)`` each: the samples (a knot's values those of the
+    segment that starts there), then the end of every segment but the last,
+    where the jerk (and so the torque rate) of the segment that ends there
+    differs.
+    """
+    left = trajectory.sample_segments(1)  # each segment's two ends
+    jerk = trajectory.sample_jerk(int(samples_per_segment))
+    parts = (samples.q, samples.qd, samples.qdd, jerk)
+    ends = (left.q, left.qd, left.qdd, left.qddd)
+    return tuple(  # type: ignore[return-value]
+        np.concatenate([x, e[:, :-1, -1]], axis=1) for x, e in zip(parts, ends, strict=True)
+    )
+
+
+def _step_violation(problem: Problem, trajectory: Trajectory) -> np.ndarray:
+    """``(B,)`` sum of step_i / τ_i,max over the steps beyond tolerance at knots and ends."""
+    ends = trajectory.sample_segments(1)  # (B, S, 2, n): each segment's two ends
+    dyn = problem.dynamics
+    tau = dyn.torques(ends.q, ends.qd, ends.qdd)
+    first, last = ends.q[:, 0, 0], ends.q[:, -1, -1]
+    zero = np.zeros_like(first)
+    hold_first, hold_last = dyn.torque_sets((first, zero, zero), (last, zero, zero))
+    steps = [
+        np.abs(tau[:, 0, 0] - hold_first)[:, None],
+        np.abs(tau[:, -1, -1] - hold_last)[:, None],
+    ]
+    if tau.shape[1] > 1:
+        steps.append(np.abs(tau[:, 1:, 0] - tau[:, :-1, -1]))
+    step = np.concatenate(steps, axis=1)  # (B, knots + 2, n)
+    limit = problem.robot.torque_limits
+    big = step > STEP_TOLERANCE * limit
+    return np.where(big, step / limit, 0.0).sum(axis=(1, 2))

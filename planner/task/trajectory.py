@@ -248,6 +248,25 @@ class Trajectory:
         )
         return TrajectorySamples(t=t, q=q, qd=qd, qdd=qdd)
 
+    def sample_jerk(self, samples_per_segment: int) -> np.ndarray:
+        """``(B, S k + 1, n)`` the jerk [rad/s^3] at the samples of :meth:`sample`.
+
+        The same times as :meth:`sample` and, like it, at a knot the segment
+        that starts there (the last sample: the end of the last segment).
+        """
+        k = int(samples_per_segment)
+        if k < 1:
+            raise ValueError(f"samples_per_segment must be >= 1, got {k}")
+        c = self.coefficients
+        tau = self.durations[:, :, None] * (np.arange(k) / k)  # (B, S, k)
+        c3, c4, c5 = (c[:, :, None, :, j] for j in (3, 4, 5))  # (B, S, 1, n)
+        t = tau[..., None]
+        jerk = 6.0 * c3 + t * (24.0 * c4 + t * (60.0 * c5))  # (B, S, k, n)
+        b, n = c.shape[0], c.shape[2]
+        end = self.durations[:, -1, None]  # (B, 1)
+        last = 6.0 * c[:, -1, :, 3] + end * (24.0 * c[:, -1, :, 4] + end * 60.0 * c[:, -1, :, 5])
+        return np.concatenate([jerk.reshape(b, -1, n), last[:, None, :]], axis=1)
+
     def sample_segments(self, samples_per_segment: int) -> SegmentSamples:
         """Sample each segment at ``samples_per_segment + 1`` uniform local times, ends included.
 

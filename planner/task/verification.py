@@ -11,6 +11,7 @@ sampled but certified in continuous time (:mod:`planner.model.certification`):
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -18,10 +19,12 @@ import numpy as np
 from planner.model.certification import certify
 from planner.task.objective import sample_genes
 from planner.task.problem import Problem
+from planner.task.smoothness import rate_excess, torque_smoothness
 from planner.task.trajectory import Trajectory, TrajectorySamples
 
 __all__ = [
     "Contact",
+    "RateExcess",
     "TorqueExcess",
     "VelocityExcess",
     "Verification",
@@ -102,6 +105,31 @@ class VelocityExcess:
 
 
 @dataclass(frozen=True)
+class RateExcess:
+    """The worst miss of the torque-rate bound (``constraints.max_torque_rate``).
+
+    Attributes:
+        joint: Joint index, 1-based.
+        time: When [s].
+        rate: |dτ/dt| there [N·m/s]; inf for a torque step.
+        limit: The joint's bound [N·m/s].
+        step: The torque step there [N·m] (at a knot, or from the holding
+            torque at an end), or 0 when the miss is a rate.
+    """
+
+    joint: int
+    time: float
+    rate: float
+    limit: float
+    step: float = 0.0
+
+    @property
+    def excess(self) -> float:
+        """|dτ/dt| - bound [N·m/s] (inf for a step)."""
+        return self.rate - self.limit
+
+
+@dataclass(frozen=True)
 class Verification:
     """Outcome of the dense check.
 
@@ -132,6 +160,12 @@ class Verification:
             checked for self-collision [m], or None (no self-collision check).
         unreachable_reason: Spatial arms whose goal map failed: why (a posture
             gene outside its joint's limits, or no convergence).
+        rate_checked: The scenario bounds the torque rate
+            (``constraints.max_torque_rate``).
+        within_torque_rate: |dτ_i/dt| <= the bound inside every segment, at
+            every dense sample, and no torque step at a knot or an end
+            (True when not checked).
+        worst_rate: The worst miss, if any (checked only).
     """
 
     samples_per_segment: int
@@ -153,6 +187,9 @@ class Verification:
     worst_velocity: VelocityExcess | None = None
     min_self_clearance: float | None = None
     unreachable_reason: str = ""
+    rate_checked: bool = False
+    within_torque_rate: bool = True
+    worst_rate: RateExcess | None = None
 
     @property
     def passed(self) -> bool:
@@ -163,6 +200,7 @@ class Verification:
             and self.within_torque_limits
             and self.within_joint_limits
             and self.within_velocity_limits
+            and self.within_torque_rate
         )
 
 
@@ -208,6 +246,8 @@ def verify(problem: Problem, genes: np.ndarray, factor: int | None = None) -> Ve
             worst_torque=None,
             velocity_checked=bool(problem.scenario.constraints.velocity_limits),
             within_velocity_limits=False,
+            rate_checked=problem.torque_rate_limits is not None,
+            within_torque_rate=problem.torque_rate_limits is None,
         )
     return verify_trajectory(problem, problem.trajectory(g), k, samples=s)
 
@@ -270,6 +310,8 @@ def verify_trajectory(
             worst_v = VelocityExcess(
                 int(i) + 1, float(t[j]), float(s.qd[0, j, i]), float(robot.velocity_limits[i])
             )
+    rate_limits = problem.torque_rate_limits
+    worst_r = None if rate_limits is None else _worst_rate(problem, trajectory, k, rate_limits)
     return Verification(
         samples_per_segment=k,
         n_samples=int(t.shape[0]),
@@ -291,7 +333,33 @@ def verify_trajectory(
         velocity_checked=checked,
         within_velocity_limits=worst_v is None,
         worst_velocity=worst_v,
+        rate_checked=rate_limits is not None,
+        within_torque_rate=worst_r is None,
+        worst_rate=worst_r,
     )
+
+
+def _worst_rate(
+    problem: Problem, trajectory: Trajectory, k: int, limits: np.ndarray
+) -> RateExcess | None:
+    """The worst miss of the torque-rate bound at ``k`` samples a segment (at least 10), or None.
+
+    A torque step (at a knot or an end: :func:`planner.task.smoothness.rate_excess`)
+    comes before a rate above the bound.
+    """
+    smooth = torque_smoothness(problem, trajectory, k)
+    over, steps = rate_excess(smooth, limits, problem.robot.torque_limits)
+    if steps.any():
+        i = int(np.argmax(steps))
+        return RateExcess(
+            i + 1, float(smooth.max_step_time[i]), math.inf, float(limits[i]), float(steps[i])
+        )
+    if over.any():
+        i = int(np.argmax(over / limits))
+        return RateExcess(
+            i + 1, float(smooth.max_rate_time[i]), float(smooth.max_abs_rate[i]), float(limits[i])
+        )
+    return None
 
 
 def violations(v: Verification) -> list[str]:
@@ -324,4 +392,16 @@ def violations(v: Verification) -> list[str]:
             f"joint {w2.joint} exceeds its velocity limit by {w2.excess:.3f} rad/s "
             f"({w2.velocity:.3f} rad/s, limit {w2.limit:g}) at t = {w2.time:.3f} s"
         )
+    if v.worst_rate is not None:
+        w3 = v.worst_rate
+        if w3.step > 0:
+            out.append(
+                f"joint {w3.joint}'s torque steps by {w3.step:.3f} N·m at t = {w3.time:.3f} s "
+                f"(an unbounded rate; max_torque_rate {w3.limit:g} N·m/s)"
+            )
+        else:
+            out.append(
+                f"joint {w3.joint} exceeds max_torque_rate by {w3.excess:.3f} N·m/s "
+                f"({w3.rate:.3f} N·m/s, bound {w3.limit:g}) at t = {w3.time:.3f} s"
+            )
     return out
