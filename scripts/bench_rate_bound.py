@@ -21,7 +21,7 @@ by seed, the unbounded plan first, then each bound).
 Usage:
     python scripts/bench_rate_bound.py [--seeds 10] [--json docs/bench_rate_bound.json]
     python scripts/bench_rate_bound.py --bounds paper=1000,500 --bounds ur5_shelf=1000,300
-    python scripts/bench_rate_bound.py --quick       # the paper's scenario, 2 seeds, small budget
+    python scripts/bench_rate_bound.py --quick       # the paper's scenario, seed 0, small budget
 """
 
 from __future__ import annotations
@@ -119,11 +119,11 @@ def main(argv: list[str] | None = None) -> int:
         "--bounds", action="append", help="NAME=R1,R2 [N·m/s] (repeatable; default: built in)"
     )
     parser.add_argument("--json", type=Path, default=None, help="write the results here")
-    parser.add_argument("--quick", action="store_true", help="paper, 2 seeds, small budget")
+    parser.add_argument("--quick", action="store_true", help="paper, seed 0, small budget")
     args = parser.parse_args(argv)
     os.environ["PLANNER_NUM_THREADS"] = "1"
     bounds = {"paper": (500.0,)} if args.quick else parse_bounds(args.bounds)
-    seeds = 2 if args.quick else args.seeds
+    seeds = 1 if args.quick else args.seeds
     t0 = time.perf_counter()
     rows: list[dict[str, Any]] = []
     summary: dict[str, Any] = {}
