@@ -281,3 +281,24 @@ def test_a_bounded_retimed_plan_keeps_the_bound_and_says_how(bounded_plan):
     )
     plain = planner.plan(planner.build_problem(unbounded), seed=0)
     assert "time_law" not in result_dict(plain)["retiming"]  # the block as it always was
+
+
+def test_the_dense_polish_slows_a_plan_into_the_bound(paper):
+    from planner.search.evaluator import polish
+
+    traj = paper.trajectory(FREE_GENES)
+    dense_k = (
+        paper.scenario.trajectory.samples_per_segment * paper.scenario.trajectory.verify_factor
+    )
+    rates = np.abs(
+        paper.dynamics.torque_rates(*sample_states(traj, dense_k, traj.sample(dense_k)))
+    )
+    bound = tuple(rates.max(axis=(0, 1)) * 0.99)  # just below the plan's own dense rates
+    tight = bounded(bound)
+    assert sampled_rate_violation(tight, traj, dense_k)[0] > 0
+    slowed_genes = polish(SearchEvaluator(tight), FREE_GENES[None])[0]
+    after = tight.trajectory(slowed_genes)
+    assert sampled_rate_violation(tight, after, dense_k)[0] == 0.0
+    assert after.total_time[0] > traj.total_time[0]
+    same = polish(SearchEvaluator(paper), FREE_GENES[None])[0]  # no bound: no slower than torques
+    assert tight.trajectory(same).total_time[0] < after.total_time[0]

@@ -113,7 +113,6 @@ from planner.task.objective import (
     genes_trajectory,
     path_indices,
     planar_clearance,
-    sample_genes,
     velocity_excess,
 )
 from planner.task.problem import Problem
@@ -875,6 +874,11 @@ def velocity_limits_of(problem: Problem) -> np.ndarray | None:
     return np.asarray(problem.robot.velocity_limits, dtype=float)
 
 
+def _chosen_scale(genes: np.ndarray, scaled: np.ndarray, times: slice) -> np.ndarray:
+    """``(B,)`` the time scale s of each row's repair: a repaired duration over its own."""
+    return scaled[:, times.start] / genes[:, times.start]
+
+
 def _speed_values(
     problem: Problem,
     table: np.ndarray,
@@ -903,7 +907,7 @@ def _speed_values(
     Returns:
         ``(B,)`` velocity excess [rad/s] at s = 1 and after the repair.
     """
-    s = scaled[:, times.start] / genes[:, times.start]
+    s = _chosen_scale(genes, scaled, times)
     ex_raw = velocity_excess(problem, qd)
     ex_rep = velocity_excess(problem, qd / s[:, None, None])
     assert ex_raw is not None and ex_rep is not None
@@ -989,7 +993,7 @@ def _rate_values(
     adds to the search violation.
     """
     inertial, gravity = rates
-    s = (scaled[rows, times.start] / genes[rows, times.start])[:, None, None]
+    s = _chosen_scale(genes, scaled, times)[rows, None, None]
     raw = np.maximum(np.abs(inertial + gravity) / bound - 1.0, 0.0).sum(axis=(1, 2))
     rep = np.maximum(np.abs(inertial / s**3 + gravity / s) / bound - 1.0, 0.0).sum(axis=(1, 2))
     table[kernels.EV_VIOLATION, rows] += raw
@@ -1103,7 +1107,9 @@ def polish(evaluator: SearchEvaluator, genes: np.ndarray) -> np.ndarray:
     them they can exceed the limits slightly.  Rescaled with the torques at
     ``verify_factor`` times the density (the samples :func:`planner.verify`
     checks), the plans keep every joint within (1 - DENSE_TORQUE_MARGIN) of
-    its limit there.  Collisions are untouched: the path is the same.
+    its limit there, and of its speed limit and torque-rate bound
+    (:func:`rate_floor`, both sides of each via point) where the scenario sets
+    them.  Collisions are untouched: the path is the same.
 
     Args:
         evaluator: The search evaluator (problem, settings).
@@ -1115,7 +1121,9 @@ def polish(evaluator: SearchEvaluator, genes: np.ndarray) -> np.ndarray:
     problem = evaluator.problem
     g = problem.chromosome.check(genes)
     sc = problem.scenario.trajectory
-    s, _, reachable = sample_genes(problem, g, sc.samples_per_segment * sc.verify_factor)
+    k = sc.samples_per_segment * sc.verify_factor
+    traj, reachable = genes_trajectory(problem, g)
+    s = traj.sample(k)
     dyn = problem.dynamics
     zero = np.zeros_like(s.q)
     tau = dyn.torques(s.q, s.qd, s.qdd)
@@ -1127,6 +1135,11 @@ def polish(evaluator: SearchEvaluator, genes: np.ndarray) -> np.ndarray:
     if speed is not None:  # and no joint faster than its limit at the dense samples
         peak = (np.abs(s.qd) / speed).max(axis=(1, 2)) * (1.0 + DENSE_TORQUE_MARGIN)
         scale = np.where(reachable, np.maximum(scale, peak), scale)
+    bound = problem.torque_rate_limits
+    rows = np.flatnonzero(reachable)
+    if bound is not None and rows.size:  # and every dense torque rate within its bound
+        floor = rate_floor(*_rate_parts(dyn, traj, s, rows), bound * (1.0 - DENSE_TORQUE_MARGIN))
+        scale[rows] = np.maximum(scale[rows], floor)
     return scale_genes(problem, g, scale)
 
 

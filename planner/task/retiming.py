@@ -742,8 +742,10 @@ def _jerk_limited_ends(
     """
     ends = p[[0, -1]]
     zero = np.zeros_like(ends)
-    step = problem.dynamics.torques(ends, zero, dp[[0, -1]] * u[[0, -1], None])
-    step = step - problem.dynamics.torques(ends, zero, zero)
+    moving, holding = problem.dynamics.torque_sets(
+        (ends, zero, dp[[0, -1]] * u[[0, -1], None]), (ends, zero, zero)
+    )
+    step = moving - holding
     ramp_time = (np.abs(step) / rate_limits).max(axis=1)
     length = np.maximum(np.abs(u[[0, -1]]) * ramp_time**2 / 6.0, np.diff(grid)[[0, -1]])
     out_x, out_u = np.zeros_like(x), np.zeros_like(u)

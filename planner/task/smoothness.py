@@ -33,7 +33,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from planner.task.problem import Problem
-from planner.task.trajectory import Trajectory, TrajectorySamples
+from planner.task.trajectory import SegmentSamples, Trajectory, TrajectorySamples
 
 __all__ = [
     "MIN_SAMPLES_PER_SEGMENT",
@@ -114,23 +114,11 @@ def torque_smoothness(
     rate = np.abs(dyn.torque_rates(q, qd, qdd, qddd))
     worst = np.unravel_index(int(np.argmax(rate)), rate.shape)
     n = q.shape[-1]
-    knots = s.t[0, 1:, 0]  # the inner knots' times
-    if q.shape[0] > 1:
-        ends = dyn.torques(q[:-1, -1], qd[:-1, -1], qdd[:-1, -1])
-        starts = dyn.torques(q[1:, 0], qd[1:, 0], qdd[1:, 0])
-        steps = np.abs(starts - ends)  # (S - 1, n)
-        jump = steps.max(axis=0)
-    else:
-        steps = np.zeros((0, n))
-        jump = np.zeros(n)
-    rest = np.stack([q[0, 0], q[-1, -1]])
-    moving = dyn.torques(
-        rest, np.stack([qd[0, 0], qd[-1, -1]]), np.stack([qdd[0, 0], qdd[-1, -1]])
-    )
-    holding = dyn.torques(rest, np.zeros_like(rest), np.zeros_like(rest))
-    end_steps = np.abs(moving - holding)  # (2, n): start, end
-    every = np.concatenate([end_steps, steps])
-    times = np.concatenate([[s.t[0, 0, 0], s.t[0, -1, -1]], knots])
+    edge = [0, -1]  # each segment's two ends
+    every = _torque_steps(problem, s.q[:, :, edge], s.qd[:, :, edge], s.qdd[:, :, edge])[0]
+    end_steps, steps = every[:2], every[2:]  # (2, n): start, end; (S - 1, n): the knots
+    jump = steps.max(axis=0) if len(steps) else np.zeros(n)
+    times = np.concatenate([[s.t[0, 0, 0], s.t[0, -1, -1]], s.t[0, 1:, 0]])
     return TorqueSmoothness(
         max_abs_rate=rate.reshape(-1, n).max(axis=0),
         max_abs_jump=jump,
@@ -194,46 +182,48 @@ def sampled_rate_violation(
         raise ValueError("the scenario sets no constraints.max_torque_rate")
     k = int(samples_per_segment)
     s = trajectory.sample(k) if samples is None else samples
-    q, qd, qdd, qddd = sample_states(trajectory, k, s)
+    ends = trajectory.sample_segments(1)  # (B, S, 2, ...): each segment's two ends
+    q, qd, qdd, qddd = sample_states(trajectory, k, s, ends)
     rate = problem.dynamics.torque_rates(q, qd, qdd, qddd)
     total = np.maximum(np.abs(rate) / limits - 1.0, 0.0).sum(axis=(1, 2))
-    return total + _step_violation(problem, trajectory)
+    step = _torque_steps(problem, ends.q, ends.qd, ends.qdd)  # (B, S + 1, n)
+    limit = problem.robot.torque_limits
+    big = step > STEP_TOLERANCE * limit
+    return total + np.where(big, step / limit, 0.0).sum(axis=(1, 2))
 
 
 def sample_states(
-    trajectory: Trajectory, samples_per_segment: int, samples: TrajectorySamples
+    trajectory: Trajectory,
+    samples_per_segment: int,
+    samples: TrajectorySamples,
+    ends: SegmentSamples | None = None,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """q, q̇, q̈ and q⃛ at the samples of :meth:`Trajectory.sample`, then at each inner knot's left.
 
     ``(B, N + S - 1, n)`` each: the samples (a knot's values those of the
     segment that starts there), then the end of every segment but the last,
     where the jerk (and so the torque rate) of the segment that ends there
-    differs.
+    differs.  ``ends``: ``trajectory.sample_segments(1)``, if taken.
     """
-    left = trajectory.sample_segments(1)  # each segment's two ends
+    left = trajectory.sample_segments(1) if ends is None else ends
     jerk = trajectory.sample_jerk(int(samples_per_segment))
     parts = (samples.q, samples.qd, samples.qdd, jerk)
-    ends = (left.q, left.qd, left.qdd, left.qddd)
+    last = (left.q, left.qd, left.qdd, left.qddd)
     return tuple(  # type: ignore[return-value]
-        np.concatenate([x, e[:, :-1, -1]], axis=1) for x, e in zip(parts, ends, strict=True)
+        np.concatenate([x, e[:, :-1, -1]], axis=1) for x, e in zip(parts, last, strict=True)
     )
 
 
-def _step_violation(problem: Problem, trajectory: Trajectory) -> np.ndarray:
-    """``(B,)`` sum of step_i / τ_i,max over the steps beyond tolerance at knots and ends."""
-    ends = trajectory.sample_segments(1)  # (B, S, 2, n): each segment's two ends
+def _torque_steps(problem: Problem, q: np.ndarray, qd: np.ndarray, qdd: np.ndarray) -> np.ndarray:
+    """``(B, S + 1, n)`` |Δτ| [N·m] at the start, the end, then each inner knot.
+
+    From the states ``(B, S, 2, n)`` at each segment's two ends: the start's
+    and the end's against the holding torque G(q) at rest, a knot's between
+    the segments on its two sides.
+    """
     dyn = problem.dynamics
-    tau = dyn.torques(ends.q, ends.qd, ends.qdd)
-    first, last = ends.q[:, 0, 0], ends.q[:, -1, -1]
-    zero = np.zeros_like(first)
-    hold_first, hold_last = dyn.torque_sets((first, zero, zero), (last, zero, zero))
-    steps = [
-        np.abs(tau[:, 0, 0] - hold_first)[:, None],
-        np.abs(tau[:, -1, -1] - hold_last)[:, None],
-    ]
-    if tau.shape[1] > 1:
-        steps.append(np.abs(tau[:, 1:, 0] - tau[:, :-1, -1]))
-    step = np.concatenate(steps, axis=1)  # (B, knots + 2, n)
-    limit = problem.robot.torque_limits
-    big = step > STEP_TOLERANCE * limit
-    return np.where(big, step / limit, 0.0).sum(axis=(1, 2))
+    tau = dyn.torques(q, qd, qdd)
+    rest = q[:, [0, -1], [0, -1]]  # (B, 2, n): the first and the last configuration
+    holding = dyn.torques(rest, np.zeros_like(rest), np.zeros_like(rest))
+    at_rest = np.abs(tau[:, [0, -1], [0, -1]] - holding)
+    return np.concatenate([at_rest, np.abs(tau[:, 1:, 0] - tau[:, :-1, -1])], axis=1)
