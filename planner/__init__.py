@@ -11,6 +11,10 @@ Example:
     >>> result.evaluation.penalty  # doctest: +SKIP
 """
 
+# first: its import keeps OpenMP's idle workers from spinning (planner.parallel)
+import planner.parallel  # noqa: F401
+
+# isort: split
 from planner.exceptions import (
     FrameNotFound,
     GeneError,

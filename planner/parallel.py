@@ -18,6 +18,26 @@ Fork: GNU OpenMP's thread pool (Pinocchio's batched calls) does not survive
 ``multiprocessing`` start method on Linux) the default is one thread,
 problems built before the fork run their batched calls on one thread
 (:func:`threads_here`), and the kernels run on the calling thread.
+
+OpenMP's wait policy: after each batched call, GNU OpenMP's idle worker
+threads spin for about 3 ms (its default ``GOMP_SPINCOUNT``, 300,000)
+waiting for the next parallel region, on the cores where the kernels'
+threads run next.  Importing this module, the first thing ``import planner``
+does, sets ``OMP_WAIT_POLICY=PASSIVE`` (idle workers sleep at once) unless
+``OMP_WAIT_POLICY`` or ``GOMP_SPINCOUNT`` is set (the user's choice, kept):
+:func:`quiet_openmp`.  GNU OpenMP reads it when it loads, with Pinocchio, so
+it takes effect where ``planner`` is imported before ``pinocchio`` (the
+``planner`` command, and child processes, which inherit it); where
+``pinocchio`` came first, set ``OMP_WAIT_POLICY=PASSIVE`` in the environment.
+Measured on the UR5 shelf scenario (2-core VM, seed 0, medians of runs
+interleaved with the paper's scenario; the search's 400 ``rneaInParallel``
+calls between the kernels' two-thread passes): ``planner.plan`` 1.58 s
+against 2.15 s with the default spin, the paper's scenario 0.35 s in both
+(its kernels' batches are mostly too small for a second thread).  Ending
+the idle workers after each call instead (``omp_pause_resource_all``, which
+works whatever the import order) gave the UR5 1.62-1.66 s but made the
+paper's run about 10 % slower (its workers started again 400 times): not
+kept.
 """
 
 from __future__ import annotations
@@ -28,10 +48,52 @@ from collections.abc import Callable
 from concurrent.futures import ThreadPoolExecutor
 from typing import Any
 
-__all__ = ["default_num_threads", "parallel_kernels", "run_parts", "threads_here"]
+__all__ = [
+    "OPENMP_MODE",
+    "default_num_threads",
+    "gnu_openmp_loaded",
+    "parallel_kernels",
+    "quiet_openmp",
+    "run_parts",
+    "threads_here",
+]
 
 #: The process that imported the planner; a different pid means a forked child.
 _PARENT = os.getpid()
+
+
+#: Environment variables that choose GNU OpenMP's wait policy.
+OPENMP_WAIT_VARIABLES = ("OMP_WAIT_POLICY", "GOMP_SPINCOUNT")
+
+
+def gnu_openmp_loaded() -> bool:
+    """Whether GNU OpenMP is loaded in this process (Linux: its memory map; else False)."""
+    try:
+        with open("/proc/self/maps") as f:
+            return any("libgomp" in line for line in f)
+    except OSError:  # pragma: no cover - not Linux
+        return False
+
+
+def quiet_openmp() -> str:
+    """Set ``OMP_WAIT_POLICY=PASSIVE`` unless a wait policy is set (module docstring).
+
+    Returns:
+        What it found: ``"user"`` (a wait policy is set: left alone),
+        ``"passive"`` (set, for GNU OpenMP to read when it loads) or
+        ``"loaded"`` (GNU OpenMP already loaded with its own default: too
+        late, nothing set).
+    """
+    if any(v in os.environ for v in OPENMP_WAIT_VARIABLES):
+        return "user"
+    if gnu_openmp_loaded():
+        return "loaded"
+    os.environ["OMP_WAIT_POLICY"] = "PASSIVE"
+    return "passive"
+
+
+OPENMP_MODE = quiet_openmp()
+"""What :func:`quiet_openmp` did when the planner was imported."""
 
 
 def threads_here(num_threads: int, owner: int) -> int:

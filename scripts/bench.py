@@ -61,9 +61,12 @@ import time
 from pathlib import Path
 
 import numpy as np
+
+import planner  # first, as the planner command does: OpenMP PASSIVE (planner.parallel)
+
+# isort: split
 import pinocchio as pin
 
-import planner
 from planner.model.kinematics import end_effector_xy
 from planner.parallel import run_parts
 from planner.task.objective import BatchEvaluation, CachedEvaluator, indices, sample_genes

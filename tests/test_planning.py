@@ -19,7 +19,12 @@ from waiting import CAP
 import planner
 from planner.cli import main
 from planner.model.kinematics import inverse_kinematics
-from planner.parallel import default_num_threads
+from planner.parallel import (
+    OPENMP_WAIT_VARIABLES,
+    default_num_threads,
+    gnu_openmp_loaded,
+    quiet_openmp,
+)
 from planner.search import PaperGA
 from planner.task.problem import build_problem
 from planner.task.scenario import (
@@ -85,6 +90,46 @@ def test_thread_count_from_environment(monkeypatch):
             default_num_threads()
     monkeypatch.delenv("PLANNER_NUM_THREADS")
     assert default_num_threads() >= 1
+
+
+def test_quiet_openmp_keeps_a_users_wait_policy(monkeypatch):
+    """A wait policy in the environment is the user's; none is set once OpenMP is loaded."""
+    for var, value in (("OMP_WAIT_POLICY", "ACTIVE"), ("GOMP_SPINCOUNT", "5000")):
+        for other in OPENMP_WAIT_VARIABLES:
+            monkeypatch.delenv(other, raising=False)
+        monkeypatch.setenv(var, value)
+        assert quiet_openmp() == "user"
+        assert os.environ[var] == value
+        assert [v for v in OPENMP_WAIT_VARIABLES if v in os.environ] == [var]
+    monkeypatch.delenv("GOMP_SPINCOUNT")
+    assert gnu_openmp_loaded()  # Pinocchio is imported in this process
+    assert quiet_openmp() == "loaded"
+    assert not [v for v in OPENMP_WAIT_VARIABLES if v in os.environ]
+
+
+@pytest.mark.parametrize(
+    ("first", "user", "mode", "spin"),
+    [
+        ("planner", None, "passive", "0"),  # GNU OpenMP loads with PASSIVE: no spin
+        ("pinocchio", None, "loaded", "300000"),  # documented: too late, its own 3 ms spin
+        ("planner", "ACTIVE", "user", "30000000000"),  # the user's choice is kept
+    ],
+)
+def test_openmp_wait_policy_reaches_gnu_openmp(first, user, mode, spin):
+    """The spin count GNU OpenMP reports (``OMP_DISPLAY_ENV``) as it loads with Pinocchio."""
+    env = {k: v for k, v in os.environ.items() if k not in OPENMP_WAIT_VARIABLES}
+    env["OMP_DISPLAY_ENV"] = "VERBOSE"
+    if user is not None:
+        env["OMP_WAIT_POLICY"] = user
+    second = "pinocchio" if first == "planner" else "planner"
+    code = f"import {first}, {second}; print(planner.parallel.OPENMP_MODE)"
+    out = subprocess.run(
+        [sys.executable, "-c", code],
+        env=env, capture_output=True, text=True, check=True, timeout=CAP,
+    )  # fmt: skip
+    line = next(x for x in out.stderr.splitlines() if "GOMP_SPINCOUNT" in x)
+    assert line.split("=")[1].strip() == f"'{spin}'", line
+    assert out.stdout.split() == [mode]
 
 
 _CHILD = """
