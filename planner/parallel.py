@@ -23,25 +23,30 @@ OpenMP's wait policy: after each batched call, GNU OpenMP's idle worker
 threads spin for about 3 ms (its default ``GOMP_SPINCOUNT``, 300,000)
 waiting for the next parallel region, on the cores where the kernels'
 threads run next.  Importing this module, the first thing ``import planner``
-does, sets ``OMP_WAIT_POLICY=PASSIVE`` (idle workers sleep at once) unless
-``OMP_WAIT_POLICY`` or ``GOMP_SPINCOUNT`` is set (the user's choice, kept):
-:func:`quiet_openmp`.  GNU OpenMP reads it when it loads, with Pinocchio, so
-it takes effect where ``planner`` is imported before ``pinocchio`` (the
-``planner`` command, and child processes, which inherit it); where
-``pinocchio`` came first, set ``OMP_WAIT_POLICY=PASSIVE`` in the environment.
+does, stops that unless ``OMP_WAIT_POLICY`` or ``GOMP_SPINCOUNT`` is set
+(the user's choice, kept): :func:`quiet_openmp`.
+
+* GNU OpenMP not loaded yet (``planner`` imported before ``pinocchio``, as
+  the ``planner`` command does): it sets ``OMP_WAIT_POLICY=PASSIVE``, which
+  GNU OpenMP reads when it loads with Pinocchio: idle workers sleep at once.
+* Already loaded (``pinocchio`` first, the order isort gives): too late for
+  the variable, so :func:`run_parts` ends the calling thread's idle OpenMP
+  workers (``omp_pause_resource_all``, OpenMP 5.0) before it deals a kernel
+  to more than one thread; the next batched call starts them again.
+
 Measured on the UR5 shelf scenario (2-core VM, seed 0, medians of runs
 interleaved with the paper's scenario; the search's 400 ``rneaInParallel``
-calls between the kernels' two-thread passes): ``planner.plan`` 1.58 s
-against 2.15 s with the default spin, the paper's scenario 0.35 s in both
-(its kernels' batches are mostly too small for a second thread).  Ending
-the idle workers after each call instead (``omp_pause_resource_all``, which
-works whatever the import order) gave the UR5 1.62-1.66 s but made the
-paper's run about 10 % slower (its workers started again 400 times): not
-kept.
+calls between the kernels' two-thread passes): ``planner.plan`` 1.58 s with
+PASSIVE against 2.15 s with the default spin, the paper's scenario 0.35 s in
+both (its kernels' batches are mostly too small for a second thread).
+Ending the workers after every batched call instead gave the UR5 1.62-1.66
+s but the paper's run about 10 % more time (its workers started again 400
+times); before a two-thread kernel only, the paper's run is untouched.
 """
 
 from __future__ import annotations
 
+import ctypes
 import os
 import threading
 from collections.abc import Callable
@@ -76,20 +81,35 @@ def gnu_openmp_loaded() -> bool:
 
 
 def quiet_openmp() -> str:
-    """Set ``OMP_WAIT_POLICY=PASSIVE`` unless a wait policy is set (module docstring).
+    """Keep GNU OpenMP's idle workers from spinning against the kernels (module docstring).
 
     Returns:
-        What it found: ``"user"`` (a wait policy is set: left alone),
-        ``"passive"`` (set, for GNU OpenMP to read when it loads) or
-        ``"loaded"`` (GNU OpenMP already loaded with its own default: too
-        late, nothing set).
+        What it found and did: ``"user"`` (a wait policy is set: left
+        alone), ``"passive"`` (set ``OMP_WAIT_POLICY=PASSIVE`` for GNU OpenMP
+        to read when it loads), ``"pause"`` (GNU OpenMP already loaded: idle
+        workers ended before each multi-thread kernel pass) or ``"loaded"``
+        (already loaded, without ``omp_pause_resource_all``: nothing done).
     """
+    global _PAUSE
+    _PAUSE = None
     if any(v in os.environ for v in OPENMP_WAIT_VARIABLES):
         return "user"
-    if gnu_openmp_loaded():
+    if not gnu_openmp_loaded():
+        os.environ["OMP_WAIT_POLICY"] = "PASSIVE"
+        return "passive"
+    try:
+        pause = ctypes.CDLL("libgomp.so.1").omp_pause_resource_all  # the one loaded
+    except (OSError, AttributeError):  # pragma: no cover - GNU OpenMP before OpenMP 5.0
         return "loaded"
-    os.environ["OMP_WAIT_POLICY"] = "PASSIVE"
-    return "passive"
+    pause.argtypes, pause.restype = [ctypes.c_int], ctypes.c_int
+    _PAUSE = pause
+    return "pause"
+
+
+#: ``omp_pause_resource_all`` where :func:`quiet_openmp` chose the pause, else None.
+_PAUSE: Any = None
+#: OpenMP 5.0's ``omp_pause_soft``.
+_PAUSE_SOFT = 1
 
 
 OPENMP_MODE = quiet_openmp()
@@ -178,6 +198,8 @@ def run_parts(
     if parts == 1:
         kernel(*args, 0, rows, 1)
         return
+    if _PAUSE is not None and os.getpid() == _PARENT:  # idle OpenMP workers spin: end them
+        _PAUSE(_PAUSE_SOFT)
     futures = [_pool(parts - 1).submit(kernel, *args, p, rows, parts) for p in range(1, parts)]
     try:
         kernel(*args, 0, rows, parts)

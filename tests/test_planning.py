@@ -17,6 +17,7 @@ from conftest import PAPER_TORQUE_LIMITS, reduced, ref_clearances, ref_points, r
 from waiting import CAP
 
 import planner
+from planner import parallel
 from planner.cli import main
 from planner.model.kinematics import inverse_kinematics
 from planner.parallel import (
@@ -103,15 +104,59 @@ def test_quiet_openmp_keeps_a_users_wait_policy(monkeypatch):
         assert [v for v in OPENMP_WAIT_VARIABLES if v in os.environ] == [var]
     monkeypatch.delenv("GOMP_SPINCOUNT")
     assert gnu_openmp_loaded()  # Pinocchio is imported in this process
-    assert quiet_openmp() == "loaded"
+    saved = parallel._PAUSE
+    try:
+        assert quiet_openmp() == "pause"  # too late for the variable: the pause
+        assert parallel._PAUSE is not None
+    finally:
+        parallel._PAUSE = saved
     assert not [v for v in OPENMP_WAIT_VARIABLES if v in os.environ]
+
+
+_OPENMP_WORKERS = """
+import os, sys
+import {first}, {second}
+import numpy as np
+import planner
+from planner.parallel import OPENMP_MODE, run_parts
+
+def threads():
+    return len(os.listdir("/proc/self/task"))
+
+def kernel(start, stop, step):
+    pass
+
+dynamics = planner.build_problem(planner.load_scenario(), num_threads=2).dynamics
+run_parts(kernel, (), 2, 2, min_rows=1)  # the kernels' thread pool, started
+q = np.zeros((400, 3))
+dynamics.torques(q, q, q)  # GNU OpenMP's worker, started
+with_worker = threads()
+run_parts(kernel, (), 2, 2, min_rows=1)  # a two-thread kernel pass
+print(OPENMP_MODE, with_worker, threads())
+"""
+
+
+@pytest.mark.parametrize("first", ["pinocchio", "planner"])
+def test_two_thread_kernels_end_spinning_openmp_workers(first):
+    """Pinocchio imported first: before dealing a kernel to two threads,
+    ``run_parts`` ends GNU OpenMP's idle worker (one thread fewer); planner
+    first: PASSIVE, the worker stays, asleep."""
+    env = {k: v for k, v in os.environ.items() if k not in OPENMP_WAIT_VARIABLES}
+    second = "pinocchio" if first == "planner" else "planner"
+    out = subprocess.run(
+        [sys.executable, "-c", _OPENMP_WORKERS.format(first=first, second=second)],
+        env=env, capture_output=True, text=True, check=True, timeout=CAP,
+    )  # fmt: skip
+    mode, with_worker, after = out.stdout.split()
+    assert mode == {"pinocchio": "pause", "planner": "passive"}[first]
+    assert int(after) == int(with_worker) - (1 if mode == "pause" else 0), out.stdout
 
 
 @pytest.mark.parametrize(
     ("first", "user", "mode", "spin"),
     [
         ("planner", None, "passive", "0"),  # GNU OpenMP loads with PASSIVE: no spin
-        ("pinocchio", None, "loaded", "300000"),  # documented: too late, its own 3 ms spin
+        ("pinocchio", None, "pause", "300000"),  # too late for it: the pause instead
         ("planner", "ACTIVE", "user", "30000000000"),  # the user's choice is kept
     ],
 )
