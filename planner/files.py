@@ -1,22 +1,59 @@
-"""Atomic file output: every file the package writes appears whole or not at all.
+"""File input and output: TOML files read as TOML reads them; atomic output.
 
-A temporary file in the target's folder is written, given the mode the umask
-gives new files (``mkstemp`` makes it owner-only), then renamed over the
-target; on any error, or an interrupt, the temporary file is removed and the
-target is left as it was.
+:func:`load_toml` reads a scenario or sweep file the way ``tomllib.load``
+does (UTF-8, no newline translation: a lone CR is not TOML), with one
+message for whichever of reading, decoding or parsing fails.
+
+Every file the package writes appears whole or not at all: a temporary file
+in the target's folder is written, given the mode the umask gives new files
+(``mkstemp`` makes it owner-only), then renamed over the target; on any
+error, or an interrupt, the temporary file is removed and the target is left
+as it was.
 """
 
 from __future__ import annotations
 
 import os
 import tempfile
+import tomllib
 from collections.abc import Callable
 from pathlib import Path
 from typing import IO, Any
 
 from planner.exceptions import OutputError
 
-__all__ = ["check_output_file", "check_output_folder", "write_atomic", "write_text_atomic"]
+__all__ = [
+    "check_output_file",
+    "check_output_folder",
+    "load_toml",
+    "write_atomic",
+    "write_text_atomic",
+]
+
+
+def load_toml(path: Path) -> dict[str, Any]:
+    """The TOML document in ``path``.
+
+    Raises:
+        ValueError: One line naming the file and the problem: it cannot be
+            read, is not UTF-8 text (the byte and its offset), or is not
+            valid TOML (tomllib's line and column).
+    """
+    try:
+        raw = path.read_bytes()
+    except OSError as exc:
+        raise ValueError(f"cannot read {path}: {exc.strerror or exc}") from exc
+    try:
+        text = raw.decode("utf-8")
+    except UnicodeDecodeError as exc:
+        raise ValueError(
+            f"{path} is not UTF-8 text, as TOML files are: byte 0x{raw[exc.start]:02x} "
+            f"at offset {exc.start}"
+        ) from exc
+    try:
+        return tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise ValueError(f"{path} is not valid TOML: {exc}") from exc
 
 
 def write_atomic(

@@ -88,6 +88,11 @@ def test_bad_input_is_one_line_and_status_2(tmp_path):
     assert not (tmp_path / "o").exists()  # nothing half-written
     r = _run(["--debug", "plan", "--scenario", str(bad)])
     assert r.returncode != 0 and "Traceback" in r.stderr
+    binary = tmp_path / "binary.toml"  # not text at all: one line too, no traceback
+    binary.write_bytes(b"\xff\xfe[ga]\n")
+    r = _run(["plan", "--scenario", str(binary), "--out", str(tmp_path / "o")])
+    assert r.returncode == 2 and "Traceback" not in r.stderr
+    assert r.stderr.strip().splitlines() == [r.stderr.strip()] and "not UTF-8" in r.stderr
 
 
 @pytest.mark.parametrize(

@@ -238,6 +238,19 @@ def test_file_errors(tmp_path):
     bad.write_text("[ga\npopulation = ")
     with pytest.raises(planner.ScenarioError, match="not valid TOML"):
         planner.load_scenario(bad)
+    latin = tmp_path / "latin1.toml"  # "é" in Latin-1: TOML files are UTF-8
+    latin.write_bytes(b"# caf\xe9\n" + default_scenario_text().encode())
+    with pytest.raises(planner.ScenarioError, match=r"not UTF-8 text.*0xe9 at offset 5"):
+        planner.load_scenario(latin)
+    lone_cr = tmp_path / "cr.toml"  # tomllib rejects a bare CR: no newline translation first
+    lone_cr.write_bytes(b"\r")
+    with pytest.raises(planner.ScenarioError, match="not valid TOML"):
+        planner.load_scenario(lone_cr)
+    crlf = tmp_path / "crlf.toml"  # CRLF line ends are TOML: the same scenario
+    crlf.write_bytes(default_scenario_text().replace("\n", "\r\n").encode())
+    lf = tmp_path / "lf.toml"
+    lf.write_text(default_scenario_text())
+    assert planner.load_scenario(crlf) == planner.load_scenario(lf)
 
 
 def test_scenario_is_hashable_and_immutable(paper_scenario):

@@ -22,7 +22,7 @@ from waiting import until
 import planner
 from planner.cli import main
 from planner.output.sweep_report import quantile, sweep_report
-from planner.sweep import ResultsDB, SweepSpecError, run_sweep, spec_from_dict
+from planner.sweep import ResultsDB, SweepSpecError, load_spec, run_sweep, spec_from_dict
 
 SMALL = {"ga.population": [8], "ga.generations": [2]}
 
@@ -121,6 +121,27 @@ def test_bad_spec_names_the_key(tmp_path, change, key):
         spec_from_dict({**small_spec(), **change}, tmp_path)
     assert err.value.key == key
     assert f"sweep spec key '{key}'" in str(err.value)
+
+
+@pytest.mark.parametrize(
+    ("content", "message"),
+    [
+        (None, "cannot read"),
+        (b"seeds = [0", "not valid TOML"),
+        (b"\r", "not valid TOML"),  # a lone CR, as tomllib reads the bytes
+        (
+            b"seeds = [0] # \xe9t\xe9\n",
+            "not UTF-8 text, as TOML files are: byte 0xe9 at offset 14",
+        ),
+    ],
+)
+def test_spec_file_errors_name_the_file(tmp_path, content, message):
+    path = tmp_path / "spec.toml"
+    if content is not None:
+        path.write_bytes(content)
+    with pytest.raises(SweepSpecError, match=message) as err:
+        load_spec(path)
+    assert str(path) in str(err.value)
 
 
 def test_bad_spec_exits_2_with_one_line_and_writes_nothing(tmp_path, capsys):

@@ -35,13 +35,13 @@ import dataclasses
 import hashlib
 import itertools
 import json
-import tomllib
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 from planner.exceptions import PlannerError, ScenarioError
+from planner.files import load_toml
 from planner.task.scenario import (
     BUILTIN_PREFIX,
     OPTIMIZER_NAMES,
@@ -418,11 +418,7 @@ def load_spec(path: str | Path) -> SweepSpec:
     """
     p = Path(path)
     try:
-        text = p.read_text("utf-8")
-    except OSError as exc:
-        raise SweepSpecError("<file>", f"cannot read {p}: {exc.strerror}") from exc
-    try:
-        data = tomllib.loads(text)
-    except tomllib.TOMLDecodeError as exc:
-        raise SweepSpecError("<file>", f"{p} is not valid TOML: {exc}") from exc
+        data = load_toml(p)
+    except ValueError as exc:
+        raise SweepSpecError("<file>", str(exc)) from exc
     return spec_from_dict(data, p.resolve().parent)

@@ -25,6 +25,7 @@ from pathlib import Path
 from typing import Any
 
 from planner.exceptions import ScenarioError
+from planner.files import load_toml
 
 __all__ = [
     "ConstraintsSpec",
@@ -924,21 +925,15 @@ def load_scenario(path: str | Path | None = None) -> Scenario:
         ScenarioError: The file is missing, is not TOML, or holds a bad key.
     """
     if path is None:
-        text, base = default_scenario_text(), None
-        where = "builtin:paper.toml"
+        data, base = tomllib.loads(default_scenario_text()), None
     elif str(path).startswith(BUILTIN_PREFIX):
-        where = str(path)
-        text, base = default_scenario_text(where[len(BUILTIN_PREFIX) :]), None
+        data = tomllib.loads(default_scenario_text(str(path)[len(BUILTIN_PREFIX) :]))
+        base = None
     else:
         p = Path(path)
-        where = str(p)
         try:
-            text = p.read_text("utf-8")
-        except OSError as exc:
-            raise ScenarioError("<file>", f"cannot read {p}: {exc.strerror}", str(p)) from exc
+            data = load_toml(p)
+        except ValueError as exc:
+            raise ScenarioError("<file>", str(exc), str(p)) from exc
         base = str(p.resolve().parent)
-    try:
-        data = tomllib.loads(text)
-    except tomllib.TOMLDecodeError as exc:
-        raise ScenarioError("<file>", f"{where} is not valid TOML: {exc}", where) from exc
     return scenario_from_dict(data, base_dir=base)
