@@ -42,11 +42,17 @@ def test_missing_urdf(tmp_path):
     assert err.value.path.endswith("nope.urdf")
 
 
-def test_malformed_urdf(tmp_path):
+def test_malformed_urdf(tmp_path, capfd):
+    """Not XML: rejected before urdfdom, which would print its own lines to stderr."""
     bad = tmp_path / "bad.urdf"
-    bad.write_text("<robot name='x'><link name='a'>")
-    with pytest.raises(planner.ModelError, match="cannot be parsed"):
-        planner.build_problem(_with_urdf(bad))
+    for content in (b"<robot name='x'><link name='a'>", b"\xff\xfe<robot>"):
+        bad.write_bytes(content)
+        with pytest.raises(planner.ModelError, match="cannot be parsed: not well-formed XML"):
+            planner.build_problem(_with_urdf(bad))
+    assert capfd.readouterr().err == ""  # nothing from the C++ side
+    with pytest.raises(planner.ModelError, match="is not a file") as err:
+        planner.build_problem(_with_urdf(tmp_path))  # a folder
+    assert err.value.path == str(tmp_path)
 
 
 def test_urdf_without_a_mass(tmp_path):

@@ -178,12 +178,13 @@ class Robot:
             FrameNotFound: No frame is called ``end_effector``.
         """
         path = Path(path)
-        if not path.is_file():
+        if not path.exists():
             raise ModelError(str(path), "no such file")
+        if not path.is_file():
+            raise ModelError(str(path), "is not a file")
         locked = dict(locked_joints or {})
         tree = _UrdfTree.read(path)
-        if tree is not None:
-            tree.check_joints(str(path), skip=locked)
+        tree.check_joints(str(path), skip=locked)
         try:
             model = pin.buildModelFromUrdf(str(path))
         except Exception as exc:  # Pinocchio raises ValueError/RuntimeError
@@ -372,14 +373,15 @@ def _check_joint_types(path: str, model: pin.Model) -> None:
         raise ModelError(path, f"joint '{model.names[j]}' {why}")
 
 
-def _check_chain(path: str, model: pin.Model, tree: _UrdfTree | None = None) -> None:
+def _check_chain(path: str, model: pin.Model, tree: _UrdfTree) -> None:
     """Refuse a kinematic tree: the moving joints must form one serial chain.
 
     Args:
         path: The URDF (for the message).
         model: Its Pinocchio model.
         tree: Its XML, to name the link where the chain branches (through
-            fixed joints); without it, the link moved by the common parent joint.
+            fixed joints; where it names none, the link moved by the common
+            parent joint).
 
     Raises:
         ModelError: Naming the branching link and two joints hanging from it.
@@ -390,7 +392,7 @@ def _check_chain(path: str, model: pin.Model, tree: _UrdfTree | None = None) -> 
             continue
         # depth-first numbering: the first child of joint p is joint p + 1
         a, b = model.names[p + 1], model.names[j]
-        link = tree.branch_link(a, b) if tree is not None else None
+        link = tree.branch_link(a, b)
         if link is None:
             link = "the base" if p == 0 else f"the link of joint '{model.names[p]}'"
         else:
@@ -418,12 +420,19 @@ class _UrdfTree:
     joints: tuple[_UrdfJoint, ...]
 
     @classmethod
-    def read(cls, path: Path) -> _UrdfTree | None:
-        """The file's joints, or None if it is not well-formed XML (Pinocchio then says why)."""
+    def read(cls, path: Path) -> _UrdfTree:
+        """The file's joints.
+
+        Raises:
+            ModelError: It cannot be read or is not well-formed XML (before
+                urdfdom, which would print its own complaint to stderr).
+        """
         try:
             root = ET.parse(path).getroot()
-        except (ET.ParseError, OSError, ValueError):
-            return None
+        except (ET.ParseError, ValueError, LookupError) as exc:  # LookupError: an encoding
+            raise ModelError(str(path), f"cannot be parsed: not well-formed XML ({exc})") from exc
+        except OSError as exc:
+            raise ModelError(str(path), f"cannot be read: {exc.strerror or exc}") from exc
         joints = []
         for el in root.findall("joint"):  # direct children: not <transmission><joint>
             parent = el.find("parent")
