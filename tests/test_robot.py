@@ -10,7 +10,13 @@ import pytest
 
 import planner
 from planner.exceptions import ModelError
-from planner.model.robot import Robot, _check_chain, _check_joint_types, _joint_kind
+from planner.model.robot import (
+    Robot,
+    _check_chain,
+    _check_joint_types,
+    _joint_kind,
+    _UrdfTree,
+)
 
 LIMIT = 'lower="-3" upper="3" effort="{effort}" velocity="{velocity}"'
 
@@ -284,12 +290,12 @@ def test_tree_at_the_base(tmp_path):
         load(tmp_path, arm_urdf(2, extra=extra))
 
 
-def test_tree_without_the_xml_names_the_parent_joint(tmp_path):
+def test_branch_the_xml_names_no_link_for_names_the_parent_joint(tmp_path):
     extra = joint_xml("j3", "l1", "l3", xyz="1 0 0") + link_xml("l3")
     path = write(tmp_path, arm_urdf(2, extra=extra))
     model = pin.buildModelFromUrdf(str(path))
     with pytest.raises(ModelError, match=r"the link of joint 'j1' branches: joints 'j2' and 'j3'"):
-        _check_chain(str(path), model)
+        _check_chain(str(path), model, _UrdfTree(()))  # a tree that names no link
 
 
 # --- planar or not ------------------------------------------------------------------------
