@@ -50,6 +50,17 @@ def test_malformed_urdf(tmp_path, capfd):
         with pytest.raises(planner.ModelError, match="cannot be parsed: not well-formed XML"):
             planner.build_problem(_with_urdf(bad))
     assert capfd.readouterr().err == ""  # nothing from the C++ side
+    bad.write_text(  # XML, not a URDF: urdfdom's own reason, in the one line
+        "<robot name='x'><link name='base'/><joint name='j1' type='revolute'>"
+        "<parent link='base'/><child link='nolink'/><axis xyz='0 0 1'/>"
+        "<limit lower='-1' upper='1' effort='1' velocity='1'/></joint></robot>"
+    )
+    with pytest.raises(planner.ModelError) as err:
+        planner.build_problem(_with_urdf(bad))
+    assert str(err.value).endswith(
+        "cannot be parsed: Failed to build tree: child link [nolink] of joint [j1] not found"
+    )
+    assert capfd.readouterr().err == ""
     with pytest.raises(planner.ModelError, match="is not a file") as err:
         planner.build_problem(_with_urdf(tmp_path))  # a folder
     assert err.value.path == str(tmp_path)

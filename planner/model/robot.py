@@ -31,8 +31,12 @@ joint where urdfdom would only say "not a valid URDF model", then by Pinocchio.
 
 from __future__ import annotations
 
+import contextlib
+import os
+import sys
+import tempfile
 import xml.etree.ElementTree as ET
-from collections.abc import Mapping, Sequence
+from collections.abc import Iterator, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -185,10 +189,18 @@ class Robot:
         locked = dict(locked_joints or {})
         tree = _UrdfTree.read(path)
         tree.check_joints(str(path), skip=locked)
-        try:
-            model = pin.buildModelFromUrdf(str(path))
-        except Exception as exc:  # Pinocchio raises ValueError/RuntimeError
-            raise ModelError(str(path), f"cannot be parsed: {exc}") from exc
+        failure: Exception | None = None
+        with _native_stderr() as said:  # urdfdom prints its reasons there
+            try:
+                model = pin.buildModelFromUrdf(str(path))
+            except Exception as exc:  # Pinocchio raises ValueError/RuntimeError
+                failure = exc
+        if failure is not None:  # urdfdom's "Error:" lines, not their C++ source lines
+            why = [x.strip()[6:].strip() for x in said if x.lstrip().startswith("Error:")]
+            reason = "; ".join(w for w in why if w) or str(failure)
+            raise ModelError(str(path), f"cannot be parsed: {reason}") from failure
+        if said:  # warnings of a model that loaded: passed on
+            print("\n".join(said), file=sys.stderr)
         if locked:
             model = _lock(str(path), model, locked)
         _check_joint_types(str(path), model)
@@ -402,6 +414,27 @@ def _check_chain(path: str, model: pin.Model, tree: _UrdfTree) -> None:
             f"{link} branches: joints '{a}' and '{b}' both hang from it; the planner "
             "needs a single serial chain (remove one branch or make its joints fixed)",
         )
+
+
+@contextlib.contextmanager
+def _native_stderr() -> Iterator[list[str]]:
+    """Hold what native code writes to stderr (file descriptor 2) inside the block.
+
+    The yielded list holds those lines once the block is left.  The
+    descriptor is the process's: another thread's output meanwhile is held too.
+    """
+    sys.stderr.flush()
+    saved = os.dup(2)
+    lines: list[str] = []
+    with tempfile.TemporaryFile() as held:
+        os.dup2(held.fileno(), 2)
+        try:
+            yield lines
+        finally:
+            os.dup2(saved, 2)
+            os.close(saved)
+            held.seek(0)
+            lines.extend(held.read().decode("utf-8", "replace").splitlines())
 
 
 @dataclass(frozen=True)
