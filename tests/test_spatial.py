@@ -217,6 +217,16 @@ def test_a_copied_urdf_finds_its_meshes_through_package_dirs(tmp_path):
         planner.build_problem(_ur5(robot={"urdf": str(urdf), "end_effector": "tool0"}))
 
 
+def test_an_srdf_naming_a_link_the_urdf_lacks_is_an_error(tmp_path):
+    """A typo in ``<disable_collisions>`` would silently keep that pair checked."""
+    text = example_robot("ur5").srdf.read_text()
+    assert 'link1="upper_arm_link"' in text
+    srdf = tmp_path / "typo.srdf"
+    srdf.write_text(text.replace('link1="upper_arm_link"', 'link1="upperarm_link"', 1))
+    with pytest.raises(ModelError, match=r"names link 'upperarm_link', which ur5_robot\.urdf"):
+        planner.build_problem(_ur5(robot={"urdf": "example-robot-data:ur5", "srdf": str(srdf)}))
+
+
 @pytest.mark.parametrize(
     ("obstacle", "message"),
     [

@@ -283,6 +283,14 @@ def spatial_collision(
     urdf_geometry = collision_geometry(robot)
     srdf = scenario.srdf_path()
     disabled = srdf_disabled_pairs(srdf) if srdf is not None else set()
+    links = {f.name for f in robot.model.frames if f.type == pin.FrameType.BODY}
+    unknown = sorted({name for pair in disabled for name in pair} - links)
+    if unknown and srdf is not None:  # a typo would silently keep the pair checked
+        raise ModelError(
+            str(srdf),
+            f"<disable_collisions> names link '{unknown[0]}', which {robot.urdf_path.name} "
+            f"does not have (its links: {', '.join(sorted(links))})",
+        )
     pairs = self_collision_pairs(robot, urdf_geometry, disabled)
     radius, obstacles = scenario.robot.link_radius, scenario.obstacles
     hulls = fitting.convex_geometry_model(urdf_geometry)
