@@ -144,6 +144,28 @@ def test_spec_file_errors_name_the_file(tmp_path, content, message):
     assert str(path) in str(err.value)
 
 
+def test_a_variant_that_is_no_robot_is_rejected_before_any_task(tmp_path, capsys):
+    """A malformed variant URDF, or a spatial arm for the planar paper task: the
+    spec key in one line, no task run, no database; each robot loaded once."""
+    bad = tmp_path / "broken.urdf"
+    bad.write_text("<robot name='x'><link name='base'/></robot>")  # no joint
+    path = tmp_path / "spec.toml"
+    for urdf, reason in (
+        (str(bad), "at least one revolute joint"),
+        ("example-robot-data:ur5", ""),
+    ):
+        variants = [{"urdf": "builtin:planar3r.urdf", "name": "ok"}, {"urdf": urdf, "name": "x"}]
+        data = small_spec(variants=variants)
+        with pytest.raises(SweepSpecError) as err:
+            spec_from_dict(data, tmp_path)
+        assert err.value.key == "variants[1].urdf" and reason in str(err.value)
+        write_spec(path, data)
+        db = tmp_path / "runs.db"
+        assert main(["sweep", str(path), "--db", str(db)]) == 2
+        assert len(capsys.readouterr().err.strip().splitlines()) == 1
+        assert not db.exists()
+
+
 def test_bad_spec_exits_2_with_one_line_and_writes_nothing(tmp_path, capsys):
     path = tmp_path / "spec.toml"
     write_spec(path, small_spec(optimizers=["default", "fastest"]))

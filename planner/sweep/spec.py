@@ -315,6 +315,34 @@ def _apply(scenario: Scenario, setting: Sequence[tuple[str, Any]], urdf: str | N
         raise SweepSpecError(where, exc.reason) from exc
 
 
+def _check_robot(scenario: Scenario, seen: set[tuple[Any, ...]], where: str) -> None:
+    """Load each distinct robot of the sweep once, before any task runs.
+
+    A URDF that cannot be a robot here (malformed, no end effector, an
+    unknown locked joint, not planar for a planar task) would fail every task
+    of its variant; its error names the spec key instead.  What only a plan
+    can tell (a start in collision, an unreachable goal) stays the task's.
+    """
+    from planner.task.problem import load_robot
+
+    key = (
+        str(scenario.urdf_path()),
+        scenario.end_effector(),
+        tuple(scenario.package_dirs()),
+        tuple(sorted(scenario.locked_joints().items())),
+        scenario.spatial,
+    )
+    if key in seen:
+        return
+    seen.add(key)
+    try:
+        loaded = load_robot(scenario)
+        if not scenario.spatial:
+            loaded.require_planar()
+    except PlannerError as exc:
+        raise SweepSpecError(where, str(exc)) from exc
+
+
 def _label(ref: str, variant: Variant | None, setting: Sequence[tuple[str, Any]]) -> str:
     """Scenario file stem, variant name, and the grid keys with more than one value."""
     name = Path(ref.split(":", 1)[1] if ref.startswith(BUILTIN_PREFIX) else ref).stem
@@ -368,7 +396,8 @@ def spec_from_dict(data: Mapping[str, Any], base_dir: str | Path = ".") -> Sweep
     keys = [k for k, _ in grid]
     varied = {k for k, values in grid if len(values) > 1}
     urdfs: dict[str, bytes] = {}
-    for ref, base_scenario in scenarios:
+    robots: set[tuple[Any, ...]] = set()
+    for k, (ref, base_scenario) in enumerate(scenarios):
         for combo in itertools.product(*(values for _, values in grid)):
             setting = list(zip(keys, combo, strict=True))
             for variant in variants or (None,):
@@ -377,6 +406,8 @@ def spec_from_dict(data: Mapping[str, Any], base_dir: str | Path = ".") -> Sweep
                     urdf = _urdf_file(sc)
                 except ScenarioError as exc:
                     raise SweepSpecError(exc.key, exc.reason) from exc
+                at = f"variants[{variants.index(variant)}].urdf" if variant else f"scenarios[{k}]"
+                _check_robot(sc, robots, at)
                 urdf_hash = None if urdf is None else _sha(urdf)
                 if urdf is not None and urdf_hash is not None:
                     urdfs[urdf_hash] = urdf
