@@ -71,13 +71,26 @@ _PARENT = os.getpid()
 OPENMP_WAIT_VARIABLES = ("OMP_WAIT_POLICY", "GOMP_SPINCOUNT")
 
 
-def gnu_openmp_loaded() -> bool:
-    """Whether GNU OpenMP is loaded in this process (Linux: its memory map; else False)."""
+def _gnu_openmp_path() -> str | None:
+    """The file of the GNU OpenMP loaded in this process (Linux: its memory map), or None.
+
+    Its own file, whatever its name (a wheel's vendored ``libgomp-<hash>.so.1`` too).
+    """
     try:
         with open("/proc/self/maps") as f:
-            return any("libgomp" in line for line in f)
+            for line in f:  # address, perms, offset, device, inode, [path]
+                fields = line.split(maxsplit=5)
+                path = fields[5].strip() if len(fields) == 6 else ""
+                if "libgomp" in os.path.basename(path):
+                    return path
     except OSError:  # pragma: no cover - not Linux
-        return False
+        pass
+    return None
+
+
+def gnu_openmp_loaded() -> bool:
+    """Whether GNU OpenMP is loaded in this process (Linux: its memory map; else False)."""
+    return _gnu_openmp_path() is not None
 
 
 def quiet_openmp() -> str:
@@ -94,11 +107,12 @@ def quiet_openmp() -> str:
     _PAUSE = None
     if any(v in os.environ for v in OPENMP_WAIT_VARIABLES):
         return "user"
-    if not gnu_openmp_loaded():
+    path = _gnu_openmp_path()
+    if path is None:
         os.environ["OMP_WAIT_POLICY"] = "PASSIVE"
         return "passive"
     try:
-        pause = ctypes.CDLL("libgomp.so.1").omp_pause_resource_all  # the one loaded
+        pause = ctypes.CDLL(path).omp_pause_resource_all  # the loaded one: the same handle
     except (OSError, AttributeError):  # pragma: no cover - GNU OpenMP before OpenMP 5.0
         return "loaded"
     pause.argtypes, pause.restype = [ctypes.c_int], ctypes.c_int

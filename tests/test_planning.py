@@ -104,6 +104,8 @@ def test_quiet_openmp_keeps_a_users_wait_policy(monkeypatch):
         assert [v for v in OPENMP_WAIT_VARIABLES if v in os.environ] == [var]
     monkeypatch.delenv("GOMP_SPINCOUNT")
     assert gnu_openmp_loaded()  # Pinocchio is imported in this process
+    loaded = parallel._gnu_openmp_path()  # the mapped file itself, whatever its name
+    assert loaded is not None and os.path.isfile(loaded) and "libgomp" in os.path.basename(loaded)
     saved = parallel._PAUSE
     try:
         assert quiet_openmp() == "pause"  # too late for the variable: the pause
