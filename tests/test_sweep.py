@@ -164,6 +164,11 @@ def test_a_variant_that_is_no_robot_is_rejected_before_any_task(tmp_path, capsys
         assert main(["sweep", str(path), "--db", str(db)]) == 2
         assert len(capsys.readouterr().err.strip().splitlines()) == 1
         assert not db.exists()
+    # a task's own check of the robot, up front too: two torque-rate bounds for three joints
+    with pytest.raises(SweepSpecError, match=r"max_torque_rate.*2 values for an arm of 3"):
+        spec_from_dict(
+            small_spec(grid={"constraints.max_torque_rate": [[100.0, 200.0]]}), tmp_path
+        )
 
 
 def test_bad_spec_exits_2_with_one_line_and_writes_nothing(tmp_path, capsys):

@@ -263,3 +263,15 @@ def test_select_returns_one_trajectory():
     one = traj.select(1)
     assert one.batch == 1
     np.testing.assert_array_equal(one.sample(5).q[0], traj.sample(5).q[1])
+
+
+def test_take_is_sampling_then_taking():
+    """Taking rows (indices or a mask) commutes with sampling."""
+    rng = np.random.default_rng(71)
+    traj = Trajectory.through_vias(*random_trajectory_data(rng, 4, 2))
+    s = traj.sample(7)
+    for rows in (np.array([3, 0]), np.array([False, True, True, False])):
+        sub = traj.take(rows)
+        assert sub.batch == len(s.q[rows])
+        for got, want in zip(sub.sample(7), s.take(rows), strict=True):
+            np.testing.assert_array_equal(got, want)

@@ -196,7 +196,8 @@ class Robot:
             except Exception as exc:  # Pinocchio raises ValueError/RuntimeError
                 failure = exc
         if failure is not None:  # urdfdom's "Error:" lines, not their C++ source lines
-            why = [x.strip()[6:].strip() for x in said if x.lstrip().startswith("Error:")]
+            errors = [x.strip() for x in said if x.lstrip().startswith("Error:")]
+            why = [x.removeprefix("Error:").strip() for x in errors]
             reason = "; ".join(w for w in why if w) or str(failure)
             raise ModelError(str(path), f"cannot be parsed: {reason}") from failure
         if said:  # warnings of a model that loaded: passed on

@@ -930,9 +930,8 @@ def _rate_parts(
     (:meth:`planner.model.dynamics.Dynamics.torque_rate_parts`).
     """
     k = (s.q.shape[1] - 1) // traj.durations.shape[1]
-    sub = Trajectory(coefficients=traj.coefficients[rows], durations=traj.durations[rows])
-    taken = TrajectorySamples(*(x[rows] for x in s))
-    rate, gravity = dyn.torque_rate_parts(*smoothness.sample_states(sub, k, taken))
+    states = smoothness.sample_states(traj.take(rows), k, s.take(rows))
+    rate, gravity = dyn.torque_rate_parts(*states)
     return rate - gravity, gravity
 
 

@@ -316,29 +316,32 @@ def _apply(scenario: Scenario, setting: Sequence[tuple[str, Any]], urdf: str | N
 
 
 def _check_robot(scenario: Scenario, seen: set[tuple[Any, ...]], where: str) -> None:
-    """Load each distinct robot of the sweep once, before any task runs.
+    """Check each distinct robot of the sweep once, before any task runs.
 
-    A URDF that cannot be a robot here (malformed, no end effector, an
-    unknown locked joint, not planar for a planar task) would fail every task
-    of its variant; its error names the spec key instead.  What only a plan
-    can tell (a start in collision, an unreachable goal) stays the task's.
+    A robot the task cannot have (:func:`planner.task.problem.task_robot`: a
+    malformed URDF, no end effector, an unknown locked joint, not planar for a
+    planar task, no velocity limits where asked, torque-rate bounds for
+    another joint count) would fail every task of its variant; its error
+    names the spec key instead.  What only a plan can tell (a start in
+    collision, an unreachable goal) stays the task's.
     """
-    from planner.task.problem import load_robot
+    from planner.task.problem import task_robot
 
+    c = scenario.constraints
     key = (
         str(scenario.urdf_path()),
         scenario.end_effector(),
         tuple(scenario.package_dirs()),
         tuple(sorted(scenario.locked_joints().items())),
         scenario.spatial,
+        c.velocity_limits,
+        c.max_torque_rate,
     )
     if key in seen:
         return
     seen.add(key)
     try:
-        loaded = load_robot(scenario)
-        if not scenario.spatial:
-            loaded.require_planar()
+        task_robot(scenario)
     except PlannerError as exc:
         raise SweepSpecError(where, str(exc)) from exc
 

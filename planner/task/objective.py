@@ -412,9 +412,7 @@ def _rate_violation(
         return None
     out = np.zeros(traj.batch)
     if rows.any():
-        sub = Trajectory(coefficients=traj.coefficients[rows], durations=traj.durations[rows])
-        taken = TrajectorySamples(*(x[rows] for x in s))
-        out[rows] = sampled_rate_violation(problem, sub, k, taken)
+        out[rows] = sampled_rate_violation(problem, traj.take(rows), k, s.take(rows))
     return out
 
 

@@ -32,6 +32,7 @@ __all__ = [
     "collision_geometry",
     "load_robot",
     "spatial_collision",
+    "task_robot",
     "torque_rate_limits",
 ]
 
@@ -156,15 +157,34 @@ def load_robot(scenario: Scenario) -> Robot:
     )
 
 
-@lru_cache(maxsize=16)
-def _build(scenario: Scenario, num_threads: int | None) -> Problem:
+def task_robot(scenario: Scenario) -> Robot:
+    """:func:`load_robot`, checked for what the task asks of the robot alone.
+
+    Planar for a planar task (a goal in the plane, circles), URDF velocity
+    limits for ``constraints.velocity_limits``, and as many torque-rate
+    bounds as joints for a list in ``constraints.max_torque_rate``: what
+    fails before any geometry is built (a sweep checks each of its robots so).
+
+    Raises:
+        ModelError: As :func:`load_robot`, or the robot is not planar or has no
+            velocity limits where the task needs them.
+        FrameNotFound: No frame is the end effector.
+        ScenarioError: The torque-rate bounds do not match the joints.
+    """
     robot = load_robot(scenario)
-    if scenario.spatial:
-        return _build_spatial(scenario, robot, num_threads)
-    robot.require_planar()  # the task (a goal in the plane, circles) is planar
+    if not scenario.spatial:
+        robot.require_planar()
     if scenario.constraints.velocity_limits:
         robot.require_velocity_limits()
     torque_rate_limits(scenario, robot.nq)  # a bound per joint: as many as joints
+    return robot
+
+
+@lru_cache(maxsize=16)
+def _build(scenario: Scenario, num_threads: int | None) -> Problem:
+    robot = task_robot(scenario)
+    if scenario.spatial:
+        return _build_spatial(scenario, robot, num_threads)
     goal_ik = _goal_ik(scenario, robot)
     q_start = _start_configuration(scenario, robot)
     if np.any(q_start < robot.lower_limits) or np.any(q_start > robot.upper_limits):
@@ -317,9 +337,6 @@ def _joint_indices(robot: Robot, key: str, names: tuple[str, ...]) -> tuple[int,
 
 def _build_spatial(scenario: Scenario, robot: Robot, num_threads: int | None) -> Problem:
     """:func:`build_problem` of a spatial task: capsules for the search, hulls to verify."""
-    if scenario.constraints.velocity_limits:
-        robot.require_velocity_limits()
-    torque_rate_limits(scenario, robot.nq)
     q_start = _start_configuration(scenario, robot)
     _check_start_limits(robot, q_start)
     exact, search = spatial_collision(scenario, robot, num_threads)

@@ -109,6 +109,10 @@ class TrajectorySamples(NamedTuple):
     qd: np.ndarray
     qdd: np.ndarray
 
+    def take(self, rows: np.ndarray | slice) -> TrajectorySamples:
+        """The samples of trajectories ``rows`` (indices, a mask or a slice)."""
+        return TrajectorySamples(*(x[rows] for x in self))
+
 
 class SegmentSamples(NamedTuple):
     """Every segment of a trajectory sampled on its own, both ends included, with the jerk.
@@ -302,9 +306,10 @@ class Trajectory:
         qdd[rest] = 0.0
         return TrajectorySamples(t=tb, q=q, qd=qd, qdd=qdd)
 
+    def take(self, rows: np.ndarray | slice) -> Trajectory:
+        """The trajectories ``rows`` (indices, a mask or a slice) as a batch."""
+        return Trajectory(coefficients=self.coefficients[rows], durations=self.durations[rows])
+
     def select(self, index: int) -> Trajectory:
         """The single trajectory ``index`` as a batch of one."""
-        return Trajectory(
-            coefficients=self.coefficients[index : index + 1],
-            durations=self.durations[index : index + 1],
-        )
+        return self.take(slice(index, index + 1))
