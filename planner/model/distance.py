@@ -359,6 +359,7 @@ def pair_values_into(
         n, geometry_joint, geometry_center, geometry_half, geometry_radius, geometry_kind,
         box_half,
     )  # fmt: skip
+    every = np.empty(0, dtype=np.int64)
     for b in range(first, stop, step):
         place_geometry(
             q[b], joint_turn, joint_translation, geometry_joint, geometry_center,
@@ -397,7 +398,7 @@ def pair_values_into(
             b, b if masked else -1, column_mask, geometry_radius, geometry_kind, box_axes,
             box_half, pairs, pair_mode, column_start, column_link, delta, cull, slack, start,
             full, center, length2, reach, column_out, link_out, b if keep_pairs else -1,
-            pair_out, need_out,
+            pair_out, need_out, every, -1,
         )  # fmt: skip
 
 
@@ -505,17 +506,22 @@ def columns_at(
     bp: int,
     pair_out: np.ndarray,
     need_out: np.ndarray,
+    listed: np.ndarray,
+    count: int,
 ) -> int:
     """Row ``b`` of ``column_out`` and ``link_out``, geometry placed (:func:`pair_values_into`).
 
     ``bm``: the row of ``column_mask`` (-1: every column); ``bp``: the row of
-    ``pair_out`` and ``need_out`` to write (-1: none).  Returns the number
-    of pairs that need Coal.
+    ``pair_out`` and ``need_out`` to write (-1: none); the columns computed
+    are ``listed[:count]`` (ascending; ``count`` -1: every column), the others
+    are left as they are.
+    Returns the number of pairs that need Coal.
     """
     coal = 0
     for j in range(link_out.shape[1]):
         link_out[b, j] = math.inf
-    for c in range(column_link.shape[0]):
+    for i_listed in range(column_link.shape[0] if count < 0 else count):
+        c = i_listed if count < 0 else listed[i_listed]
         least = math.inf
         wanted = bm < 0 or column_mask[bm, c]
         for p in range(column_start[c], column_start[c + 1]):

@@ -46,8 +46,13 @@ The columns computed at the cuts are those whose bound is below delta:
 where a column's bound over an interval is at least delta, no cut or piece of it can be below delta
 (each joint's motion over an interval taken as monotone, as the bound
 itself takes it), so it can add no margin and keep no piece; the others are
-+inf.  tests/test_between.py checks both paths against a direct numpy
-transcription that computes every column.
++inf.  So the one-pass kernel lists, for each interval it cuts, the
+columns whose bound over the whole interval is not at least delta, and its
+pieces, cuts, margins and leftovers look at those alone: the same values and
+sums, in the same order, as over every column (0.66 -> 0.41 s on one thread
+for the seed-0 UR5 plan's calls; docs/performance.md).  tests/test_between.py
+checks both paths against a direct numpy transcription that computes every
+column.
 """
 
 from __future__ import annotations
@@ -77,6 +82,10 @@ __all__ = [
 ]
 
 
+#: The ``listed`` argument of the helpers below when they take every column (count -1).
+_EVERY = np.empty(0, dtype=np.int64)
+
+
 @_inner
 def _column_bound(
     qa: np.ndarray, qb: np.ndarray, da: np.ndarray, db: np.ndarray, rho: np.ndarray, c: int
@@ -89,10 +98,14 @@ def _column_bound(
 
 
 @_inner
-def _clear(d: np.ndarray, delta: float) -> bool:
-    """Whether every column of ``d`` keeps delta (a NaN does not)."""
-    for c in range(d.shape[0]):  # noqa: SIM110 - a loop numba compiles without a generator
-        if not d[c] >= delta:
+def _clear(d: np.ndarray, delta: float, listed: np.ndarray, count: int) -> bool:
+    """Whether every column of ``d`` keeps delta (a NaN does not).
+
+    The columns ``listed[:count]``; ``count`` -1: every column (so for the
+    other helpers here).
+    """
+    for i in range(d.shape[0] if count < 0 else count):
+        if not d[i if count < 0 else listed[i]] >= delta:
             return False
     return True
 
@@ -106,19 +119,22 @@ def _below(
     rho: np.ndarray,
     rho_max: np.ndarray,
     delta: float,
+    listed: np.ndarray,
+    count: int,
 ) -> bool:
     """Whether the interval bound of some column is below delta (module docstring).
 
     ``rho`` is ``(C, n)`` here (each column's reaches together), ``rho_max``
     ``(n,)`` its largest entry per joint.  A column
     that is +inf at an end (not computed there: :func:`between_violation`)
-    is not below.
+    is not below.  The columns ``listed[:count]`` (-1: all).
     """
     c_count, n = rho.shape
     most = 0.0  # the largest travel of any column: sum_i |dq_i| max_c rho[c, i]
     for i in range(n):
         most += abs(qb[i] - qa[i]) * rho_max[i]
-    for c in range(c_count):
+    for k in range(c_count if count < 0 else count):
+        c = k if count < 0 else listed[k]
         a, b = da[c], db[c]
         if a == math.inf or b == math.inf:
             continue
@@ -132,20 +148,26 @@ def _below(
 
 
 @_inner
-def _link_margin(d: np.ndarray, column_link: np.ndarray, n_links: int, delta: float) -> float:
+def _link_margin(
+    d: np.ndarray, column_link: np.ndarray, delta: float, listed: np.ndarray, count: int
+) -> float:
     """Sum over links of max(0, delta - the link's least column value) [m].
 
-    ``column_link`` is ascending, so a link's columns are consecutive.
+    ``column_link`` is ascending, so a link's columns are consecutive (and
+    so are they in ``listed[:count]``, ascending; -1: every column).
     """
     total = 0.0
-    c = 0
-    c_count = column_link.shape[0]
-    while c < c_count:
-        link = column_link[c]
+    k = 0
+    k_count = column_link.shape[0] if count < 0 else count
+    while k < k_count:
+        link = column_link[k if count < 0 else listed[k]]
         least = math.inf
-        while c < c_count and column_link[c] == link:
+        while k < k_count:
+            c = k if count < 0 else listed[k]
+            if column_link[c] != link:
+                break
             least = min(least, d[c])
-            c += 1
+            k += 1
         if least < delta:
             total += delta - least
     return total
@@ -178,8 +200,9 @@ def interval_flags_into(
     for b in range(first, stop, step):
         for r in range(q.shape[1] - 1):
             out[b, r] = _below(
-                q[b, r], q[b, r + 1], columns[b, r], columns[b, r + 1], rho, rho_max, delta
-            )
+                q[b, r], q[b, r + 1], columns[b, r], columns[b, r + 1], rho, rho_max, delta,
+                _EVERY, -1,
+            )  # fmt: skip
 
 
 @_jit
@@ -244,16 +267,16 @@ def level_into(
     for i in range(first, stop, step):
         total = 0.0
         for p in range(1, m):
-            total += _link_margin(ends_d[i, p], column_link, n_links, delta)
+            total += _link_margin(ends_d[i, p], column_link, delta, _EVERY, -1)
         margin[i] = total
-        clear_prev = _clear(ends_d[i, 0], delta)
+        clear_prev = _clear(ends_d[i, 0], delta, _EVERY, -1)
         for p in range(m):
-            clear = _clear(ends_d[i, p + 1], delta)
+            clear = _clear(ends_d[i, p + 1], delta, _EVERY, -1)
             keep[i, p] = (
                 clear_prev
                 and clear
                 and _below(ends_q[i, p], ends_q[i, p + 1], ends_d[i, p], ends_d[i, p + 1], rho,
-                           rho_max, delta)
+                           rho_max, delta, _EVERY, -1)
             )  # fmt: skip
             clear_prev = clear
 
@@ -282,7 +305,7 @@ def leftover_into(
         out: Output ``(K,)``: sum over links of max(0, delta - least column bound).
     """
     for i in range(qa.shape[0]):
-        out[i] = _leftover(qa[i], qb[i], da[i], db[i], rho, column_link, n_links, delta, low)
+        out[i] = _leftover(qa[i], qb[i], da[i], db[i], rho, column_link, delta, low, _EVERY, -1)
 
 
 @_inner
@@ -300,14 +323,19 @@ def _leftover(
     db: np.ndarray,
     rho: np.ndarray,
     column_link: np.ndarray,
-    n_links: int,
     delta: float,
     low: np.ndarray,
+    listed: np.ndarray,
+    count: int,
 ) -> float:
-    """The margin violation of one piece left below delta after the last level [m]."""
-    for c in range(rho.shape[0]):
+    """The margin violation of one piece left below delta after the last level [m].
+
+    Over the columns ``listed[:count]`` (-1: all).
+    """
+    for k in range(rho.shape[0] if count < 0 else count):
+        c = k if count < 0 else listed[k]
         low[c] = _column_bound(qa, qb, da, db, rho, c)
-    return _link_margin(low, column_link, n_links, delta)
+    return _link_margin(low, column_link, delta, listed, count)
 
 
 @_jit
@@ -385,45 +413,61 @@ def between_rows_into(
     s_qa, s_qb = np.empty((size, n)), np.empty((size, n))
     s_da, s_db = np.empty((size, c_count)), np.empty((size, c_count))
     ends_q, ends_d = np.empty((m_max + 1, n)), np.empty((m_max + 1, c_count))
-    cut_d, cut_link = np.empty((1, c_count)), np.empty((1, n_links))
-    mask = np.empty((1, c_count), dtype=np.bool_)
+    cut_link = np.empty((m_max + 1, n_links))
+    active = np.empty(c_count, dtype=np.int64)
+    near = np.empty(c_count, dtype=np.int64)
     low = np.empty(c_count)
+    no_mask = np.empty((0, c_count), dtype=np.bool_)
     no_pairs = np.empty((0, pairs.shape[0]))
     no_need = np.empty((0, pairs.shape[0]), dtype=np.bool_)
     for b in range(first, stop, step):
         total = 0.0
         bad = False
         for r in range(n_samples - 1):
-            if not _below(q[b, r], q[b, r + 1], columns[b, r], columns[b, r + 1], rho, rho_max,
-                          delta):  # fmt: skip
+            qa, qb, da, db = q[b, r], q[b, r + 1], columns[b, r], columns[b, r + 1]
+            if not _below(qa, qb, da, db, rho, rho_max, delta, _EVERY, -1):
                 continue
+            # the columns whose bound over the interval is not at least delta: no
+            # other can add a margin or keep a piece at any level (module
+            # docstring), so the pieces look at these alone
+            n_active = 0
+            for c in range(c_count):
+                if not _column_bound(qa, qb, da, db, rho, c) >= delta:
+                    active[n_active] = c
+                    n_active += 1
             seg = r // k
             h = durations[b, seg] / k
             s_lo[0] = (r % k) * h
             s_hi[0] = s_lo[0] + h
             s_level[0] = 0
-            _copy(q[b, r], s_qa[0])
-            _copy(q[b, r + 1], s_qb[0])
-            _copy(columns[b, r], s_da[0])
-            _copy(columns[b, r + 1], s_db[0])
+            _copy(qa, s_qa[0])
+            _copy(qb, s_qb[0])
+            for i in range(n_active):
+                c = active[i]
+                s_da[0, c] = da[c]
+                s_db[0, c] = db[c]
             top = 1
             while top > 0 and not bad:
                 top -= 1
                 lo, hi, level = s_lo[top], s_hi[top], s_level[top]
                 if level == depth:
                     total += _leftover(
-                        s_qa[top], s_qb[top], s_da[top], s_db[top], rho, column_link, n_links,
-                        delta, low,
+                        s_qa[top], s_qb[top], s_da[top], s_db[top], rho, column_link, delta,
+                        low, active, n_active,
                     )  # fmt: skip
                     continue
                 m = levels[level]
                 _copy(s_qa[top], ends_q[0])
                 _copy(s_qb[top], ends_q[m])
-                _copy(s_da[top], ends_d[0])
-                _copy(s_db[top], ends_d[m])
-                for c in range(c_count):  # only the columns whose bound is below delta
-                    bound = _column_bound(ends_q[0], ends_q[m], ends_d[0], ends_d[m], rho, c)
-                    mask[0, c] = bound < delta
+                n_near = 0
+                for i in range(n_active):
+                    c = active[i]
+                    ends_d[0, c] = s_da[top, c]
+                    ends_d[m, c] = s_db[top, c]
+                    # only the columns whose bound is below delta get values at the cuts
+                    if _column_bound(ends_q[0], ends_q[m], ends_d[0], ends_d[m], rho, c) < delta:
+                        near[n_near] = c
+                        n_near += 1
                 poly = coefficients[b, seg]
                 for p in range(1, m):
                     t = lo + (hi - lo) * (p / m)
@@ -436,36 +480,41 @@ def between_rows_into(
                         ends_q[p], joint_turn, joint_translation, geometry_joint,
                         geometry_center, geometry_half, rot, pos, local, start, full, center,
                     )  # fmt: skip
+                    for i in range(n_active):
+                        ends_d[p, active[i]] = math.inf
                     coal = columns_at(
-                        0, 0, mask, geometry_radius, geometry_kind, box_axes, box_half, pairs,
-                        pair_mode, column_start, column_link, delta, cull, slack, start, full,
-                        center, length2, reach, cut_d, cut_link, -1, no_pairs, no_need,
+                        p, -1, no_mask, geometry_radius, geometry_kind, box_axes, box_half,
+                        pairs, pair_mode, column_start, column_link, delta, cull, slack, start,
+                        full, center, length2, reach, ends_d, cut_link, -1, no_pairs, no_need,
+                        near, n_near,
                     )  # fmt: skip
                     if coal > 0:
                         bad = True
                         break
-                    _copy(cut_d[0], ends_d[p])
-                    total += _link_margin(ends_d[p], column_link, n_links, delta)
+                    total += _link_margin(ends_d[p], column_link, delta, active, n_active)
                 if bad:
                     break
                 width = (hi - lo) / m
-                clear_prev = _clear(ends_d[0], delta)
+                clear_prev = _clear(ends_d[0], delta, active, n_active)
                 for p in range(m):
-                    clear = _clear(ends_d[p + 1], delta)
+                    clear = _clear(ends_d[p + 1], delta, active, n_active)
                     if (
                         clear_prev
                         and clear
                         and _below(
-                            ends_q[p], ends_q[p + 1], ends_d[p], ends_d[p + 1], rho, rho_max, delta
+                            ends_q[p], ends_q[p + 1], ends_d[p], ends_d[p + 1], rho, rho_max,
+                            delta, active, n_active,
                         )
-                    ):
+                    ):  # fmt: skip
                         s_lo[top] = lo + p * width
                         s_hi[top] = s_lo[top] + width
                         s_level[top] = level + 1
                         _copy(ends_q[p], s_qa[top])
                         _copy(ends_q[p + 1], s_qb[top])
-                        _copy(ends_d[p], s_da[top])
-                        _copy(ends_d[p + 1], s_db[top])
+                        for i in range(n_active):
+                            c = active[i]
+                            s_da[top, c] = ends_d[p, c]
+                            s_db[top, c] = ends_d[p + 1, c]
                         top += 1
                     clear_prev = clear
             if bad:
