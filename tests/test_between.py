@@ -135,7 +135,7 @@ def _unresolved(bounds, coefficients, durations, k, q, cols, rho, delta, levels)
         np.ascontiguousarray(coefficients), np.ascontiguousarray(durations), k,
         np.ascontiguousarray(q), np.ascontiguousarray(cols), rho_t, rho_t.max(axis=0), delta,
         levels, bounds.collision.pair_index.shape[0], *bounds.kernel_geometry, delta + CULL,
-        SLACK, out, unresolved, 0, len(q), 1,
+        SLACK, np.arange(len(q)), out, unresolved, 0, len(q), 1,
     )  # fmt: skip
     return unresolved
 

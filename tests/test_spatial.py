@@ -315,3 +315,34 @@ def test_general_kernels_cached_looks_for_each_kernels_cache(problems, monkeypat
     monkeypatch.setattr(evaluator, "_cache_index", lambda k: index(k, there))
     assert evaluator.general_kernels_cached(problems["ur5_shelf"])
     assert {"pair_values_into", "between_rows_into", "ik_rows", "level_into"} <= set(looked)
+
+
+def test_a_full_evaluation_reuses_the_screens_trajectories(problems, monkeypatch):
+    """The children a screen lets through are evaluated with the screen's goal
+    configurations and segments, which are per row: the same evaluation and
+    search values, bit for bit, as an evaluator that never screened them, and
+    no second goal map for them."""
+    import planner.search.evaluator as evaluator_module
+    from planner.search.evaluator import SearchEvaluator
+
+    p = problems["ur5_shelf"]
+    genes = p.chromosome.random(np.random.default_rng(3), 40)
+    picked = genes[::3]
+    fresh = SearchEvaluator(p)
+    want, want_search = fresh(picked), fresh.search(picked)
+    screened = SearchEvaluator(p)
+    screened.screen(genes)
+    calls = []
+    real = evaluator_module.genes_trajectory
+    monkeypatch.setattr(
+        evaluator_module, "genes_trajectory", lambda *a: calls.append(1) or real(*a)
+    )
+    got, got_search = screened(picked), screened.search(picked)
+    assert not calls  # every row came from the screen
+    for key, value in vars(want).items():
+        assert np.array_equal(getattr(got, key), value, equal_nan=True), key
+    for key in ("genes", "violation", "penalty"):
+        assert np.array_equal(getattr(got_search, key), getattr(want_search, key)), key
+    screened.screen(genes[:5])  # a new screen (one goal map) forgets the old one:
+    screened(genes[10:12])  # rows it does not have are computed (another)
+    assert len(calls) == 2

@@ -365,13 +365,14 @@ def between_rows_into(
     column_link: np.ndarray,
     cull: float,
     slack: float,
+    rows: np.ndarray,
     out: np.ndarray,
     unresolved: np.ndarray,
     first: int,
     stop: int,
     step: int,
 ) -> None:
-    """The whole check of each row in one pass, where no cut needs Coal.
+    """The whole check of rows ``rows`` in one pass, where no cut needs Coal.
 
     Each interval whose bound is below delta is refined depth first: a
     piece of level L gets ``levels[L] - 1`` cuts, their column clearances
@@ -392,9 +393,10 @@ def between_rows_into(
         joint_turn .. column_link: The compiled geometry of the collision
             model (:attr:`planner.model.distance.PairBounds.kernel_geometry`).
         cull, slack: As for :func:`planner.model.distance.pair_values_into`.
-        out: Output ``(R,)``: the violation [m] (0 where unresolved).
-        unresolved: Output ``(R,)``: a cut needed Coal.
-        first, stop, step: The rows computed, ``range(first, stop, step)``.
+        rows: ``(K,)`` the rows of the arrays above to check.
+        out: Output ``(K,)``: the violation [m] of row ``rows[i]`` (0 where unresolved).
+        unresolved: Output ``(K,)``: a cut needed Coal.
+        first, stop, step: The entries of ``rows`` computed, ``range(first, stop, step)``.
     """
     n_samples, n = q.shape[1], q.shape[2]
     c_count = columns.shape[2]
@@ -420,7 +422,8 @@ def between_rows_into(
     no_mask = np.empty((0, c_count), dtype=np.bool_)
     no_pairs = np.empty((0, pairs.shape[0]))
     no_need = np.empty((0, pairs.shape[0]), dtype=np.bool_)
-    for b in range(first, stop, step):
+    for i_row in range(first, stop, step):
+        b = rows[i_row]
         total = 0.0
         bad = False
         for r in range(n_samples - 1):
@@ -519,8 +522,8 @@ def between_rows_into(
                     clear_prev = clear
             if bad:
                 break
-        out[b] = 0.0 if bad else total
-        unresolved[b] = bad
+        out[i_row] = 0.0 if bad else total
+        unresolved[i_row] = bad
 
 
 def between_violation(
@@ -535,6 +538,7 @@ def between_violation(
     levels: np.ndarray,
     num_threads: int,
     fused: bool = True,
+    rows: np.ndarray | None = None,
 ) -> np.ndarray:
     """Violation of the clearance margin between the samples of R trajectories [m].
 
@@ -554,20 +558,26 @@ def between_violation(
         levels: Pieces per cut at each level (each >= 2).
         num_threads: Threads for the kernels.
         fused: False: every row level by level.
+        rows: ``(K,)`` the rows to check (default: all), which the one-pass
+            kernel reads in place.
 
     Returns:
-        ``(R,)`` the violation (module docstring).
+        ``(K,)`` the violation of each row checked (module docstring).
     """
-    if not fused or columns.shape[-1] == 0 or len(q) == 0:
+    if rows is None:
+        rows = np.arange(len(q))
+    rows = np.ascontiguousarray(rows, dtype=np.int64)
+    if not fused or columns.shape[-1] == 0 or len(rows) == 0:
         return between_levels(
-            bounds, coefficients, durations, k, q, columns, rho, delta, levels, num_threads
-        )
+            bounds, coefficients[rows], durations[rows], k, q[rows], columns[rows], rho, delta,
+            levels, num_threads,
+        )  # fmt: skip
     q = np.ascontiguousarray(q, dtype=float)
     columns = np.ascontiguousarray(columns, dtype=float)
     rho_t = np.ascontiguousarray(np.transpose(rho), dtype=float)  # (C, n): per column
     coefficients = np.ascontiguousarray(coefficients, dtype=float)
-    total = np.empty(len(q))
-    unresolved = np.empty(len(q), dtype=np.bool_)
+    total = np.empty(len(rows))
+    unresolved = np.empty(len(rows), dtype=np.bool_)
     args = (
         coefficients,
         np.ascontiguousarray(durations, dtype=float),
@@ -582,15 +592,17 @@ def between_violation(
         *bounds.kernel_geometry,
         float(delta) + CULL,
         SLACK,
+        rows,
         total,
         unresolved,
     )
-    run_parts(between_rows_into, args, len(q), parallel_kernels(num_threads), min_rows=4)
-    rows = np.flatnonzero(unresolved)
-    if rows.size:
-        total[rows] = between_levels(
-            bounds, coefficients[rows], durations[rows], k, q[rows], columns[rows], rho, delta,
-            levels, num_threads,
+    run_parts(between_rows_into, args, len(rows), parallel_kernels(num_threads), min_rows=4)
+    left = np.flatnonzero(unresolved)
+    if left.size:
+        at = rows[left]
+        total[left] = between_levels(
+            bounds, coefficients[at], durations[at], k, q[at], columns[at], rho, delta, levels,
+            num_threads,
         )  # fmt: skip
     return total
 

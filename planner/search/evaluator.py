@@ -375,6 +375,8 @@ class SearchEvaluator(CachedEvaluator):
         self._x_refined = np.empty(0, dtype=bool)
         self._x_ev: dict[str, np.ndarray] = {}
         self._pending: tuple[np.ndarray, np.ndarray, np.ndarray, BatchEvaluation] | None = None
+        #: the last screen's genes (bytes -> row), trajectories and reachability
+        self._screen_memo: tuple[dict[bytes, int], Trajectory, np.ndarray] | None = None
 
     # -- the archive of search values, aligned with the base class's --------------------
 
@@ -442,6 +444,26 @@ class SearchEvaluator(CachedEvaluator):
 
     # -- evaluation ------------------------------------------------------------------------
 
+    def _trajectories(self, genes: np.ndarray, remember: bool) -> tuple[Trajectory, np.ndarray]:
+        """:func:`genes_trajectory` of ``(B, size)`` genes, the last screen's where it had them.
+
+        The screen (``remember``) keeps its batch's trajectories; a full
+        evaluation whose genes all were in it takes theirs (the children the
+        screen let through: the goal map and the segments are per row, so
+        they are the same to the bit), else computes its own.
+        """
+        g = np.ascontiguousarray(genes, dtype=float)
+        if not remember and self._screen_memo is not None:
+            keys, traj, reachable = self._screen_memo
+            rows = [keys.get(row.tobytes(), -1) for row in g]
+            if len(rows) and min(rows) >= 0:
+                at = np.array(rows, dtype=np.intp)
+                return traj.take(at), reachable[at]
+        traj, reachable = genes_trajectory(self.problem, g)
+        if remember:
+            self._screen_memo = ({row.tobytes(): i for i, row in enumerate(g)}, traj, reachable)
+        return traj, reachable
+
     def _pass(self, genes: np.ndarray, k: int, exact: bool) -> _Pass:
         """Sample, check and reduce ``(B, size)`` chromosomes at k intervals per segment.
 
@@ -453,7 +475,7 @@ class SearchEvaluator(CachedEvaluator):
             return self._general_pass(genes, k, exact)
         problem = self.problem
         robot = problem.robot
-        traj, reachable = genes_trajectory(problem, genes)
+        traj, reachable = self._trajectories(genes, remember=not exact)
         durations = traj.durations
         b, n = len(genes), robot.nq
         shape = (b, durations.shape[1] * k + 1, n)
@@ -529,7 +551,7 @@ class SearchEvaluator(CachedEvaluator):
         to rounding), the other torques from RNEA.
         """
         problem, robot = self.problem, self.problem.robot
-        traj, reachable = genes_trajectory(problem, genes)
+        traj, reachable = self._trajectories(genes, remember=not exact)
         s = traj.sample(k)
         delta = self.settings.clearance_margin
         assert self._bounds is not None
@@ -699,7 +721,7 @@ class SearchEvaluator(CachedEvaluator):
         self.screened += len(g)
         if self.clearance is not None and self._planar is not None:  # one compiled pass
             problem, robot = self.problem, self.problem.robot
-            traj, reachable = genes_trajectory(problem, g)
+            traj, reachable = self._trajectories(g, remember=True)
             violation, penalty = np.empty(len(g)), np.empty(len(g))
             args = (
                 traj.coefficients,
@@ -767,7 +789,8 @@ class SearchEvaluator(CachedEvaluator):
         """
         assert self.clearance is not None
         k = self.samples_per_segment
-        coefficients, durations, q, link = self._samples_of(rows)
+        coefficients, durations, q, link, at = self._samples_of(rows)
+        coefficients, durations, q, link = coefficients[at], durations[at], q[at], link[at]
         out = np.zeros(len(rows))
         args = (
             np.ascontiguousarray(coefficients),
@@ -787,19 +810,20 @@ class SearchEvaluator(CachedEvaluator):
         return out
 
     def _samples_of(self, rows: np.ndarray) -> tuple[np.ndarray, ...]:
-        """Coefficients, durations, samples and link clearances of archive ``rows``.
+        """Coefficients, durations, samples and link clearances holding archive ``rows``.
 
-        From the last batch's if they are its rows, else sampled again.
+        The last batch's if they are its rows, else sampled again; and where
+        in them each row is.
         """
         if self._stash is not None:
             base, traj, sq, sl = self._stash
             local = rows - base
             if local.min() >= 0 and local.max() < len(sq):
-                return traj.coefficients[local], traj.durations[local], sq[local], sl[local]
+                return traj.coefficients, traj.durations, sq, sl, local
         p = self._pass(self._genes[rows], self.samples_per_segment, exact=False)
         assert p.link is not None
         clear = p.columns if p.columns is not None else p.link
-        return p.traj.coefficients, p.traj.durations, p.samples.q, clear
+        return p.traj.coefficients, p.traj.durations, p.samples.q, clear, np.arange(len(rows))
 
     def _between_general(self, rows: np.ndarray) -> np.ndarray:
         """:meth:`_between_samples` of the general backend [m].
@@ -812,7 +836,7 @@ class SearchEvaluator(CachedEvaluator):
         closed form or a lower bound of at least delta.
         """
         assert self._bounds is not None and self._target_rho is not None
-        coefficients, durations, q, cols = self._samples_of(rows)
+        coefficients, durations, q, cols, at = self._samples_of(rows)
         return between.between_violation(
             self._bounds,
             coefficients,
@@ -824,6 +848,7 @@ class SearchEvaluator(CachedEvaluator):
             self.settings.clearance_margin,
             self._levels,
             self.problem.dynamics.num_threads,
+            rows=at,
         )
 
 
