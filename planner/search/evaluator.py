@@ -99,7 +99,7 @@ import numpy as np
 
 from planner.lazy import lazy_import
 from planner.model.kinematics import planar_chain
-from planner.model.robot import Robot, to_plane_point
+from planner.model.robot import to_plane_point
 from planner.parallel import parallel_kernels, run_parts
 from planner.planar.dynamics import PlanarDynamics
 from planner.search.backend import check_backend, select_backend
@@ -111,7 +111,6 @@ from planner.task.objective import (
     BatchEvaluation,
     CachedEvaluator,
     genes_trajectory,
-    path_indices,
     planar_clearance,
     velocity_excess,
 )
@@ -122,11 +121,12 @@ from planner.task.trajectory import Trajectory, TrajectorySamples
 if TYPE_CHECKING:
     from planner.model import distance
     from planner.planar import kernels
-    from planner.search import between
+    from planner.search import between, sums
 else:
     distance = lazy_import("planner.model.distance")
     kernels = lazy_import("planner.planar.kernels")
     between = lazy_import("planner.search.between")
+    sums = lazy_import("planner.search.sums")
 
 __all__ = [
     "Finalized",
@@ -558,33 +558,42 @@ class SearchEvaluator(CachedEvaluator):
         # (B, N, C): the (link, target) columns with pairs, for the between-sample check
         gravity = np.empty(s.q.shape)
         ee, columns, link, _ = self._bounds.columns(s.q, delta, gravity)
-        nearest = link.min(axis=-1)
-        if exact:
-            band = self.settings.coal_band
-            count = (nearest < -band).sum(axis=1)
+        band = self.settings.coal_band
+        # the sums of every row in one compiled pass (numpy's own to the bit)
+        nearest = np.empty(s.q.shape[:2])
+        table = np.empty((len(genes), sums.SUMS))
+        args = (
+            s.q,
+            np.ascontiguousarray(to_plane_point(ee)) if robot.planar else ee,
+            link,
+            robot.lower_limits,
+            robot.upper_limits,
+            delta,
+            -band if exact else 0.0,
+            band,
+            CONTACT_VIOLATION,
+            nearest,
+            table,
+        )
+        sums.trajectory_sums_into(*args, 0, len(genes), 1)
+        count = table[:, sums.COUNT].astype(np.int64)
+        if exact and table[:, sums.NEAR].any():  # within the band about 0: Coal decides
             rows, cols = np.nonzero(np.abs(nearest) <= band)
-            if rows.size:
-                hit = problem.search_collision.collides(s.q[rows, cols])
-                np.add.at(count, rows[hit], 1)
-        else:
-            count = (nearest < 0.0).sum(axis=1)
-        excess = _joint_excess(robot, s.q)
-        margin = np.maximum(delta - link, 0.0).sum(axis=(1, 2))
-        depth = np.maximum(-link, 0.0).sum(axis=-1)
-        touching = depth > 0.0
-        depth_sum = (CONTACT_VIOLATION * touching + depth).sum(axis=1)
+            hit = problem.search_collision.collides(s.q[rows, cols])
+            np.add.at(count, rows[hit], 1)
+        excess = table[:, sums.EXCESS]
         graze = CONTACT_VIOLATION  # Coal's contact without a negative distance
-        contact = np.where(count > 0, np.where(touching.any(axis=1), depth_sum, graze), 0.0)
-        f_theta, f_traj = path_indices(s.q, to_plane_point(ee) if robot.planar else ee)
+        touching = table[:, sums.TOUCHING] > 0
+        contact = np.where(count > 0, np.where(touching, table[:, sums.DEPTH], graze), 0.0)
         return _Pass(
             traj,
             s,
             reachable,
             excess,
-            f_theta,
-            f_traj,
+            table[:, sums.F_THETA],
+            table[:, sums.F_TRAJ],
             count,
-            excess + margin + CONTACT_VIOLATION * count,
+            excess + table[:, sums.MARGIN] + CONTACT_VIOLATION * count,
             excess + contact,
             gravity,
             link,
@@ -1026,13 +1035,6 @@ def _rate_values(
     table[kernels.S_VIOLATION, rows] += rep
 
 
-def _joint_excess(robot: Robot, q: np.ndarray) -> np.ndarray:
-    """``(B,)`` joint-limit excess summed over samples [rad]."""
-    excess = np.maximum(robot.lower_limits - q, 0.0)
-    excess += np.maximum(q - robot.upper_limits, 0.0)
-    return excess.sum(axis=(1, 2))
-
-
 def general_kernels_cached(problem: Problem) -> bool:
     """Whether numba's cache holds the general backend's kernels for ``problem``.
 
@@ -1054,6 +1056,7 @@ def general_kernels_cached(problem: Problem) -> bool:
         between.cuts_into,
         between.level_into,
         between.leftover_into,
+        sums.trajectory_sums_into,
     ]
     if problem.spatial:
         used.append(spatial_ik_kernels.ik_rows)
