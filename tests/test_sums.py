@@ -83,3 +83,20 @@ def test_pairwise_sum_is_numpys_row_sum(size):
         return out
 
     assert np.array_equal(rows(a, np.empty((64, 3), dtype=np.int64), np.empty(64)), a.sum(axis=1))
+
+
+@pytest.mark.parametrize(("n", "samples"), [(6, 101), (7, 101), (6, 11), (3, 1001)])
+def test_speed_sums_are_numpys_to_the_bit(n, samples):
+    """The velocity floor's peak ratio and the speed excess at a time scale s:
+    the numpy expressions of the search (``velocity_excess`` of ``qd / s``)."""
+    rng = np.random.default_rng(samples + n)
+    b = 9
+    qd = _spread(rng, (b, samples, n))
+    limits = np.abs(_spread(rng, n))
+    scale = np.concatenate([np.ones(3), np.exp(rng.uniform(-3.0, 3.0, b - 3))])
+    peak, excess = np.empty(b), np.empty(b)
+    sums.speed_sums_into(qd, limits, scale, peak, excess)
+    slower = qd / scale[:, None, None]
+    assert np.array_equal(peak, (np.abs(slower) / limits).max(axis=(1, 2)))
+    assert np.array_equal(excess, np.maximum(np.abs(slower) - limits, 0.0).sum(axis=(1, 2)))
+    assert np.array_equal(peak[:3], (np.abs(qd[:3]) / limits).max(axis=(1, 2)))  # s = 1: qd

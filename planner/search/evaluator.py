@@ -112,7 +112,6 @@ from planner.task.objective import (
     CachedEvaluator,
     genes_trajectory,
     planar_clearance,
-    velocity_excess,
 )
 from planner.task.problem import Problem
 from planner.task.scenario import GASpec
@@ -632,10 +631,13 @@ class SearchEvaluator(CachedEvaluator):
             gravity, gravity_at = np.ascontiguousarray(dyn.torques(q, zero, zero)), tau_at
         table = np.empty((kernels.SEARCH_VALUES, b))
         max_abs, max_abs_r, scaled = np.empty((b, n)), np.empty((b, n)), np.empty_like(genes)
+        raw_speed = None
         if self._speed is None:
             floor = np.zeros(b)
         else:  # the slowest time scale that keeps every sampled speed within its limit
-            floor = (np.abs(s.qd) / self._speed).max(axis=(1, 2)) * _SPEED_ROUNDING
+            floor, raw_speed = np.empty(b), np.empty(b)
+            sums.speed_sums_into(s.qd, self._speed, np.ones(b), floor, raw_speed)
+            floor *= _SPEED_ROUNDING
         rates = None
         if self._rate is not None and rows.size:  # and every sampled torque rate
             rates = _rate_parts(dyn, p.traj, s, rows)
@@ -663,8 +665,10 @@ class SearchEvaluator(CachedEvaluator):
             scaled,
         )
         speeding = None
-        if self._speed is not None:
-            speeding = _speed_values(self.problem, table, s.qd, genes, scaled, self._durations)
+        if self._speed is not None and raw_speed is not None:
+            speeding = _speed_values(
+                self._speed, table, s.qd, raw_speed, genes, scaled, self._durations
+            )
         if rates is not None and self._rate is not None:
             _rate_values(table, rates, rows, self._rate, genes, scaled, self._durations)
         return table, max_abs, max_abs_r, scaled, speeding
@@ -914,9 +918,10 @@ def _chosen_scale(genes: np.ndarray, scaled: np.ndarray, times: slice) -> np.nda
 
 
 def _speed_values(
-    problem: Problem,
+    limits: np.ndarray,
     table: np.ndarray,
     qd: np.ndarray,
+    raw: np.ndarray,
     genes: np.ndarray,
     scaled: np.ndarray,
     times: slice,
@@ -932,9 +937,10 @@ def _speed_values(
     the search violation.
 
     Args:
-        problem: The problem (its scenario constrains velocities).
+        limits: ``(n,)`` joint speed limits [rad/s].
         table: The table, updated in place.
         qd: ``(B, N, n)`` sampled joint velocities at s = 1 [rad/s].
+        raw: ``(B,)`` their excess (:func:`planner.search.sums.speed_sums_into`).
         genes, scaled: ``(B, size)`` the chromosomes and their repaired form.
         times: The duration columns.
 
@@ -942,14 +948,13 @@ def _speed_values(
         ``(B,)`` velocity excess [rad/s] at s = 1 and after the repair.
     """
     s = _chosen_scale(genes, scaled, times)
-    ex_raw = velocity_excess(problem, qd)
-    ex_rep = velocity_excess(problem, qd / s[:, None, None])
-    assert ex_raw is not None and ex_rep is not None
-    table[kernels.EV_VIOLATION] += ex_raw
-    table[kernels.EV_FITNESS] = np.where(ex_raw > 0, 0.0, table[kernels.EV_FITNESS])
+    ex_rep = np.empty(len(s))
+    sums.speed_sums_into(qd, limits, s, np.empty(len(s)), ex_rep)
+    table[kernels.EV_VIOLATION] += raw
+    table[kernels.EV_FITNESS] = np.where(raw > 0, 0.0, table[kernels.EV_FITNESS])
     table[kernels.R_FITNESS] = np.where(ex_rep > 0, 0.0, table[kernels.R_FITNESS])
     table[kernels.S_VIOLATION] += ex_rep
-    return ex_raw, ex_rep
+    return raw, ex_rep
 
 
 def _rate_parts(
@@ -1057,6 +1062,7 @@ def general_kernels_cached(problem: Problem) -> bool:
         between.level_into,
         between.leftover_into,
         sums.trajectory_sums_into,
+        sums.speed_sums_into,
     ]
     if problem.spatial:
         used.append(spatial_ik_kernels.ik_rows)

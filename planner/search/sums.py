@@ -35,6 +35,7 @@ __all__ = [
     "SUMS",
     "TOUCHING",
     "pairwise_sum",
+    "speed_sums_into",
     "trajectory_sums_into",
 ]
 
@@ -209,3 +210,39 @@ def trajectory_sums_into(
                 total += e * e
             work[s] = math.sqrt(total)
         out[b, F_TRAJ] = pairwise_sum(work, 0, n_samples - 1, frames, values)
+
+
+@_jit
+def speed_sums_into(
+    qd: np.ndarray,
+    limits: np.ndarray,
+    scale: np.ndarray,
+    peak: np.ndarray,
+    excess: np.ndarray,
+) -> None:
+    """Joint speeds against their limits, per trajectory, run ``scale`` times slower.
+
+    Args:
+        qd: ``(B, N, n)`` sampled joint velocities at scale 1 [rad/s].
+        limits: ``(n,)`` joint speed limits [rad/s].
+        scale: ``(B,)`` each trajectory's time scale s (1: as sampled).
+        peak: Output ``(B,)``: ``(abs(qd / s) / limits).max(axis=(1, 2))``.
+        excess: Output ``(B,)``: numpy's
+            ``maximum(abs(qd / s) - limits, 0).sum(axis=(1, 2))`` to the bit
+            (:func:`planner.task.objective.velocity_excess` at that scale) [rad/s].
+    """
+    n_samples, n = qd.shape[1], qd.shape[2]
+    work = np.empty(n_samples * n)
+    frames, values = np.empty((64, 3), dtype=np.int64), np.empty(64)
+    for b in range(qd.shape[0]):
+        s = scale[b]
+        most = -math.inf
+        for i in range(n_samples):
+            for j in range(n):
+                v = abs(qd[b, i, j] / s)
+                ratio = v / limits[j]
+                if ratio > most or ratio != ratio:  # numpy's max: a NaN stays
+                    most = ratio if most == most else most
+                work[i * n + j] = _positive(v - limits[j])
+        peak[b] = most
+        excess[b] = pairwise_sum(work, 0, n_samples * n, frames, values)
