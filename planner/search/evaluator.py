@@ -443,38 +443,40 @@ class SearchEvaluator(CachedEvaluator):
 
     # -- evaluation ------------------------------------------------------------------------
 
-    def _trajectories(self, genes: np.ndarray, remember: bool) -> tuple[Trajectory, np.ndarray]:
+    def _trajectories(self, genes: np.ndarray, screen: bool) -> tuple[Trajectory, np.ndarray]:
         """:func:`genes_trajectory` of ``(B, size)`` genes, the last screen's where it had them.
 
-        The screen (``remember``) keeps its batch's trajectories; a full
-        evaluation whose genes all were in it takes theirs (the children the
-        screen let through: the goal map and the segments are per row, so
-        they are the same to the bit), else computes its own.
+        A screen keeps its batch's trajectories; any other pass whose genes
+        all were in it (a full evaluation of the children the screen let
+        through) takes theirs, since the goal map and the segments are per
+        row (the same to the bit); else it computes its own.
         """
         g = np.ascontiguousarray(genes, dtype=float)
-        if not remember and self._screen_memo is not None:
+        if not screen and self._screen_memo is not None:
             keys, traj, reachable = self._screen_memo
             rows = [keys.get(row.tobytes(), -1) for row in g]
             if len(rows) and min(rows) >= 0:
                 at = np.array(rows, dtype=np.intp)
                 return traj.take(at), reachable[at]
         traj, reachable = genes_trajectory(self.problem, g)
-        if remember:
+        if screen:
             self._screen_memo = ({row.tobytes(): i for i, row in enumerate(g)}, traj, reachable)
         return traj, reachable
 
-    def _pass(self, genes: np.ndarray, k: int, exact: bool) -> _Pass:
+    def _pass(self, genes: np.ndarray, k: int, exact: bool, screen: bool = False) -> _Pass:
         """Sample, check and reduce ``(B, size)`` chromosomes at k intervals per segment.
 
         The planar backend takes one :func:`planner.planar.kernels.search_samples`
         pass (Coal decides the samples within ``coal_band`` of contact when
-        ``exact``); the general one :meth:`_general_pass`.
+        ``exact``); the general one :meth:`_general_pass`.  ``screen``: the
+        coarse screen's pass, whose trajectories later passes may take
+        (:meth:`_trajectories`).
         """
         if self.clearance is None:
-            return self._general_pass(genes, k, exact)
+            return self._general_pass(genes, k, exact, screen)
         problem = self.problem
         robot = problem.robot
-        traj, reachable = self._trajectories(genes, remember=not exact)
+        traj, reachable = self._trajectories(genes, screen)
         durations = traj.durations
         b, n = len(genes), robot.nq
         shape = (b, durations.shape[1] * k + 1, n)
@@ -534,7 +536,7 @@ class SearchEvaluator(CachedEvaluator):
             link,
         )
 
-    def _general_pass(self, genes: np.ndarray, k: int, exact: bool) -> _Pass:
+    def _general_pass(self, genes: np.ndarray, k: int, exact: bool, screen: bool = False) -> _Pass:
         """:meth:`_pass` of the general backend: Pinocchio, Coal and the compiled distances.
 
         The samples of :meth:`Trajectory.sample`; the end effector and every
@@ -550,7 +552,7 @@ class SearchEvaluator(CachedEvaluator):
         to rounding), the other torques from RNEA.
         """
         problem, robot = self.problem, self.problem.robot
-        traj, reachable = self._trajectories(genes, remember=not exact)
+        traj, reachable = self._trajectories(genes, screen)
         s = traj.sample(k)
         delta = self.settings.clearance_margin
         assert self._bounds is not None
@@ -734,7 +736,7 @@ class SearchEvaluator(CachedEvaluator):
         self.screened += len(g)
         if self.clearance is not None and self._planar is not None:  # one compiled pass
             problem, robot = self.problem, self.problem.robot
-            traj, reachable = self._trajectories(g, remember=True)
+            traj, reachable = self._trajectories(g, screen=True)
             violation, penalty = np.empty(len(g)), np.empty(len(g))
             args = (
                 traj.coefficients,
@@ -759,7 +761,7 @@ class SearchEvaluator(CachedEvaluator):
                 kernels.screen_into, args, len(g), parallel_kernels(problem.dynamics.num_threads)
             )
             return SearchBatch(genes=g, violation=violation, penalty=penalty)
-        p = self._pass(g, self.coarse_samples_per_segment, exact=False)
+        p = self._pass(g, self.coarse_samples_per_segment, exact=False, screen=True)
         # torques only for plans clean at the samples (margins too), as in the compiled screen
         table, _, _, _, _ = self._search_values(g, p, p.reachable & (p.search == 0))
         return SearchBatch(
