@@ -241,7 +241,6 @@ def level_into(
     rho: np.ndarray,
     rho_max: np.ndarray,
     column_link: np.ndarray,
-    n_links: int,
     delta: float,
     margin: np.ndarray,
     keep: np.ndarray,
@@ -256,7 +255,6 @@ def level_into(
         ends_d: ``(I, m + 1, C)`` their column clearances [m].
         rho, rho_max, delta: As for :func:`interval_flags_into`.
         column_link: ``(C,)`` the link of each column (ascending).
-        n_links: Number of links.
         margin: Output ``(I,)``: the margin violation at the m - 1 cuts [m].
         keep: Output ``(I, m)``: whether piece p (between points p and p + 1)
             has both ends at or above delta in every column and a bound below
@@ -289,7 +287,6 @@ def leftover_into(
     db: np.ndarray,
     rho: np.ndarray,
     column_link: np.ndarray,
-    n_links: int,
     delta: float,
     low: np.ndarray,
     out: np.ndarray,
@@ -300,7 +297,7 @@ def leftover_into(
         qa, qb: ``(K, n)`` the pieces' ends [rad]; da, db ``(K, C)`` their
             column clearances [m].
         rho: ``(C, n)`` as for :func:`interval_flags_into`.
-        column_link, n_links, delta: As for :func:`level_into`.
+        column_link, delta: As for :func:`level_into`.
         low: Work ``(C,)``.
         out: Output ``(K,)``: sum over links of max(0, delta - least column bound).
     """
@@ -632,7 +629,7 @@ def between_levels(
     if c_count == 0 or len(q) == 0:  # nothing to touch
         return total
     n = q.shape[-1]
-    link, n_links = bounds.column_link, bounds.collision.pair_index.shape[0]
+    link = bounds.column_link
     threads = parallel_kernels(num_threads)
     q = np.ascontiguousarray(q, dtype=float)
     columns = np.ascontiguousarray(columns, dtype=float)
@@ -661,7 +658,7 @@ def between_levels(
         ends_d = np.concatenate([da[:, None], dc, db[:, None]], axis=1)
         margin = np.empty(len(row))
         keep = np.empty((len(row), m), dtype=np.bool_)
-        step = (ends_q, ends_d, rho_t, rho_max, link, n_links, delta, margin, keep)
+        step = (ends_q, ends_d, rho_t, rho_max, link, delta, margin, keep)
         run_parts(level_into, step, len(row), threads, min_rows=64)
         total += np.bincount(row, weights=margin, minlength=len(total))
         i, piece = np.nonzero(keep)
@@ -673,6 +670,6 @@ def between_levels(
         da, db = ends_d[i, piece], ends_d[i, piece + 1]
     if row.size:  # the pieces left below delta after the last level
         left = np.empty(len(row))
-        leftover_into(qa, qb, da, db, rho_t, link, n_links, delta, np.empty(c_count), left)
+        leftover_into(qa, qb, da, db, rho_t, link, delta, np.empty(c_count), left)
         total += np.bincount(row, weights=left, minlength=len(total))
     return total

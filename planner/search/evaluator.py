@@ -56,7 +56,9 @@ Two backends compute all of this (:mod:`planner.search.backend`: the
   penetration depth) is exact; contacts from Coal (a distance below
   ``-coal_band``, Coal's batched collision query
   ``computeCollisionsInParallel`` within ``coal_band`` of 0); torques from
-  ``rneaInParallel``; the between-sample check compiled, one pass per row
+  ``rneaInParallel``; each trajectory's sums (excess, margins, contacts,
+  f_theta, f_traj) in one compiled pass (:mod:`planner.search.sums`, numpy's
+  own sums to the bit); the between-sample check compiled, one pass per row
   (:func:`planner.search.between.between_violation`), with the reach of each
   joint over each column (:meth:`~planner.model.collision.CollisionModel.target_reach`).
   Measured on the paper's scenario (seed 0, the 322,000 samples of its 3,192
