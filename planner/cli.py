@@ -234,6 +234,16 @@ def build_parser() -> argparse.ArgumentParser:
         "(default: the scenario's trajectory.retime, none unless it says so)",
     )
     p.add_argument(
+        "--refine-paths",
+        type=int,
+        default=None,
+        metavar="N",
+        help="with --retime toppra: estimate N candidate paths moved from the plan's "
+        "and retime the best, kept when it verifies and scores lower "
+        "(docs/retiming.md; 1600 takes about 1 s; default: the scenario's "
+        "trajectory.refine_paths, 0 = none)",
+    )
+    p.add_argument(
         "--max-torque-rate",
         type=float,
         default=None,
@@ -411,8 +421,14 @@ def _cmd_plan(args: argparse.Namespace) -> int:
         overrides["optimizer"] = args.optimizer
     if overrides:
         scenario = scenario.replace(ga=dataclasses.replace(scenario.ga, **overrides))
-    if args.retime is not None:
-        sampling = dataclasses.replace(scenario.trajectory, retime=args.retime)
+    if args.retime is not None or args.refine_paths is not None:
+        retime = scenario.trajectory.retime if args.retime is None else args.retime
+        refine = (
+            scenario.trajectory.refine_paths if args.refine_paths is None else args.refine_paths
+        )
+        if args.retime == "none" and args.refine_paths is None:
+            refine = 0  # no retiming, so nothing to refine
+        sampling = dataclasses.replace(scenario.trajectory, retime=retime, refine_paths=refine)
         scenario = scenario.replace(trajectory=sampling)
     if args.max_torque_rate is not None:
         bounded = dataclasses.replace(scenario.constraints, max_torque_rate=args.max_torque_rate)

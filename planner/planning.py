@@ -42,6 +42,9 @@ __all__ = ["Plan", "Retiming", "check_retime_method", "matching_density", "plan"
 #: :attr:`Retiming.status` values.
 RETIMING_STATUSES = ("retimed", "rejected", "failed", "skipped")
 
+#: :attr:`Retiming.refinement` values (None: no refinement).
+REFINEMENT_STATUSES = ("refined", "kept")
+
 #: Height of :meth:`Plan.show`'s frame: default and accepted range [px].
 SHOW_HEIGHT = 480
 SHOW_HEIGHT_RANGE = (120, 4000)
@@ -105,6 +108,15 @@ class Retiming:
         rate_window: The smoothing window, in TOPP-RA's time [s].
         speed_scale: The speed scale λ the time law runs at.
         time_optimal_duration: TOPP-RA's own duration, whose torques step [s].
+        refinement: With ``trajectory.refine_paths``: ``"refined"`` (the
+            moved path's retiming is the plan: :attr:`penalty`,
+            :attr:`duration` and the rest are its) or ``"kept"`` (the
+            unmoved path's is, :attr:`refine_reason` says why); None: no
+            refinement (not asked, or the unmoved retiming was not the plan).
+        refine_reason: Why the moved path is not the plan (empty when refined).
+        refine_evaluations: Candidate paths the refinement estimated.
+        unrefined_penalty: The unmoved path's retimed F_penalty.
+        refined_penalty: The moved path's retimed F_penalty (None: not retimed).
     """
 
     method: str
@@ -127,8 +139,18 @@ class Retiming:
     rate_window: float | None = None
     speed_scale: float | None = None
     time_optimal_duration: float | None = None
+    refinement: str | None = None
+    refine_reason: str = ""
+    refine_evaluations: int = 0
+    unrefined_penalty: float | None = None
+    refined_penalty: float | None = None
 
     def __post_init__(self) -> None:
+        if self.refinement not in (None, *REFINEMENT_STATUSES):
+            raise ValueError(
+                f"Retiming.refinement must be None or one of {', '.join(REFINEMENT_STATUSES)}, "
+                f"got {self.refinement!r}"
+            )
         if self.status not in RETIMING_STATUSES:
             raise ValueError(
                 f"Retiming.status must be one of {', '.join(RETIMING_STATUSES)}, "
@@ -331,7 +353,8 @@ def check_retime_method(scenario: Scenario) -> None:
     """Fail at once when the scenario's ``trajectory.retime`` cannot run here.
 
     Raises:
-        ScenarioError: ``"toppra"`` without the ``toppra`` package installed.
+        ScenarioError: ``"toppra"`` without the ``toppra`` package installed,
+            or ``trajectory.refine_paths`` without the ``cma`` package.
     """
     method = scenario.trajectory.retime
     if method == "toppra" and importlib.util.find_spec("toppra") is None:
@@ -340,6 +363,14 @@ def check_retime_method(scenario: Scenario) -> None:
             "'toppra' needs the 'toppra' package: pip install 'planner[baselines]' "
             '(or retime = "none")',
             method,
+        )
+    refine = scenario.trajectory.refine_paths
+    if refine and importlib.util.find_spec("cma") is None:
+        raise ScenarioError(
+            "trajectory.refine_paths",
+            "the path refinement needs the 'cma' package: pip install 'planner[baselines]' "
+            "(or refine_paths = 0)",
+            refine,
         )
 
 
@@ -395,7 +426,7 @@ def plan(
     retiming = None
     if sc.trajectory.retime != "none":
         trajectory, evaluation, check, retiming = _retime(
-            problem, genes, trajectory, evaluation, check
+            problem, genes, trajectory, evaluation, check, seed
         )
     return Plan(
         scenario=sc,
@@ -418,14 +449,21 @@ def _retime(
     trajectory: Trajectory,
     evaluation: Evaluation,
     verification: Verification,
+    seed: int,
 ) -> tuple[Trajectory, Evaluation, Verification, Retiming]:
     """The plan after ``trajectory.retime``: the retimed one if it passes and is not worse.
+
+    With ``trajectory.refine_paths``, the path refinement then moves the
+    path (:func:`planner.task.refinement.refine_path`, seeded by ``seed``),
+    and the moved path's retiming replaces the unmoved one's when it passes
+    and scores lower.
 
     Returns:
         The plan's trajectory, evaluation and verification (the retimed
         trajectory's, or the arguments unchanged), and the record.
     """
-    from planner.task.retiming import RetimeError, retime
+    from planner.task.refinement import PathPerturbation, refine_path
+    from planner.task.retiming import Retimed, RetimeError, retime
 
     sc = problem.scenario
     spec = sc.trajectory
@@ -442,19 +480,26 @@ def _retime(
             **done,
         )
 
+    def attempt(
+        moved: PathPerturbation | None,
+    ) -> tuple[Retimed, Trajectory, Verification, Evaluation]:
+        """Retime the (moved) path, verify and evaluate it as densely as the plan."""
+        r = retime(problem, trajectory, perturbation=moved)
+        new = r.trajectory
+        k_verify = matching_density(sc, new, spec.samples_per_segment * spec.verify_factor)
+        v = verify_trajectory(problem, new, k_verify)
+        e = evaluate_plan_trajectory(
+            problem, genes, new, matching_density(sc, new, spec.samples_per_segment)
+        )
+        return r, new, v, e
+
     keep = (trajectory, evaluation, verification)
     if not evaluation.reachable:
         return *keep, record("skipped", "the plan's goal is out of reach: no motion to retime")
     try:
-        r = retime(problem, trajectory)
+        r, new, v, e = attempt(None)
     except RetimeError as exc:
         return *keep, record("failed", str(exc), margin=exc.margin, toppra_status=exc.status)
-    new = r.trajectory
-    k_verify = matching_density(sc, new, spec.samples_per_segment * spec.verify_factor)
-    v = verify_trajectory(problem, new, k_verify)
-    e = evaluate_plan_trajectory(
-        problem, genes, new, matching_density(sc, new, spec.samples_per_segment)
-    )
     if not v.passed:
         status = "rejected"
         reason = "the retimed trajectory failed the dense verification: " + (
@@ -468,6 +513,36 @@ def _retime(
         )
     else:
         status, reason = "retimed", ""
+    refined: dict[str, Any] = {}
+    if spec.refine_paths and status == "retimed":
+        ref = refine_path(problem, trajectory, evaluations=spec.refine_paths, seed=seed)
+        refined = {
+            "refinement": "kept",
+            "refine_evaluations": ref.evaluations,
+            "unrefined_penalty": float(e.penalty),
+        }
+        if not ref.improved:
+            refined["refine_reason"] = "no moved path was estimated lower"
+        else:
+            try:
+                r2, new2, v2, e2 = attempt(ref.perturbation)
+            except RetimeError as exc:
+                refined["refine_reason"] = f"the moved path's retiming failed: {exc}"
+            else:
+                refined["refined_penalty"] = float(e2.penalty)
+                if not v2.passed:
+                    refined["refine_reason"] = (
+                        "the moved path's retiming failed the dense verification: "
+                        + ("; ".join(violations(v2)) or "a check failed")
+                    )
+                elif not e2.penalty < e.penalty:
+                    refined["refine_reason"] = (
+                        f"the moved path's F_penalty {e2.penalty:.3f} is not below "
+                        f"the unmoved path's {e.penalty:.3f}"
+                    )
+                else:
+                    refined["refinement"] = "refined"
+                    r, new, v, e = r2, new2, v2, e2
     done = record(
         status,
         reason,
@@ -485,6 +560,7 @@ def _retime(
         rate_window=r.rate_window,
         speed_scale=r.speed_scale,
         time_optimal_duration=r.time_optimal_duration,
+        **refined,
     )
     if status == "retimed":
         return new, e, v, done

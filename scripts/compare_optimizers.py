@@ -53,10 +53,16 @@ from typing import Any
 
 import numpy as np
 
-OPTIMIZERS = ("default", "paper", "cmaes", "de", "rrt_toppra", "retimed")
+OPTIMIZERS = ("default", "paper", "cmaes", "de", "rrt_toppra", "retimed", "refined")
 #: The default optimizer with ``trajectory.retime = "toppra"``: the search's plan retimed
 #: time-optimally (docs/retiming.md).  Not the paper's family: left out of the best known.
 RETIMED = "retimed"
+#: :data:`RETIMED` with the path refinement (``trajectory.refine_paths`` =
+#: :data:`REFINE_PATHS`): the plan's path moved where its retiming scores lower.
+REFINED = "refined"
+REFINE_PATHS = 1200
+#: The sweep's (retime, refine_paths) of each optimizer that is the default one retimed.
+RETIMINGS = {RETIMED: ("toppra", 0), REFINED: ("toppra", REFINE_PATHS)}
 #: The standard pipeline of spatial arms (OMPL's RRT-Connect, then TOPP-RA), run on
 #: the spatial scenarios only; the GA optimizers other than "default" on the planar ones.
 PIPELINE = "rrt_toppra"
@@ -68,8 +74,8 @@ EXTRA_SCENARIOS = ("planar5r", "paper_mp2", "paper_mp3", *SPATIAL_SCENARIOS)
 PAPER_MEDIAN_TARGET = 24.30
 PLANAR5R_RATIO_TARGET = 1.02
 TIME_RATIO_TARGET = 2.0
-#: Issue 16: the retimed plan's median F_penalty on the paper's scenario, below optimal
-#: control's 21.37 (Crocoddyl Box-FDDP, warm-started by hand).
+#: Issue 16: the retimed and refined plan's median F_penalty on the paper's scenario,
+#: below optimal control's 21.37 (Crocoddyl Box-FDDP, warm-started by hand).
 RETIMED_PAPER_TARGET = 21.3
 
 
@@ -205,10 +211,10 @@ def _run_pipeline(job: tuple[str, dict, str, int, int]) -> dict:
 def _applies(scenario: str, optimizer: str) -> bool:
     """Spatial scenarios: the default optimizer and the pipeline; planar: the GA optimizers.
 
-    The default optimizer retimed (:data:`RETIMED`) runs on every scenario.
+    The default optimizer retimed (:data:`RETIMED`, :data:`REFINED`) runs on every scenario.
     """
     if scenario in SPATIAL_SCENARIOS:
-        return optimizer in ("default", PIPELINE, RETIMED)
+        return optimizer in ("default", PIPELINE, *RETIMINGS)
     return optimizer != PIPELINE
 
 
@@ -297,9 +303,12 @@ def _sweep_spec(
     optimizers: list[str],
     seeds: list[int],
     factor: int,
-    retime: bool = False,
+    retime: tuple[str, int] = ("none", 0),
 ):
-    """The sweep spec of one scenario's GA runs at ``factor`` x its budget (retimed or not)."""
+    """The sweep spec of one scenario's GA runs at ``factor`` x its budget.
+
+    ``retime``: the runs' ``trajectory.retime`` and ``trajectory.refine_paths``.
+    """
     from planner.sweep import spec_from_dict
 
     data: dict[str, Any] = {
@@ -313,8 +322,10 @@ def _sweep_spec(
 
         generations = planner.load_scenario(folder / f"{name}.toml").ga.generations
         grid["ga.generations"] = [generations * factor]
-    if retime:
-        grid["trajectory.retime"] = ["toppra"]
+    if retime[0] != "none":
+        grid["trajectory.retime"] = [retime[0]]
+    if retime[1]:
+        grid["trajectory.refine_paths"] = [retime[1]]
     if grid:
         data["grid"] = grid
     return spec_from_dict(data, folder)
@@ -363,19 +374,20 @@ def run_all(jobs: list[tuple], processes: int, folder: Path, db: Path) -> list[d
         text = scenario_toml(scenario_from_dict(data))
         if not path.is_file() or path.read_text() != text:
             path.write_text(text)
-    groups: dict[tuple[str, int, bool], tuple[list[str], list[int]]] = {}
+    groups: dict[tuple[str, int, str | None], tuple[list[str], list[int]]] = {}
     for name, _, optimizer, seed, factor in jobs:
         if optimizer != PIPELINE:
-            retime = optimizer == RETIMED
-            real = "default" if retime else optimizer
-            opts, seeds = groups.setdefault((name, factor, retime), ([], []))
+            label = optimizer if optimizer in RETIMINGS else None
+            real = "default" if label else optimizer
+            opts, seeds = groups.setdefault((name, factor, label), ([], []))
             opts.extend([real] if real not in opts else [])
             seeds.extend([seed] if seed not in seeds else [])
     specs, where = [], {}
-    for (name, factor, retime), (opts, seeds) in groups.items():
+    for (name, factor, label), (opts, seeds) in groups.items():
+        retime = RETIMINGS.get(label or "", ("none", 0))
         spec = _sweep_spec(folder, name, opts, seeds, factor, retime)
         specs.append(spec)
-        where.update({t.key: (name, factor, RETIMED if retime else None) for t in spec.tasks})
+        where.update({t.key: (name, factor, label) for t in spec.tasks})
     rows: dict[tuple[str, str, int, int], dict] = {}
     if specs:
         spec = combine(specs)
@@ -460,17 +472,21 @@ def _fmt(x: float, digits: int = 3) -> str:
     return "inf" if math.isinf(x) else f"{x:.{digits}f}"
 
 
-def retimed_against_default(runs: list[dict]) -> dict[str, dict[str, Any]]:
-    """Per scenario, the retimed plan of each seed against the same seed's plan (same search).
+def retimed_against_default(
+    runs: list[dict], optimizer: str = RETIMED, base: str = "default"
+) -> dict[str, dict[str, Any]]:
+    """Per scenario, ``optimizer``'s plan of each seed against ``base``'s of the same seed.
 
-    Returns, for every scenario with both: the seeds compared, whether the
-    retimed plan was never worse, and the median and least gain in F_penalty.
+    Both come from the same search (the default optimizer's, retimed or not).
+    Returns, for every scenario with both: the seeds compared, whether
+    ``optimizer``'s plan was never worse, and the median and least gain in
+    F_penalty.
     """
-    default = {(r["scenario"], r["seed"]): r for r in runs if r["optimizer"] == "default"}
+    default = {(r["scenario"], r["seed"]): r for r in runs if r["optimizer"] == base}
     out: dict[str, dict[str, Any]] = {}
     for r in runs:
         d = default.get((r["scenario"], r["seed"]))
-        if r["optimizer"] != RETIMED or d is None:
+        if r["optimizer"] != optimizer or d is None:
             continue
         entry = out.setdefault(r["scenario"], {"gains": []})
         entry["gains"].append(d["penalty"] - r["penalty"])
@@ -544,6 +560,24 @@ def markdown(rows: list[dict], meta: dict) -> str:
                 f"| {name} | {e['seeds']} | {'yes' if e['never_worse'] else 'NO'} "
                 f"| {_fmt(e['gain_median'])} | {_fmt(e['gain_min'])} |"
             )
+    refined = meta.get("refined") or {}
+    if refined:
+        lines += [
+            "",
+            f"`{REFINED}` is `{RETIMED}` with `trajectory.refine_paths = {REFINE_PATHS}`: "
+            "the same search and plan, its path then moved where its retiming scores lower "
+            "(CMA-ES over sine terms, estimated by the compiled TOPP-RA; docs/retiming.md), "
+            "the moved path's retiming kept when it verifies and scores lower. Per seed, "
+            f"against `{RETIMED}`'s plan of the same seed:",
+            "",
+            "| scenario | seeds | refined never worse | median gain in F_penalty | least gain |",
+            "|---|---|---|---|---|",
+        ]
+        for name, e in refined.items():
+            lines.append(
+                f"| {name} | {e['seeds']} | {'yes' if e['never_worse'] else 'NO'} "
+                f"| {_fmt(e['gain_median'])} | {_fmt(e['gain_min'])} |"
+            )
     lines.append("")
     lines.append("Targets for `default`:")
     for name, ok in meta["targets"].items():
@@ -555,8 +589,13 @@ def targets(
     rows: list[dict],
     time_ratio: float | None = None,
     retimed: dict[str, dict[str, Any]] | None = None,
+    refined: dict[str, dict[str, Any]] | None = None,
 ) -> dict[str, bool]:
-    """The issues' targets for the default optimizer, and for it retimed (issue 16)."""
+    """The issues' targets for the default optimizer, and for it retimed and refined (issue 16).
+
+    Issue 16's targets on the paper's scenario are those of retiming plus
+    refinement (:data:`REFINED`) when it ran, else of the retiming alone.
+    """
     by = {(r["scenario"], r["optimizer"]): r for r in rows}
     scen = list(dict.fromkeys(r["scenario"] for r in rows))
     d = {s: by[(s, "default")] for s in scen if (s, "default") in by}
@@ -592,18 +631,23 @@ def targets(
         out[f"planar5r's search time <= {TIME_RATIO_TARGET:g} x the paper scenario's"] = (
             time_ratio <= TIME_RATIO_TARGET
         )
-    if ("paper", RETIMED) in by and "paper" in d:
-        r = by[("paper", RETIMED)]
-        out[f"{RETIMED}: median <= {RETIMED_PAPER_TARGET} on the paper's scenario"] = (
-            r["median"] <= RETIMED_PAPER_TARGET
-        )
-        out[f"{RETIMED}: every run verified on the paper's scenario"] = r["feasible_share"] == 1
-        out[f"{RETIMED}: time per run <= 3 x default's on the paper's scenario"] = (
-            r["seconds"] <= 3 * d["paper"]["seconds"]
-        )
-    if retimed is not None:
+    for name in (RETIMED, REFINED):
+        if ("paper", name) in by and "paper" in d:
+            r = by[("paper", name)]
+            out[f"{name}: median <= {RETIMED_PAPER_TARGET} on the paper's scenario"] = (
+                r["median"] <= RETIMED_PAPER_TARGET
+            )
+            out[f"{name}: every run verified on the paper's scenario"] = r["feasible_share"] == 1
+            out[f"{name}: time per run <= 3 x default's on the paper's scenario"] = (
+                r["seconds"] <= 3 * d["paper"]["seconds"]
+            )
+    if retimed:
         out[f"{RETIMED}: never worse than default's plan, per seed, on every scenario"] = all(
             e["never_worse"] for e in retimed.values()
+        )
+    if refined:
+        out[f"{REFINED}: never worse than {RETIMED}'s plan, per seed, on every scenario"] = all(
+            e["never_worse"] for e in refined.values()
         )
     return out
 
@@ -755,7 +799,7 @@ def main(argv: list[str] | None = None) -> int:
         (n, data[n], o, 1000, args.best_factor)
         for n, _ in scenarios
         for o in optimizers
-        if _applies(n, o) and o not in (PIPELINE, RETIMED)
+        if _applies(n, o) and o != PIPELINE and o not in RETIMINGS
     ]
     with tempfile.TemporaryDirectory(prefix="compare-") as tmp:
         db = args.db if args.db is not None else Path(tmp) / "compare.db"
@@ -785,7 +829,7 @@ def main(argv: list[str] | None = None) -> int:
     best: dict[str, float] = {}
     best_run: dict[str, dict] = {}
     for r in results:  # the paper's family: retimed plans are not in it
-        if r["optimizer"] == RETIMED:
+        if r["optimizer"] in RETIMINGS:
             continue
         if r["feasible"] and r["penalty"] < best.get(r["scenario"], math.inf):
             best[r["scenario"]], best_run[r["scenario"]] = r["penalty"], r
@@ -827,7 +871,8 @@ def main(argv: list[str] | None = None) -> int:
         "time_ratio_planar5r_paper": time_ratio,
     }
     meta["retimed"] = retimed_against_default(runs)
-    meta["targets"] = targets(rows, time_ratio, meta["retimed"] or None)
+    meta["refined"] = retimed_against_default(runs, REFINED, RETIMED)
+    meta["targets"] = targets(rows, time_ratio, meta["retimed"] or None, meta["refined"] or None)
     args.out.mkdir(parents=True, exist_ok=True)
     (args.out / "compare.md").write_text(markdown(rows, meta))
     box_plot(runs, best, args.out / "compare.png")

@@ -540,7 +540,7 @@ def test_compare_optimizers_quick(tmp_path):
     assert cmp.main(["--quick", "--out", str(tmp_path), "--processes", "1"]) == 0
     data = json.loads((tmp_path / "compare.json").read_text())
     rows = data["summary"]
-    assert {r["optimizer"] for r in rows} == {*OPTIMIZER_NAMES, cmp.RETIMED}
+    assert {r["optimizer"] for r in rows} == {*OPTIMIZER_NAMES, cmp.RETIMED, cmp.REFINED}
     assert {r["scenario"] for r in rows} == {"paper", "layout1"}
     for r in rows:
         assert 0 <= r["feasible_share"] <= 1 and r["runs"] == 2
@@ -551,8 +551,10 @@ def test_compare_optimizers_quick(tmp_path):
             plain = runs[(name, "default", seed)]
             assert r["penalty"] <= plain["penalty"] and r["t_total"] < plain["t_total"]
             assert r["max_torque_rate"] > 0
-    assert all(b["optimizer"] != cmp.RETIMED for b in data["best_known"].values())
-    assert set(data["meta"]["retimed"]) == {"paper", "layout1"}
+        if opt == cmp.REFINED and r["feasible"]:  # the same retimed plan, or a lower one
+            assert r["penalty"] <= runs[(name, cmp.RETIMED, seed)]["penalty"]
+    assert all(b["optimizer"] not in cmp.RETIMINGS for b in data["best_known"].values())
+    assert set(data["meta"]["retimed"]) == set(data["meta"]["refined"]) == {"paper", "layout1"}
     for name, best in data["best_known"].items():
         # the best known plan is verified: dense torque check and certified collisions
         sc = scenario_from_dict(data["scenarios"][name])
@@ -561,6 +563,7 @@ def test_compare_optimizers_quick(tmp_path):
     table = (tmp_path / "compare.md").read_text()
     assert "| paper |" in table and "median / best known" in table
     assert "retimed never worse" in table and "median max torque rate" in table
+    assert "refined never worse" in table and "refined: median <= 21.3" in table
     assert (tmp_path / "compare.png").stat().st_size > 1000
 
 

@@ -226,10 +226,18 @@ def retiming_text(r: Retiming) -> str:
                 f"; within max_torque_rate: the {r.time_law} time law, largest rate "
                 f"{r.max_torque_rate:.1f} N·m/s, TOPP-RA's own {r.time_optimal_duration:.3f} s"
             )
+        refined = ""
+        if r.refinement == "refined":
+            refined = (
+                f"; path refined ({r.refine_evaluations} candidates): F_penalty "
+                f"{r.unrefined_penalty:.3f} unmoved"
+            )
+        elif r.refinement == "kept":
+            refined = f"; path not refined: {r.refine_reason}"
         return (
             head + f"retimed, T {r.original_duration:.3f} -> {r.duration:.3f} s, F_penalty "
             f"{r.original_penalty:.3f} -> {r.penalty:.3f} (margin {r.margin:g}, "
-            f"{r.segments} segments{bounded})"
+            f"{r.segments} segments{bounded}){refined}"
         )
     return head + f"{r.status}; the search's plan is kept: {r.reason}"
 
@@ -241,6 +249,15 @@ RATE_BOUND_FIELDS = (
     "rate_window",
     "speed_scale",
     "time_optimal_duration",
+)
+
+#: The fields of a :class:`~planner.planning.Retiming` set only with ``trajectory.refine_paths``.
+REFINE_FIELDS = (
+    "refinement",
+    "refine_reason",
+    "refine_evaluations",
+    "unrefined_penalty",
+    "refined_penalty",
 )
 
 
@@ -307,6 +324,9 @@ def result_dict(plan: Plan) -> dict[str, Any]:
         del retiming["retiming"]["seconds"]  # a wall time: timing.json's
         if not v.rate_checked:  # no torque-rate bound: the block as it always was
             for key in RATE_BOUND_FIELDS:
+                del retiming["retiming"][key]
+        if not plan.scenario.trajectory.refine_paths:  # no refinement: likewise
+            for key in REFINE_FIELDS:
                 del retiming["retiming"][key]
     return _jsonable(
         {

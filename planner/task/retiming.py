@@ -112,6 +112,7 @@ import numpy as np
 
 from planner.model.dynamics import rnea_function
 from planner.task.problem import Problem
+from planner.task.refinement import PathPerturbation
 from planner.task.smoothness import MIN_SAMPLES_PER_SEGMENT, rate_excess, torque_smoothness
 from planner.task.time_optimal import (
     SMOOTHSTEP,
@@ -291,8 +292,12 @@ class _PlanPath:
     millionth of T inside.
     """
 
-    def __init__(self, trajectory: Trajectory) -> None:
+    def __init__(
+        self, trajectory: Trajectory, perturbation: PathPerturbation | None = None
+    ) -> None:
         self.trajectory = trajectory
+        #: added to the plan's path (:func:`planner.task.refinement.refine_path`), or None
+        self.perturbation = perturbation
         self.end = float(trajectory.total_time[0])
         #: SMOOTHSTEP (zero accelerations at both ends) or COSINE (:func:`path_order`)
         self.order = int(path_order(trajectory)[0])
@@ -307,8 +312,12 @@ class _PlanPath:
 
     def derivatives(self, sigma: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """q, dq/dσ and d²q/dσ² at ``(K,)`` parameters, ``(K, n)`` each."""
-        q, qs, qss = path_derivatives(self.trajectory, np.asarray(sigma, dtype=float), self.order)
-        return q[0], qs[0], qss[0]
+        sigma = np.asarray(sigma, dtype=float)
+        q, qs, qss = path_derivatives(self.trajectory, sigma, self.order)
+        if self.perturbation is None:
+            return q[0], qs[0], qss[0]
+        d, ds, dss = self.perturbation.at(sigma)
+        return q[0] + d, qs[0] + ds, qss[0] + dss
 
     def __call__(self, s: Any, order: int = 0) -> np.ndarray:
         scalar = np.ndim(s) == 0
@@ -324,14 +333,14 @@ class _PlanPath:
         return np.array([0.0, 1.0])
 
 
-def _toppra_path(trajectory: Trajectory) -> Any:
+def _toppra_path(trajectory: Trajectory, perturbation: PathPerturbation | None = None) -> Any:
     """:class:`_PlanPath` as a ``toppra.interpolator.AbstractGeometricPath``."""
     import toppra as ta
 
     class PlanPath(_PlanPath, ta.interpolator.AbstractGeometricPath):
         pass
 
-    return PlanPath(trajectory)
+    return PlanPath(trajectory, perturbation)
 
 
 def retime(
@@ -342,6 +351,7 @@ def retime(
     max_margin: float = MAX_MARGIN,
     grid_points: int = DEFAULT_GRID_POINTS,
     check_samples: int = 10,
+    perturbation: PathPerturbation | None = None,
 ) -> Retimed:
     """The time-optimal rest-to-rest retiming of one plan's path, within the limits.
 
@@ -366,6 +376,9 @@ def retime(
         check_samples: Samples per retimed segment of the torque and speed
             check (and of the rate check under a bound: at least
             :data:`~planner.task.smoothness.MIN_SAMPLES_PER_SEGMENT`).
+        perturbation: Retime the plan's path moved by it
+            (:func:`planner.task.refinement.refine_path`), not the path itself;
+            its joint count must be the arm's.
 
     Returns:
         The retimed plan.
@@ -385,6 +398,11 @@ def retime(
         raise ValueError(f"need 0 < margin <= max_margin < 1, got {margin} and {max_margin}")
     if grid_points < 2 or check_samples < 1:
         raise ValueError("grid_points must be at least 2 and check_samples at least 1")
+    if perturbation is not None and perturbation.coefficients.shape[1] != problem.robot.nq:
+        raise ValueError(
+            f"the perturbation moves {perturbation.coefficients.shape[1]} joints; "
+            f"the arm has {problem.robot.nq}"
+        )
     rate_limits = problem.torque_rate_limits
     if rate_limits is not None and grid_points < 4:
         raise ValueError("grid_points must be at least 4 under a torque-rate bound")
@@ -401,7 +419,7 @@ def retime(
     n = robot.nq
     velocity = bool(problem.scenario.constraints.velocity_limits)
     t0 = time.perf_counter()
-    path = _toppra_path(trajectory)
+    path = _toppra_path(trajectory, perturbation)
     grid = _grid(path, grid_points)
     inverse_dynamics = rnea_function(robot.model)
     m = margin

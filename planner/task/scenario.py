@@ -430,6 +430,10 @@ class Obstacle:
 #: TOPP-RA's time-optimal retiming of the plan (:mod:`planner.task.retiming`).
 RETIME_METHODS = ("none", "toppra")
 
+#: ``trajectory.refine_paths`` other than 0: the fewest candidate paths (one
+#: CMA-ES population, :data:`planner.task.refinement.DEFAULT_POPULATION`) and the most.
+REFINE_PATHS_RANGE = (16, 100_000)
+
 
 @dataclass(frozen=True)
 class SamplingSpec:
@@ -444,15 +448,35 @@ class SamplingSpec:
             retimed time-optimally under the torque (and velocity) limits,
             verified again, and becomes the plan when it passes and its
             F_penalty is not worse (:func:`planner.plan`, docs/retiming.md).
+        refine_paths: With ``retime = "toppra"``: candidate paths the path
+            refinement estimates (:func:`planner.task.refinement.refine_path`:
+            the plan's path moved where its retimed F_penalty is lower), 0
+            (the default) for none, else within :data:`REFINE_PATHS_RANGE`.
+            The moved path's retiming becomes the plan when it passes the
+            dense verification and scores lower than the unmoved path's.
     """
 
     via_points: int = 1
     samples_per_segment: int = 50
     verify_factor: int = 10
     retime: str = "none"
+    refine_paths: int = 0
 
     def __post_init__(self) -> None:
         _one_of("trajectory.retime", self.retime, RETIME_METHODS, name_value=True)
+        lo, hi = REFINE_PATHS_RANGE
+        if self.refine_paths != 0 and not lo <= self.refine_paths <= hi:
+            raise ScenarioError(
+                "trajectory.refine_paths",
+                f"must be 0 (none) or {lo} to {hi} candidate paths",
+                self.refine_paths,
+            )
+        if self.refine_paths and self.retime != "toppra":
+            raise ScenarioError(
+                "trajectory.refine_paths",
+                'refines the retimed path: it needs retime = "toppra"',
+                self.refine_paths,
+            )
         if not 1 <= self.via_points <= MAX_VIA_POINTS:
             raise ScenarioError(
                 "trajectory.via_points", f"must lie in [1, {MAX_VIA_POINTS}]", self.via_points
@@ -721,6 +745,8 @@ class Scenario:
             # the default is left out: result.json and a sweep's variant hashes stay those
             # of the scenario as it was before the key existed
             del out["trajectory"]["retime"]
+        if not self.trajectory.refine_paths:  # likewise
+            del out["trajectory"]["refine_paths"]
         out["obstacles"] = []
         for o in self.obstacles:
             d = _plain(dataclasses.asdict(o))
@@ -866,8 +892,9 @@ def scenario_toml(scenario: Scenario) -> str:
     """The scenario as TOML text that :func:`load_scenario` reads back to the same scenario.
 
     Every key of :meth:`Scenario.to_dict` is written (defaults included;
-    unset keys, empty lists and ``trajectory.retime = "none"`` are left
-    out); relative paths stay relative to :attr:`Scenario.base_dir`.
+    unset keys, empty lists, ``trajectory.retime = "none"`` and
+    ``trajectory.refine_paths = 0`` are left out); relative paths stay
+    relative to :attr:`Scenario.base_dir`.
     """
     data = scenario.to_dict()
     lines: list[str] = []

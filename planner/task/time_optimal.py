@@ -52,6 +52,7 @@ __all__ = [
     "controllable_into",
     "fraction_of",
     "path_derivatives",
+    "path_durations",
     "path_order",
     "sigma_of",
     "time_optimal_durations",
@@ -351,15 +352,42 @@ def time_optimal_durations(
     orders = np.unique(path_order(trajectory))
     if len(orders) != 1:
         raise ValueError("the plans have different parameter maps (end accelerations)")
-    robot, dynamics = problem.robot, problem.dynamics
     grid = np.linspace(0.0, 1.0, points)
     q, q1, q2 = path_derivatives(trajectory, grid, int(orders[0]))
+    return path_durations(problem, grid, q, q1, q2, margin)
+
+
+def path_durations(
+    problem: Problem,
+    grid: np.ndarray,
+    q: np.ndarray,
+    q1: np.ndarray,
+    q2: np.ndarray,
+    margin: float = 0.002,
+) -> np.ndarray:
+    """The time-optimal rest-to-rest duration of paths given by their derivatives on a grid [s].
+
+    :func:`time_optimal_durations` of paths that need not be plans (a plan's
+    path moved by :class:`planner.task.refinement.PathPerturbation`, say).
+
+    Args:
+        problem: The built problem (limits, dynamics).
+        grid: ``(K,)`` increasing parameters σ from 0 to 1.
+        q: ``(B, K, n)`` the paths' angles at the grid [rad].
+        q1: ``(B, K, n)`` dq/dσ [rad].
+        q2: ``(B, K, n)`` d²q/dσ² [rad].
+        margin: Fraction of the limits held back, in [0, 1).
+
+    Returns:
+        ``(B,)`` durations [s]; +inf where no parameterization exists.
+    """
+    robot, dynamics = problem.robot, problem.dynamics
+    rows, points = q.shape[:2]
     zero = np.zeros_like(q)
     g, a, b = dynamics.torque_sets((q, zero, zero), (q, zero, q1), (q, q1, q2))
     a = a - g
     b = b - g
     limit = robot.torque_limits * (1.0 - margin)
-    rows = trajectory.batch
     speed_x = np.full((rows, points), np.inf)
     if problem.scenario.constraints.velocity_limits:
         v = robot.velocity_limits * (1.0 - margin)
