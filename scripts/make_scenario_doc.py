@@ -380,6 +380,23 @@ BOUNDS: dict[str, Bound] = {
         accept=sc.RETIME_METHODS,
         build='"toppra" needs `pip install -e ".[baselines]"` (checked before the search)',
     ),
+    "trajectory.refine_paths": Bound(
+        f"0, or {sc.REFINE_PATHS_RANGE[0]} … {sc.REFINE_PATHS_RANGE[1]:,} with "
+        '`retime = "toppra"`',
+        reject=(
+            -1,
+            Table(retime="toppra", refine_paths=sc.REFINE_PATHS_RANGE[0] - 1),
+            Table(retime="toppra", refine_paths=sc.REFINE_PATHS_RANGE[1] + 1),
+            Table(retime="none", refine_paths=sc.REFINE_PATHS_RANGE[0]),
+            Table(refine_paths=1600),
+        ),
+        accept=(
+            0,
+            Table(retime="toppra", refine_paths=sc.REFINE_PATHS_RANGE[0]),
+            Table(retime="toppra", refine_paths=sc.REFINE_PATHS_RANGE[1]),
+        ),
+        build='not 0 needs `pip install -e ".[baselines]"` (cma; checked before the search)',
+    ),
     "bounds.via_angle": _INTERVAL,
     "bounds.via_velocity": _INTERVAL,
     "bounds.segment_time": Bound(

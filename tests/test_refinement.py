@@ -21,6 +21,7 @@ from planner.cli import main
 from planner.exceptions import ScenarioError
 from planner.model.kinematics import end_effector_path_points
 from planner.output.report import REFINE_FIELDS, result_dict
+from planner.planar.dynamics import PlanarDynamics
 from planner.planning import Retiming
 from planner.task import refinement as refinement_module
 from planner.task.objective import evaluate_trajectory, path_indices
@@ -159,6 +160,17 @@ def test_the_estimate_is_the_moved_path_s_indices_and_time(paper):
     # obstacle is not, and says by how much
     assert estimate(np.zeros((1, 4, 3)))[1][0] == 0.0
     assert estimate(np.full((1, 4, 3), 0.8))[1][0] > 0.0
+
+
+def test_the_estimate_s_closed_form_torques_are_rnea_s(paper):
+    """A planar arm's estimate takes PlanarDynamics: the same T* as with Pinocchio's RNEA."""
+    problem, trajectory = paper
+    estimate = _Estimate(problem, trajectory, 4, 60, 1e-3)
+    assert isinstance(estimate.dynamics, PlanarDynamics)
+    c = np.random.default_rng(5).normal(0.0, 0.01, (4, 4, 3))
+    fast = estimate(c)[0]
+    estimate.dynamics = problem.dynamics
+    np.testing.assert_allclose(estimate(c)[0], fast, rtol=1e-12)
 
 
 def test_the_unmoved_estimate_is_near_the_retimed_score(paper):

@@ -14,7 +14,9 @@ not for T*.  :func:`refine_path` moves it for the retimed score:
 * **The estimate.** For a batch of candidates at once, on a grid of
   ``grid_points`` parameters: T* by the compiled TOPP-RA reachability pass
   (:func:`planner.task.time_optimal.path_durations`, the same limits and
-  margin as the retiming), and on a grid twice as fine f_θ and f_traj
+  margin as the retiming; a planar arm's torques from its closed form,
+  :class:`~planner.planar.dynamics.PlanarDynamics`, RNEA's to rounding, as in
+  the search's screen), and on a grid twice as fine f_θ and f_traj
   (:func:`planner.task.objective.path_indices`) and, as constraints, the
   search geometry's clearance (:func:`planner.model.distance.pair_bounds` of
   ``problem.search_collision``: at least ``clearance`` at every point) and
@@ -40,9 +42,10 @@ import numpy as np
 
 from planner.model.distance import pair_bounds
 from planner.model.kinematics import end_effector_path_points
+from planner.planar.dynamics import PlanarDynamics
 from planner.task.objective import path_indices
 from planner.task.problem import Problem
-from planner.task.time_optimal import path_derivatives, path_durations, path_order
+from planner.task.time_optimal import TorqueModel, path_derivatives, path_durations, path_order
 from planner.task.trajectory import Trajectory
 
 __all__ = [
@@ -150,6 +153,11 @@ class _Estimate:
         self.fine_basis = sine_basis(self.fine, terms)[0]
         self.bounds = pair_bounds(problem.search_collision)
         self.clearance = clearance
+        # planar arms: RNEA's torques in closed form (to rounding), as the search's screen
+        try:
+            self.dynamics: TorqueModel = PlanarDynamics(problem.robot)
+        except ValueError:
+            self.dynamics = problem.dynamics
         w = problem.scenario.weights
         self.weights = (w.joint_distance, w.path_length, w.time)
 
@@ -157,7 +165,7 @@ class _Estimate:
         """``(B, K, n)`` coefficients -> ``(B,)`` estimated F_penalty and violation (0: within)."""
         robot = self.problem.robot
         q, q1, q2 = (base + phi @ c for base, phi in zip(self.path, self.basis, strict=True))
-        duration = path_durations(self.problem, self.grid, q, q1, q2, _MARGIN)
+        duration = path_durations(self.problem, self.grid, q, q1, q2, _MARGIN, self.dynamics)
         q = self.fine_path + self.fine_basis @ c
         f_theta, f_traj = path_indices(q, end_effector_path_points(robot, q))
         w_theta, w_traj, w_time = self.weights

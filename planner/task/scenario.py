@@ -450,10 +450,10 @@ class SamplingSpec:
             F_penalty is not worse (:func:`planner.plan`, docs/retiming.md).
         refine_paths: With ``retime = "toppra"``: candidate paths the path
             refinement estimates (:func:`planner.task.refinement.refine_path`:
-            the plan's path moved where its retimed F_penalty is lower), 0
-            (the default) for none, else within :data:`REFINE_PATHS_RANGE`.
-            The moved path's retiming becomes the plan when it passes the
-            dense verification and scores lower than the unmoved path's.
+            the plan's path moved where its retimed F_penalty is lower): 0
+            (the default) for none, else 16 to 100,000.  The moved path's
+            retiming becomes the plan when it passes the dense verification
+            and scores lower than the unmoved path's (docs/retiming.md).
     """
 
     via_points: int = 1

@@ -38,6 +38,8 @@ says why), :func:`path_derivatives` for a batch.
 
 from __future__ import annotations
 
+from typing import Protocol
+
 import numpy as np
 
 from planner.compiled import inner as _inner
@@ -49,6 +51,7 @@ from planner.task.trajectory import Trajectory
 __all__ = [
     "COSINE",
     "SMOOTHSTEP",
+    "TorqueModel",
     "controllable_into",
     "fraction_of",
     "path_derivatives",
@@ -57,6 +60,14 @@ __all__ = [
     "sigma_of",
     "time_optimal_durations",
 ]
+
+
+class TorqueModel(Protocol):
+    """Batched inverse dynamics: :class:`~planner.model.dynamics.Dynamics`, or a specialization."""
+
+    def torques(self, q: np.ndarray, qd: np.ndarray, qdd: np.ndarray) -> np.ndarray:
+        """``(..., n)`` torques [N·m] of states ``(..., n)`` [rad, rad/s, rad/s²]."""
+        ...
 
 
 #: The parameter maps σ(x): the smoothstep 10 x³ - 15 x⁴ + 6 x⁵ (a plan at rest
@@ -364,6 +375,7 @@ def path_durations(
     q1: np.ndarray,
     q2: np.ndarray,
     margin: float = 0.002,
+    dynamics: TorqueModel | None = None,
 ) -> np.ndarray:
     """The time-optimal rest-to-rest duration of paths given by their derivatives on a grid [s].
 
@@ -377,14 +389,19 @@ def path_durations(
         q1: ``(B, K, n)`` dq/dσ [rad].
         q2: ``(B, K, n)`` d²q/dσ² [rad].
         margin: Fraction of the limits held back, in [0, 1).
+        dynamics: The inverse dynamics (default: the problem's, Pinocchio's
+            RNEA); a planar arm's :class:`~planner.planar.dynamics.PlanarDynamics`
+            gives RNEA's torques to rounding, faster.
 
     Returns:
         ``(B,)`` durations [s]; +inf where no parameterization exists.
     """
-    robot, dynamics = problem.robot, problem.dynamics
+    robot = problem.robot
+    torques = (problem.dynamics if dynamics is None else dynamics).torques
     rows, points = q.shape[:2]
     zero = np.zeros_like(q)
-    g, a, b = dynamics.torque_sets((q, zero, zero), (q, zero, q1), (q, q1, q2))
+    # G, RNEA(q, 0, q') and RNEA(q, q', q''): one batched call (RNEA is per state)
+    g, a, b = torques(np.stack([q, q, q]), np.stack([zero, zero, q1]), np.stack([zero, q1, q2]))
     a = a - g
     b = b - g
     limit = robot.torque_limits * (1.0 - margin)
@@ -406,5 +423,5 @@ def path_durations(
         x,
         duration,
     )
-    run_parts(controllable_into, args, rows, parallel_kernels(dynamics.num_threads))
+    run_parts(controllable_into, args, rows, parallel_kernels(problem.dynamics.num_threads))
     return duration
