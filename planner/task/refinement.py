@@ -19,8 +19,9 @@ not for T*.  :func:`refine_path` moves it for the retimed score:
   the search's screen), and on a grid twice as fine f_θ and f_traj
   (:func:`planner.task.objective.path_indices`) and, as constraints, the
   search geometry's clearance (:func:`planner.model.distance.pair_bounds` of
-  ``problem.search_collision``: at least ``clearance`` at every point) and
-  the joint limits.
+  ``problem.search_collision``: at least ``clearance`` at every point; its
+  compiled pass gives the end effector too, as in the search) and the joint
+  limits.
 * **The search.** CMA-ES (the ``cma`` package), from δ = 0, with a step of
   ``step`` [rad]; a candidate that breaks a constraint scores worse than the
   unmoved path.  The best candidate within the constraints is the result;
@@ -41,7 +42,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from planner.model.distance import pair_bounds
-from planner.model.kinematics import end_effector_path_points
+from planner.model.robot import to_plane_point
 from planner.planar.dynamics import PlanarDynamics
 from planner.task.objective import path_indices
 from planner.task.problem import Problem
@@ -167,10 +168,11 @@ class _Estimate:
         q, q1, q2 = (base + phi @ c for base, phi in zip(self.path, self.basis, strict=True))
         duration = path_durations(self.problem, self.grid, q, q1, q2, _MARGIN, self.dynamics)
         q = self.fine_path + self.fine_basis @ c
-        f_theta, f_traj = path_indices(q, end_effector_path_points(robot, q))
+        # the end effector from the same compiled pass as the distances (the search's)
+        ee, dist, _ = self.bounds.distances(q, self.clearance)
+        f_theta, f_traj = path_indices(q, to_plane_point(ee) if robot.planar else ee)
         w_theta, w_traj, w_time = self.weights
         penalty = w_theta * f_theta + w_traj * f_traj + w_time * duration
-        _, dist, _ = self.bounds.distances(q, self.clearance)
         least = dist.reshape(len(c), len(self.fine), -1).min(axis=2)
         short = np.maximum(self.clearance - least, 0.0).sum(axis=1)
         over = np.maximum(q - robot.upper_limits, 0.0) + np.maximum(robot.lower_limits - q, 0.0)
