@@ -114,7 +114,7 @@ class Retiming:
             unmoved path's is, :attr:`refine_reason` says why); None: no
             refinement (not asked, or the unmoved retiming was not the plan).
         refine_reason: Why the moved path is not the plan (empty when refined).
-        refine_evaluations: Candidate paths the refinement estimated.
+        refine_evaluations: Moved candidate paths the refinement estimated.
         unrefined_penalty: The unmoved path's retimed F_penalty.
         refined_penalty: The moved path's retimed F_penalty (None: not retimed).
     """

@@ -189,7 +189,7 @@ def test_refinement_finds_a_lower_estimate_deterministically(paper, refined):
     problem, trajectory = paper
     assert isinstance(refined, Refinement) and refined.improved
     assert refined.estimate_after < refined.estimate_before - 0.01
-    assert refined.evaluations <= BUDGET + 1
+    assert refined.evaluations == BUDGET  # whole generations of 16
     state = np.random.get_state()
     again = refine_path(problem, trajectory, evaluations=BUDGET, seed=0)
     np.testing.assert_array_equal(
@@ -248,7 +248,7 @@ def test_the_plan_is_the_moved_path_s_retiming_when_it_scores_lower(refined_plan
     assert p.feasible and p.retimed and r.refinement == "refined" and r.refine_reason == ""
     assert r.refined_penalty == r.penalty == p.evaluation.penalty
     assert r.penalty < r.unrefined_penalty - 0.01
-    assert 0 < r.refine_evaluations <= BUDGET + 1
+    assert r.refine_evaluations == BUDGET
     assert r.duration == pytest.approx(float(p.trajectory.total_time[0]))
     data = result_dict(p)
     block = data["retiming"]

@@ -119,7 +119,7 @@ class Refinement:
         perturbation: The best moved path's δ (zero: nothing beat the plan's path).
         estimate_before: The estimated retimed F_penalty of the plan's own path.
         estimate_after: That of the moved path (at most ``estimate_before``).
-        evaluations: Candidate paths estimated.
+        evaluations: Moved candidate paths estimated.
         seconds: Wall time [s].
     """
 
@@ -197,7 +197,9 @@ def refine_path(
     Args:
         problem: The built problem.
         trajectory: The plan's trajectory (batch of 1), at rest at both ends.
-        evaluations: Candidate paths to estimate (at least ``population``).
+        evaluations: Moved candidate paths to estimate, at most: whole CMA-ES
+            generations of ``population`` (at least one); the unmoved path
+            is estimated besides, as the reference.
         seed: Seed of the CMA-ES run (the same seed, the same result).
         terms: K, sine terms per joint.
         grid_points: Grid points of the estimate (at least 10).
@@ -236,14 +238,14 @@ def refine_path(
     start, start_violation = estimate(zero)
     before = float(start[0]) if start_violation[0] == 0 else math.inf
     best, best_x = before, np.zeros(terms * n)
-    used = 1
+    used = 0  # moved candidates estimated (the unmoved path is the reference)
     # cma seeds numpy's global generator: keep the caller's state as it was
     state = np.random.get_state()
     try:
         options = {"popsize": population, "seed": int(seed) % (2**31 - 2) + 1, "verbose": -9}
         es = cma.CMAEvolutionStrategy(np.zeros(terms * n), step, options)
         worse = (before if math.isfinite(before) else float(start[0])) + 1.0
-        while used + population <= evaluations + 1:
+        while used + population <= evaluations:
             x = np.asarray(es.ask())
             penalty, violation = estimate(x.reshape(-1, terms, n))
             used += len(x)
