@@ -1,9 +1,10 @@
 #!/usr/bin/env python3
 """Compare the retimed plans with optimal control (Crocoddyl Box-FDDP), on the paper's score.
 
-For each seed, on the paper's scenario:
+For each seed, on the paper's scenario (or ``--scenario``, a planar one):
 
-1. the package's plan with ``trajectory.retime = "toppra"`` (``planner.plan``);
+1. the package's plan with ``trajectory.retime = "toppra"`` (``planner.plan``),
+   its path first refined with ``--refine-paths N`` (``trajectory.refine_paths``);
 2. optimal control warm-started from that plan: Crocoddyl's Box-FDDP under
    the torque limits, obstacles as barriers on spheres along the links, for
    each duration of ``--durations`` (scripts/optimal_control_baseline.py,
@@ -23,6 +24,7 @@ the time of each, as Markdown (``compare_oc.md``) and JSON
 Usage:
     python scripts/compare_optimal_control.py --oc-python .venv-oc/bin/python --out docs
     python scripts/compare_optimal_control.py --seeds 1 --durations 1.1,1.2   # quick
+    python scripts/compare_optimal_control.py --scenario builtin:planar5r.toml --refine-paths 1200
 """
 
 from __future__ import annotations
@@ -134,8 +136,9 @@ def run(seed: int, args: argparse.Namespace) -> dict[str, Any]:
     import planner
     from planner.task.smoothness import torque_smoothness
 
-    sc = planner.load_scenario()
-    sc = sc.replace(trajectory=dataclasses.replace(sc.trajectory, retime="toppra"))
+    sc = planner.load_scenario(args.scenario)
+    spec = dataclasses.replace(sc.trajectory, retime="toppra", refine_paths=args.refine_paths)
+    sc = sc.replace(trajectory=spec)
     t0 = time.perf_counter()
     plan = planner.plan(sc, seed=seed)
     plan_seconds = time.perf_counter() - t0
@@ -196,7 +199,7 @@ def markdown(rows: list[dict[str, Any]], meta: dict[str, Any]) -> str:
         "| method | verified | median F_penalty | median T [s] | median max torque rate "
         "[N·m/s] | median time per run [s] |",
         "|---|---|---|---|---|---|",
-        f"| package, retimed (`--retime toppra`) | {sum(p['verified'] for p in plans)} / "
+        f"| package, {meta['method']} | {sum(p['verified'] for p in plans)} / "
         f"{len(plans)} | {med([p['penalty'] for p in plans])} "
         f"| {med([p['t_total'] for p in plans])} "
         f"| {med([p['max_torque_rate'] for p in plans])} "
@@ -207,7 +210,7 @@ def markdown(rows: list[dict[str, Any]], meta: dict[str, Any]) -> str:
         f"| {med([b['max_torque_rate'] for b in best])} "
         f"| {med([r['oc']['seconds'] for r in rows if 'seconds' in r['oc']])} |",
         "",
-        "| seed | retimed plan F (T) | optimal control F (T) | its solves verified |",
+        "| seed | package plan F (T) | optimal control F (T) | its solves verified |",
         "|---|---|---|---|",
     ]
     for r in rows:
@@ -236,6 +239,16 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--intervals", type=int, default=100, help="shooting intervals")
     parser.add_argument("--iterations", type=int, default=200, help="Box-FDDP iterations")
     parser.add_argument("--out", type=Path, default=None, help="write compare_oc.md/.json here")
+    parser.add_argument(
+        "--scenario", default=None, help="a planar scenario file (default: the paper's)"
+    )
+    parser.add_argument(
+        "--refine-paths",
+        type=int,
+        default=0,
+        metavar="N",
+        help="refine the plan's path first (trajectory.refine_paths; default 0: none)",
+    )
     args = parser.parse_args(argv)
     if not Path(args.oc_python).exists():
         parser.error(f"--oc-python {args.oc_python} does not exist (see the docstring)")
@@ -249,6 +262,12 @@ def main(argv: list[str] | None = None) -> int:
         "intervals": args.intervals,
         "iterations": args.iterations,
         "total_seconds": time.perf_counter() - t0,
+        "scenario": args.scenario or "builtin:paper.toml",
+        "method": (
+            f"retimed and refined (`--retime toppra --refine-paths {args.refine_paths}`)"
+            if args.refine_paths
+            else "retimed (`--retime toppra`)"
+        ),
     }
     text = markdown(rows, meta)
     print(text)
