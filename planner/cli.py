@@ -477,6 +477,16 @@ def _cmd_plan(args: argparse.Namespace) -> int:
             "(once, 20-60 s) ...",
             file=sys.stderr,
         )
+    if not args.quiet and scenario.trajectory.refine_paths:
+        from planner.task.refinement import refinement_kernels_cached
+
+        if not refinement_kernels_cached():
+            bar.clear()
+            print(
+                "planner: the path refinement compiles its kernels for this machine "
+                "after the search (once, 10-20 s) ...",
+                file=sys.stderr,
+            )
     if not args.no_check:
         from planner.task.feasibility import check
 

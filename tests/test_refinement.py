@@ -351,3 +351,20 @@ def test_cma_missing_is_a_bad_input_before_the_search(tmp_path, capsys, monkeypa
     err = capsys.readouterr().err
     assert "trajectory.refine_paths" in err and "pip install 'planner[baselines]'" in err
     assert not (tmp_path / "o" / "result.json").exists()
+
+
+def test_a_first_refinement_s_compile_is_announced(tmp_path, capsys, monkeypatch):
+    """Without the estimate's kernels in numba's cache, ``planner plan`` says it compiles them."""
+    from planner.search import evaluator
+    from planner.task.refinement import refinement_kernels_cached
+
+    assert isinstance(refinement_kernels_cached(), bool)
+    monkeypatch.setattr(evaluator, "_cache_index", lambda kernel: str(tmp_path / "missing"))
+    assert not refinement_kernels_cached()
+    args = ["plan", "--out", str(tmp_path / "o"), "--no-figures", "--retime", "toppra"]
+    small = ["--population", "10", "--generations", "4", "--no-check"]
+    # a small budget: the plan may not verify (exit 1), the notice comes before the search
+    assert main([*args, *small, "--refine-paths", "16"]) in (0, 1)
+    assert "path refinement compiles its kernels" in capsys.readouterr().err
+    assert main([*args, *small]) in (0, 1)  # no refinement: not announced
+    assert "path refinement" not in capsys.readouterr().err

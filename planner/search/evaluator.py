@@ -1070,6 +1070,11 @@ def general_kernels_cached(problem: Problem) -> bool:
     ]
     if problem.spatial:
         used.append(spatial_ik_kernels.ik_rows)
+    return kernels_cached(used)
+
+
+def kernels_cached(used: list[Any]) -> bool:
+    """Whether numba's cache holds every one of these compiled kernels (True if it cannot tell)."""
     try:
         return all(os.path.exists(_cache_index(k)) for k in used)
     except AttributeError:  # pragma: no cover - another numba's private layout

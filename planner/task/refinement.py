@@ -56,6 +56,7 @@ __all__ = [
     "PathPerturbation",
     "Refinement",
     "refine_path",
+    "refinement_kernels_cached",
 ]
 
 #: Sine terms per joint of the perturbation (measured best of 4, 6 and 8 on
@@ -133,6 +134,20 @@ class Refinement:
     def improved(self) -> bool:
         """A moved path was estimated lower than the plan's own."""
         return self.estimate_after < self.estimate_before
+
+
+def refinement_kernels_cached() -> bool:
+    """Whether numba's cache holds the estimate's compiled kernels.
+
+    False: the first refinement compiles them (the search geometry's
+    distance pass and the reachability pass: about 12 s on a 2-core VM, once),
+    which the command line announces.
+    """
+    from planner.model import distance
+    from planner.search.evaluator import kernels_cached
+    from planner.task import time_optimal
+
+    return kernels_cached([distance.pair_values_into, time_optimal.controllable_into])
 
 
 class _Estimate:
