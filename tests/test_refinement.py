@@ -368,3 +368,21 @@ def test_a_first_refinement_s_compile_is_announced(tmp_path, capsys, monkeypatch
     assert "path refinement compiles its kernels" in capsys.readouterr().err
     assert main([*args, *small]) in (0, 1)  # no refinement: not announced
     assert "path refinement" not in capsys.readouterr().err
+
+
+def test_a_perturbation_is_linear_in_its_coefficients():
+    """δ of a sum of coefficient sets is the sum of their δ, and scales with them (any σ)."""
+    rng = np.random.default_rng(11)
+    sigma = rng.uniform(0.0, 1.0, 25)
+    for _ in range(20):
+        a, b = rng.normal(0.0, 0.1, (2, 5, 3))
+        k = float(rng.normal())
+        for da, db, dab, dk in zip(
+            PathPerturbation(a).at(sigma),
+            PathPerturbation(b).at(sigma),
+            PathPerturbation(a + b).at(sigma),
+            PathPerturbation(k * a).at(sigma),
+            strict=True,
+        ):
+            np.testing.assert_allclose(dab, da + db, atol=1e-12)
+            np.testing.assert_allclose(dk, k * da, atol=1e-12)
