@@ -240,8 +240,8 @@ def build_parser() -> argparse.ArgumentParser:
         metavar="N",
         help="with --retime toppra: estimate N candidate paths moved from the plan's "
         "and retime the best, kept when it verifies and scores lower "
-        "(docs/retiming.md; 1600 takes about 1 s; default: the scenario's "
-        "trajectory.refine_paths, 0 = none)",
+        "(docs/retiming.md; 1200 add about 0.4 s on the paper's scenario; default: the "
+        "scenario's trajectory.refine_paths, 0 = none)",
     )
     p.add_argument(
         "--max-torque-rate",

@@ -502,9 +502,7 @@ def _retime(
         return *keep, record("failed", str(exc), margin=exc.margin, toppra_status=exc.status)
     if not v.passed:
         status = "rejected"
-        reason = "the retimed trajectory failed the dense verification: " + (
-            "; ".join(violations(v)) or "a check failed"
-        )
+        reason = "the retimed trajectory failed the dense verification: " + _failures(v)
     elif not e.penalty <= evaluation.penalty:
         status = "rejected"
         reason = (
@@ -532,8 +530,7 @@ def _retime(
                 refined["refined_penalty"] = float(e2.penalty)
                 if not v2.passed:
                     refined["refine_reason"] = (
-                        "the moved path's retiming failed the dense verification: "
-                        + ("; ".join(violations(v2)) or "a check failed")
+                        "the moved path's retiming failed the dense verification: " + _failures(v2)
                     )
                 elif not e2.penalty < e.penalty:
                     refined["refine_reason"] = (
@@ -565,3 +562,8 @@ def _retime(
     if status == "retimed":
         return new, e, v, done
     return *keep, done
+
+
+def _failures(v: Verification) -> str:
+    """What a failed verification found, in one line."""
+    return "; ".join(violations(v)) or "a check failed"

@@ -30,7 +30,7 @@ not for T*.  :func:`refine_path` moves it for the retimed score:
 The estimate is an estimate: the caller retimes the moved path with toppra
 (``retime(..., perturbation=...)``), verifies it densely and keeps it only if
 it passes and scores lower (:func:`planner.plan` does, with
-``trajectory.refine``; docs/retiming.md has the numbers).
+``trajectory.refine_paths``; docs/retiming.md has the numbers).
 """
 
 from __future__ import annotations
@@ -46,7 +46,13 @@ from planner.model.robot import to_plane_point
 from planner.planar.dynamics import PlanarDynamics
 from planner.task.objective import path_indices
 from planner.task.problem import Problem
-from planner.task.time_optimal import TorqueModel, path_derivatives, path_durations, path_order
+from planner.task.time_optimal import (
+    DEFAULT_MARGIN,
+    TorqueModel,
+    path_derivatives,
+    path_durations,
+    path_order,
+)
 from planner.task.trajectory import Trajectory
 
 __all__ = [
@@ -59,7 +65,7 @@ __all__ = [
     "refinement_kernels_cached",
 ]
 
-#: Sine terms per joint of the perturbation (measured best of 4, 6 and 8 on
+#: Sine terms per joint of the perturbation (the best of 3 to 8 measured on
 #: the paper's scenario, docs/retiming.md).
 DEFAULT_BASIS = 4
 
@@ -68,9 +74,6 @@ DEFAULT_GRID_POINTS = 100
 
 #: CMA-ES population (candidates estimated per batch).
 DEFAULT_POPULATION = 16
-
-#: The retiming's torque and speed margin (:data:`planner.task.retiming.DEFAULT_MARGIN`).
-_MARGIN = 0.002
 
 
 @dataclass(frozen=True)
@@ -181,7 +184,9 @@ class _Estimate:
         """``(B, K, n)`` coefficients -> ``(B,)`` estimated F_penalty and violation (0: within)."""
         robot = self.problem.robot
         q, q1, q2 = (base + phi @ c for base, phi in zip(self.path, self.basis, strict=True))
-        duration = path_durations(self.problem, self.grid, q, q1, q2, _MARGIN, self.dynamics)
+        duration = path_durations(
+            self.problem, self.grid, q, q1, q2, DEFAULT_MARGIN, self.dynamics
+        )
         q = self.fine_path + self.fine_basis @ c
         # the end effector from the same compiled pass as the distances (the search's)
         ee, dist, _ = self.bounds.distances(q, self.clearance)

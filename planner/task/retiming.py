@@ -115,6 +115,7 @@ from planner.task.problem import Problem
 from planner.task.refinement import PathPerturbation
 from planner.task.smoothness import MIN_SAMPLES_PER_SEGMENT, rate_excess, torque_smoothness
 from planner.task.time_optimal import (
+    DEFAULT_MARGIN,
     SMOOTHSTEP,
     fraction_of,
     path_derivatives,
@@ -139,8 +140,6 @@ __all__ = [
     "retime",
 ]
 
-#: First torque (and speed) margin given to TOPP-RA, a fraction of the limits.
-DEFAULT_MARGIN = 0.002
 #: Largest margin :func:`retime` tries before it gives up.
 MAX_MARGIN = 0.1
 #: Each retry's margin, a multiple of the last.

@@ -50,6 +50,7 @@ from planner.task.trajectory import Trajectory
 
 __all__ = [
     "COSINE",
+    "DEFAULT_MARGIN",
     "SMOOTHSTEP",
     "TorqueModel",
     "controllable_into",
@@ -69,6 +70,10 @@ class TorqueModel(Protocol):
         """``(..., n)`` torques [N·m] of states ``(..., n)`` [rad, rad/s, rad/s²]."""
         ...
 
+
+#: The torque (and speed) margin, a fraction of the limits, that TOPP-RA is
+#: given first: the retiming's (:func:`planner.task.retiming.retime`) and its estimates'.
+DEFAULT_MARGIN = 0.002
 
 #: The parameter maps σ(x): the smoothstep 10 x³ - 15 x⁴ + 6 x⁵ (a plan at rest
 #: with zero acceleration at both ends), and (1 - cos πx) / 2 (any other plan at rest).
@@ -333,7 +338,7 @@ def time_optimal_durations(
     problem: Problem,
     trajectory: Trajectory,
     points: int = 100,
-    margin: float = 0.002,
+    margin: float = DEFAULT_MARGIN,
 ) -> np.ndarray:
     """The time-optimal rest-to-rest duration of each plan's path, within the limits [s].
 
@@ -374,7 +379,7 @@ def path_durations(
     q: np.ndarray,
     q1: np.ndarray,
     q2: np.ndarray,
-    margin: float = 0.002,
+    margin: float = DEFAULT_MARGIN,
     dynamics: TorqueModel | None = None,
 ) -> np.ndarray:
     """The time-optimal rest-to-rest duration of paths given by their derivatives on a grid [s].
