@@ -472,7 +472,7 @@ def _fmt(x: float, digits: int = 3) -> str:
     return "inf" if math.isinf(x) else f"{x:.{digits}f}"
 
 
-def retimed_against_default(
+def per_seed_gains(
     runs: list[dict], optimizer: str = RETIMED, base: str = "default"
 ) -> dict[str, dict[str, Any]]:
     """Per scenario, ``optimizer``'s plan of each seed against ``base``'s of the same seed.
@@ -542,47 +542,48 @@ def markdown(rows: list[dict], meta: dict) -> str:
             f"{meta['seconds_default']['planar5r']:.2f} s, paper "
             f"{meta['seconds_default']['paper']:.2f} s: ratio {ratio:.2f}."
         )
-    retimed = meta.get("retimed") or {}
-    if retimed:
-        lines += [
-            "",
-            f'`{RETIMED}` is `default` with `trajectory.retime = "toppra"`: the same search '
-            "and plan, its path then retimed time-optimally (docs/retiming.md). It is not "
-            "in the paper's family, so it is left out of the best known, and its "
-            "'median / best known' is against the family's best. Per seed, against "
-            "`default`'s plan of the same seed:",
-            "",
-            "| scenario | seeds | retimed never worse | median gain in F_penalty | least gain |",
-            "|---|---|---|---|---|",
-        ]
-        for name, e in retimed.items():
-            lines.append(
-                f"| {name} | {e['seeds']} | {'yes' if e['never_worse'] else 'NO'} "
-                f"| {_fmt(e['gain_median'])} | {_fmt(e['gain_min'])} |"
-            )
-    refined = meta.get("refined") or {}
-    if refined:
-        lines += [
-            "",
-            f"`{REFINED}` is `{RETIMED}` with `trajectory.refine_paths = {REFINE_PATHS}`: "
-            "the same search and plan, its path then moved where its retiming scores lower "
-            "(CMA-ES over sine terms, estimated by the compiled TOPP-RA; docs/retiming.md), "
-            "the moved path's retiming kept when it verifies and scores lower. Per seed, "
-            f"against `{RETIMED}`'s plan of the same seed:",
-            "",
-            "| scenario | seeds | refined never worse | median gain in F_penalty | least gain |",
-            "|---|---|---|---|---|",
-        ]
-        for name, e in refined.items():
-            lines.append(
-                f"| {name} | {e['seeds']} | {'yes' if e['never_worse'] else 'NO'} "
-                f"| {_fmt(e['gain_median'])} | {_fmt(e['gain_min'])} |"
-            )
+    lines += _per_seed_table(
+        meta.get("retimed") or {},
+        RETIMED,
+        f'`{RETIMED}` is `default` with `trajectory.retime = "toppra"`: the same search '
+        "and plan, its path then retimed time-optimally (docs/retiming.md). It is not "
+        "in the paper's family, so it is left out of the best known, and its "
+        "'median / best known' is against the family's best. Per seed, against "
+        "`default`'s plan of the same seed:",
+    )
+    lines += _per_seed_table(
+        meta.get("refined") or {},
+        REFINED,
+        f"`{REFINED}` is `{RETIMED}` with `trajectory.refine_paths = {REFINE_PATHS}`: "
+        "the same search and plan, its path then moved where its retiming scores lower "
+        "(CMA-ES over sine terms, estimated by the compiled TOPP-RA; docs/retiming.md), "
+        "the moved path's retiming kept when it verifies and scores lower. Per seed, "
+        f"against `{RETIMED}`'s plan of the same seed:",
+    )
     lines.append("")
     lines.append("Targets for `default`:")
     for name, ok in meta["targets"].items():
         lines.append(f"- {name}: {'met' if ok else 'NOT met'}")
     return "\n".join(lines) + "\n"
+
+
+def _per_seed_table(gains: dict[str, dict[str, Any]], name: str, intro: str) -> list[str]:
+    """The Markdown lines of :func:`per_seed_gains`' table for ``name`` (none without gains)."""
+    if not gains:
+        return []
+    lines = [
+        "",
+        intro,
+        "",
+        f"| scenario | seeds | {name} never worse | median gain in F_penalty | least gain |",
+        "|---|---|---|---|---|",
+    ]
+    for scenario, e in gains.items():
+        lines.append(
+            f"| {scenario} | {e['seeds']} | {'yes' if e['never_worse'] else 'NO'} "
+            f"| {_fmt(e['gain_median'])} | {_fmt(e['gain_min'])} |"
+        )
+    return lines
 
 
 def targets(
@@ -593,8 +594,9 @@ def targets(
 ) -> dict[str, bool]:
     """The issues' targets for the default optimizer, and for it retimed and refined (issue 16).
 
-    Issue 16's targets on the paper's scenario are those of retiming plus
-    refinement (:data:`REFINED`) when it ran, else of the retiming alone.
+    Issue 16's targets on the paper's scenario are checked for each of
+    :data:`RETIMED` and :data:`REFINED` that ran (the issue's are those of the
+    retiming plus refinement).
     """
     by = {(r["scenario"], r["optimizer"]): r for r in rows}
     scen = list(dict.fromkeys(r["scenario"] for r in rows))
@@ -870,8 +872,8 @@ def main(argv: list[str] | None = None) -> int:
         "seconds_default": seconds_default,
         "time_ratio_planar5r_paper": time_ratio,
     }
-    meta["retimed"] = retimed_against_default(runs)
-    meta["refined"] = retimed_against_default(runs, REFINED, RETIMED)
+    meta["retimed"] = per_seed_gains(runs)
+    meta["refined"] = per_seed_gains(runs, REFINED, RETIMED)
     meta["targets"] = targets(rows, time_ratio, meta["retimed"] or None, meta["refined"] or None)
     args.out.mkdir(parents=True, exist_ok=True)
     (args.out / "compare.md").write_text(markdown(rows, meta))
