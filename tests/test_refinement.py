@@ -259,14 +259,7 @@ def test_the_plan_is_the_moved_path_s_retiming_when_it_scores_lower(refined_plan
 
 
 def test_without_refinement_the_record_and_result_json_are_as_before():
-    p = planner.plan(
-        _refining(planner.load_scenario()).replace(
-            trajectory=dataclasses.replace(
-                planner.load_scenario().trajectory, retime="toppra", refine_paths=0
-            )
-        ),
-        seed=0,
-    )
+    p = planner.plan(_refining(planner.load_scenario(), 0), seed=0)  # retimed, not refined
     assert p.retiming.refinement is None and p.retiming.refine_evaluations == 0
     block = result_dict(p)["retiming"]
     assert not set(REFINE_FIELDS) & set(block)
